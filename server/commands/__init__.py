@@ -1,0 +1,1 @@
+"""Sub-commands of the telerehab CLI (see server/cli.py)."""
