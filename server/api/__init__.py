@@ -1,0 +1,1 @@
+"""HTTP layer: ``routes`` -> ``deps`` -> ``server.db.crud`` -> ``server.db.models``."""

@@ -1,0 +1,21 @@
+"""All API routes in one router."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from server.api.routes import (
+    audit,
+    auth,
+    health,
+    lifecycle,
+    patients,
+    session_data,
+    sessions,
+    skills,
+    users,
+)
+
+api_router = APIRouter()
+for module in (health, auth, users, patients, sessions, lifecycle, session_data, skills, audit):
+    api_router.include_router(module.router)

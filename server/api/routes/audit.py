@@ -1,0 +1,38 @@
+"""The audit log (admin only): list entries and verify the hash chain."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query
+
+from server.api.deps import AdminUser, DbDep
+from server.db.audit import list_audit, verify_chain
+from server.schemas.common import ERROR_RESPONSES, Limit, Offset
+from server.schemas.system import AuditEntryPublic, AuditPublic, AuditVerifyPublic
+
+router = APIRouter(tags=["audit"], responses=ERROR_RESPONSES)
+Action = Annotated[str | None, Query(pattern=r"^[a-z_.]{1,64}$", description="e.g. auth.login")]
+
+
+@router.get("/api/audit")
+def audit(
+    admin: AdminUser, db: DbDep, limit: Limit = 50, offset: Offset = 0, action: Action = None
+) -> AuditPublic:
+    """Audit entries, newest first."""
+    rows, total = list_audit(db, limit=limit, offset=offset, action=action)
+    return AuditPublic(
+        items=[AuditEntryPublic.model_validate(r) for r in rows],
+        total=total,
+        limit=limit,
+        offset=offset,
+    )
+
+
+@router.get("/api/audit/verify")
+def verify(admin: AdminUser, db: DbDep) -> AuditVerifyPublic:
+    """Recompute the hash chain; ``intact`` is false if any entry was altered or removed."""
+    report = verify_chain(db)
+    return AuditVerifyPublic(
+        intact=report.first_bad_id is None, entries=report.entries, first_bad_id=report.first_bad_id
+    )

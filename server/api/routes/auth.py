@@ -1,0 +1,119 @@
+"""Log-in (bearer token or httpOnly cookie), log-out, and the current account."""
+
+from __future__ import annotations
+
+import re
+from typing import Annotated
+
+from fastapi import APIRouter, Form, Response
+from sqlalchemy.orm import Session
+
+from server.api.deps import (
+    SESSION_COOKIE,
+    CurrentUser,
+    DbDep,
+    PasswordsDep,
+    SettingsDep,
+    TokensDep,
+)
+from server.api.errors import ApiError
+from server.db.audit import append_audit
+from server.db.crud.patients import patient_ids_of_user
+from server.db.crud.users import get_user_by_username
+from server.db.models import User
+from server.schemas.common import ERROR_RESPONSES, NAME_PATTERN
+from server.schemas.users import MePublic, TokenPublic, UserPublic
+from server.security import PasswordService
+
+router = APIRouter(tags=["auth"], responses=ERROR_RESPONSES)
+
+FormUsername = Annotated[str, Form(min_length=1, max_length=256)]
+FormPassword = Annotated[str, Form(min_length=1, max_length=1024)]
+FormGrantType = Annotated[str | None, Form(pattern="^password$")]
+
+
+class _Failed(ApiError):
+    def __init__(self) -> None:
+        super().__init__(
+            401,
+            "incorrect username or password, or the account is deactivated",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+
+
+def _authenticate(db: Session, passwords: PasswordService, username: str, password: str) -> User:
+    """The account for these credentials; audits the attempt either way."""
+    plausible = re.fullmatch(NAME_PATTERN, username) is not None
+    user = get_user_by_username(db, username) if plausible else None
+    if user is None:
+        passwords.burn(password)
+    ok = user is not None and passwords.verify(user.password_hash, password) and user.active
+    if user is None or not ok:
+        append_audit(
+            db,
+            "auth.login_failed",
+            details={"username": username if plausible else "<not a valid username>"},
+        )
+        db.commit()
+        raise _Failed()
+    append_audit(db, "auth.login", actor=user, target=f"user:{user.id}")
+    db.commit()
+    return user
+
+
+@router.post("/api/auth/token")
+def issue_token(
+    username: FormUsername,
+    password: FormPassword,
+    db: DbDep,
+    passwords: PasswordsDep,
+    tokens: TokensDep,
+    grant_type: FormGrantType = None,
+) -> TokenPublic:
+    """OAuth2 password flow: form fields ``username`` and ``password`` -> bearer token."""
+    user = _authenticate(db, passwords, username, password)
+    return TokenPublic(access_token=tokens.issue(user), expires_in=tokens.lifetime)
+
+
+@router.post("/api/auth/login")
+def login(
+    username: FormUsername,
+    password: FormPassword,
+    response: Response,
+    db: DbDep,
+    passwords: PasswordsDep,
+    tokens: TokensDep,
+    settings: SettingsDep,
+) -> TokenPublic:
+    """Like ``/api/auth/token``, and also sets the httpOnly session cookie (browser views)."""
+    user = _authenticate(db, passwords, username, password)
+    token = tokens.issue(user)
+    response.set_cookie(
+        SESSION_COOKIE,
+        token,
+        max_age=tokens.lifetime,
+        httponly=True,
+        samesite="strict",
+        secure=settings.effective_cookie_secure,
+        path="/",
+    )
+    return TokenPublic(access_token=token, expires_in=tokens.lifetime)
+
+
+@router.post("/api/auth/logout", status_code=204)
+def logout(response: Response, settings: SettingsDep) -> None:
+    """Clear the session cookie (bearer tokens simply expire)."""
+    response.delete_cookie(
+        SESSION_COOKIE,
+        path="/",
+        httponly=True,
+        samesite="strict",
+        secure=settings.effective_cookie_secure,
+    )
+
+
+@router.get("/api/me")
+def me(user: CurrentUser, db: DbDep) -> MePublic:
+    """The logged-in account; for a patient, the ids of their linked patient records."""
+    public = UserPublic.model_validate(user).model_dump()
+    return MePublic(**public, patient_ids=patient_ids_of_user(db, user))

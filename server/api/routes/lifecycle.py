@@ -1,0 +1,121 @@
+"""Lifecycle actions: ``POST /api/sessions/{id}/start|pause|resume|stop|estop``.
+
+Each route locks the session row, checks the state machine, commits the new status with an
+audit entry, then tells the runner. Illegal transitions answer 409 with the allowed
+actions. Therapists may do everything on their patients' sessions; a patient may only
+``pause`` or ``estop`` their own session (both make the robot safer). An e-stop on a session
+that has already ended is still forwarded to the runner (harmless, in case the worker and the
+database disagree) before the 409.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Annotated
+
+from fastapi import APIRouter, Body
+from pydantic import Field
+from sqlalchemy.orm import Session
+
+from server.api.deps import ClinicalUser, DbDep, RunnerDep
+from server.api.errors import ApiError, not_found
+from server.api.views import session_public
+from server.db.crud.sessions import apply_transition, get_visible_session
+from server.db.models import TherapySession, User
+from server.logs import get_logger
+from server.runner import RunnerError, SessionRunner
+from server.schemas.common import ERROR_RESPONSES, IdPath, StrictModel
+from server.schemas.sessions import SessionPublic
+from server.sessions.state_machine import IllegalTransitionError, Transition, is_allowed
+
+router = APIRouter(tags=["session lifecycle"], responses=ERROR_RESPONSES)
+log = get_logger("lifecycle")
+PATIENT_ACTIONS = frozenset({Transition.PAUSE, Transition.ESTOP})
+
+
+class LifecycleRequest(StrictModel):
+    """Optional body of a lifecycle request."""
+
+    reason: Annotated[str, Field(max_length=200, pattern=r"^[^\x00-\x1f\x7f]*$")] | None = None
+
+
+OptionalBody = Annotated[LifecycleRequest | None, Body()]
+
+
+def _locked_session(db: Session, session_id: int, user: User, action: Transition) -> TherapySession:
+    row = get_visible_session(db, session_id, user, for_update=True)
+    if row is None:
+        raise not_found("session", "list yours with GET /api/sessions")
+    if user.role == "patient" and action not in PATIENT_ACTIONS:
+        raise ApiError(403, f"a patient may only pause or estop a session, not {action.value}")
+    return row
+
+
+def _tell_runner(
+    db: Session, row: TherapySession, action: Transition, runner: SessionRunner, user: User
+) -> None:
+    try:
+        getattr(runner, action.value)(row.id)
+    except RunnerError as exc:
+        message = f"runner could not {action.value} the session: {exc}"
+        log.error(message, extra={"fields": {"session_id": row.id}})
+        if is_allowed(row.status, Transition.FAULT):
+            apply_transition(db, row, Transition.FAULT, actor=user, reason=message)
+            db.commit()
+        raise ApiError(503, message) from None
+
+
+def perform(
+    action: Transition,
+    session_id: int,
+    user: User,
+    db: Session,
+    runner: SessionRunner,
+    body: LifecycleRequest | None,
+) -> SessionPublic:
+    """Validate, commit and forward one lifecycle action."""
+    row = _locked_session(db, session_id, user, action)
+    reason = body.reason if body is not None else None
+    try:
+        apply_transition(db, row, action, actor=user, reason=reason)
+    except IllegalTransitionError as exc:
+        db.rollback()
+        if action == Transition.ESTOP:
+            runner.estop(session_id)
+        raise ApiError(409, str(exc), allowed_actions=[a.value for a in exc.allowed]) from None
+    db.commit()
+    if action == Transition.ESTOP:
+        log.warning("e-stop", extra={"fields": {"session_id": row.id, "by": user.username}})
+    _tell_runner(db, row, action, runner, user)
+    return session_public(row)
+
+
+def _route(action: Transition) -> Callable[..., SessionPublic]:
+    def endpoint(
+        session_id: IdPath,
+        user: ClinicalUser,
+        db: DbDep,
+        runner: RunnerDep,
+        body: OptionalBody = None,
+    ) -> SessionPublic:
+        return perform(action, session_id, user, db, runner, body)
+
+    endpoint.__name__ = f"{action.value}_session"
+    endpoint.__doc__ = f"{action.value.capitalize()} the session (409 lists allowed actions)."
+    return endpoint
+
+
+for _action in (
+    Transition.START,
+    Transition.PAUSE,
+    Transition.RESUME,
+    Transition.STOP,
+    Transition.ESTOP,
+):
+    router.add_api_route(
+        f"/api/sessions/{{session_id}}/{_action.value}",
+        _route(_action),
+        methods=["POST"],
+        response_model=SessionPublic,
+        name=f"{_action.value}_session",
+    )

@@ -1,0 +1,87 @@
+"""Account management (admin only)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from server.api.deps import AdminUser, DbDep, PasswordsDep
+from server.api.errors import ApiError, not_found
+from server.db.audit import append_audit
+from server.db.crud.users import (
+    UsernameTakenError,
+    create_user,
+    get_user,
+    list_users,
+    set_user_active,
+)
+from server.db.models import User
+from server.schemas.common import ERROR_RESPONSES, IdPath, Limit, Offset
+from server.schemas.users import UserCreate, UserPublic, UsersPublic
+
+router = APIRouter(tags=["users"], responses=ERROR_RESPONSES)
+
+
+@router.post("/api/users", status_code=201)
+def add_user(body: UserCreate, admin: AdminUser, db: DbDep, passwords: PasswordsDep) -> UserPublic:
+    """Create an account (409 when the username is taken)."""
+    try:
+        user = create_user(db, body.username, body.role, passwords.hash(body.password))
+    except UsernameTakenError as exc:
+        raise ApiError(409, f"{exc}; choose another username") from None
+    append_audit(
+        db,
+        "user.create",
+        actor=admin,
+        target=f"user:{user.id}",
+        details={"username": user.username, "role": user.role},
+    )
+    db.commit()
+    return UserPublic.model_validate(user)
+
+
+@router.get("/api/users")
+def users(admin: AdminUser, db: DbDep, limit: Limit = 50, offset: Offset = 0) -> UsersPublic:
+    """All accounts, oldest first."""
+    rows, total = list_users(db, limit=limit, offset=offset)
+    return UsersPublic(
+        items=[UserPublic.model_validate(r) for r in rows], total=total, limit=limit, offset=offset
+    )
+
+
+def _user_or_404(db: DbDep, user_id: int) -> User:
+    user = get_user(db, user_id)
+    if user is None:
+        raise not_found("user", "list accounts with GET /api/users")
+    return user
+
+
+@router.get("/api/users/{user_id}")
+def user(user_id: IdPath, admin: AdminUser, db: DbDep) -> UserPublic:
+    return UserPublic.model_validate(_user_or_404(db, user_id))
+
+
+def _set_active(user_id: int, active: bool, admin: User, db: DbDep) -> UserPublic:
+    target = _user_or_404(db, user_id)
+    if target.id == admin.id and not active:
+        raise ApiError(409, "you cannot deactivate your own account; ask another admin")
+    set_user_active(db, target, active)
+    append_audit(
+        db,
+        "user.activate" if active else "user.deactivate",
+        actor=admin,
+        target=f"user:{target.id}",
+        details={"username": target.username},
+    )
+    db.commit()
+    return UserPublic.model_validate(target)
+
+
+@router.post("/api/users/{user_id}/deactivate")
+def deactivate(user_id: IdPath, admin: AdminUser, db: DbDep) -> UserPublic:
+    """Block log-in and invalidate the account's tokens (rows are kept for the record)."""
+    return _set_active(user_id, False, admin, db)
+
+
+@router.post("/api/users/{user_id}/activate")
+def activate(user_id: IdPath, admin: AdminUser, db: DbDep) -> UserPublic:
+    return _set_active(user_id, True, admin, db)

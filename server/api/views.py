@@ -1,0 +1,66 @@
+"""ORM rows -> public schemas (the only place that knows both shapes)."""
+
+from __future__ import annotations
+
+from server.db.models import Patient, SkillModel, TherapySession
+from server.schemas.patients import PatientPublic
+from server.schemas.sessions import SessionPublic
+from server.schemas.skills import SkillPublic
+from server.sessions.state_machine import allowed_actions
+
+
+def session_public(row: TherapySession) -> SessionPublic:
+    return SessionPublic.model_validate(
+        {
+            "id": row.id,
+            "patient_id": row.patient_id,
+            "patient_code": row.patient.code,
+            "therapist_id": row.therapist_id,
+            "task": row.task,
+            "method": row.method,
+            "stage": row.stage,
+            "patient": row.patient_side,
+            "therapist": row.therapist_side,
+            "skill_id": row.skill_id,
+            "iterations": row.iterations,
+            "episodes": row.episodes,
+            "pace": row.pace,
+            "seeds": row.seeds,
+            "parameters": row.parameters,
+            "status": row.status,
+            "status_reason": row.status_reason,
+            "iteration": row.current_iteration,
+            "episode": row.current_episode,
+            "overrun_count": row.overrun_count,
+            "allowed_actions": [a.value for a in allowed_actions(row.status)],
+            "created_at": row.created_at,
+            "updated_at": row.updated_at,
+            "started_at": row.started_at,
+            "ended_at": row.ended_at,
+        }
+    )
+
+
+def patient_public(row: Patient) -> PatientPublic:
+    return PatientPublic(
+        id=row.id,
+        code=row.code,
+        therapist_id=row.therapist_id,
+        user_id=row.user_id,
+        username=row.user.username if row.user is not None else None,
+        created_at=row.created_at,
+    )
+
+
+def skill_public(row: SkillModel) -> SkillPublic:
+    return SkillPublic.model_validate(
+        {
+            "id": row.id,
+            "owner_id": row.owner_id,
+            "name": row.name,
+            "task": row.task,
+            "source_session_ids": row.source_session_ids,
+            "model": row.model,
+            "created_at": row.created_at,
+        }
+    )

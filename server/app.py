@@ -1,0 +1,99 @@
+"""The FastAPI application factory.
+
+``create_app(settings)`` wires settings, database, password/token services, the runner and
+the skill fitter onto ``app.state``. Start-up (lifespan) applies pending migrations, marks
+sessions a crash left running as ``interrupted``, then builds the runner; shut-down stops
+the runner and disposes of the engine. Nothing here runs at import time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+from starlette.concurrency import run_in_threadpool
+
+from server import __version__
+from server.api.errors import install_error_handlers
+from server.api.main import api_router
+from server.api.middleware import RequestContextMiddleware
+from server.db.crud.sessions import mark_running_sessions_interrupted
+from server.db.engine import make_engine, make_session_factory
+from server.db.migrate import upgrade_to_head
+from server.logs import configure_logging, get_logger
+from server.runner import RunnerContext, RunnerFactory, null_runner_factory
+from server.security import PasswordService, TokenService, load_or_create_secret_key
+from server.settings import Settings
+from server.skill_fit import SkillFitter, unavailable_skill_fitter
+
+log = get_logger("app")
+DESCRIPTION = (
+    "Therapist-in-the-loop telerehabilitation service (research prototype, not for clinical "
+    "use). Log in with `POST /api/auth/token`, then send `Authorization: Bearer <token>`."
+)
+
+
+def _start(app: FastAPI) -> None:
+    revision = upgrade_to_head(app.state.engine)
+    with app.state.session_factory() as db:
+        interrupted = mark_running_sessions_interrupted(db)
+    log.info(
+        "database ready",
+        extra={
+            "fields": {
+                "revision": revision,
+                "interrupted_sessions": interrupted,
+                "database": app.state.engine.url.render_as_string(hide_password=True),
+            }
+        },
+    )
+
+
+def create_app(
+    settings: Settings,
+    *,
+    runner_factory: RunnerFactory | None = None,
+    skill_fitter: SkillFitter | None = None,
+) -> FastAPI:
+    """Build the app; the runner is created in the lifespan, after migrations."""
+    configure_logging(settings.log_level, settings.log_format)
+    factory = runner_factory or null_runner_factory
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        await run_in_threadpool(_start, app)
+        app.state.runner = factory(RunnerContext(settings, app.state.session_factory))
+        try:
+            yield
+        finally:
+            await run_in_threadpool(app.state.runner.shutdown)
+            app.state.engine.dispose()
+
+    app = FastAPI(
+        title="telerehab",
+        version=__version__,
+        description=DESCRIPTION,
+        lifespan=lifespan,
+        max_body_size=settings.max_request_bytes,
+    )
+    engine = make_engine(settings.effective_database_url)
+    app.state.settings = settings
+    app.state.engine = engine
+    app.state.session_factory = make_session_factory(engine)
+    app.state.passwords = PasswordService.from_settings(settings)
+    app.state.tokens = TokenService(load_or_create_secret_key(settings), settings.token_lifetime)
+    app.state.skill_fitter = skill_fitter or unavailable_skill_fitter
+    install_error_handlers(app)
+    if settings.allowed_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.allowed_origins,
+            allow_credentials=True,
+            allow_methods=["GET", "POST", "PATCH", "DELETE"],
+            allow_headers=["Authorization", "Content-Type"],
+        )
+    app.add_middleware(RequestContextMiddleware)
+    app.include_router(api_router)
+    return app

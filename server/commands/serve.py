@@ -1,0 +1,79 @@
+"""``telerehab serve``: run the web service with uvicorn (one worker)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from server.commands._common import CommandError, fail, settings_from
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "serve",
+        help="run the web service (REST API, /docs)",
+        description="Run the telerehab service. Settings come from TELEREHAB_* variables; "
+        "these flags override them.",
+    )
+    parser.add_argument("--host", help="interface to bind (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, help="TCP port (default 8000)")
+    parser.add_argument("--data-dir", type=Path, help="directory for the database and keys")
+    parser.add_argument(
+        "--demo",
+        action="store_true",
+        help="create demo therapist/patient log-ins and print them (loopback only)",
+    )
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        return _serve(args)
+    except CommandError as exc:
+        return fail(str(exc))
+
+
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from server.app import create_app
+
+    settings = settings_from(host=args.host, port=args.port, data_dir=args.data_dir)
+    if args.demo and not settings.loopback:
+        raise CommandError(
+            f"--demo only runs on a loopback host, not {settings.host!r}; "
+            "drop --demo or use --host 127.0.0.1"
+        )
+    app = create_app(settings)
+    if args.demo:
+        _print_demo(app, settings.host, settings.port)
+    uvicorn.run(
+        app,
+        host=settings.host,
+        port=settings.port,
+        workers=1,
+        log_config=None,
+        access_log=False,
+        proxy_headers=True,
+    )
+    return 0
+
+
+def _print_demo(app: Any, host: str, port: int) -> None:
+    from server.db.migrate import upgrade_to_head
+    from server.demo import ensure_demo_accounts
+
+    upgrade_to_head(app.state.engine)
+    with app.state.session_factory() as db:
+        logins = ensure_demo_accounts(db, app.state.passwords, app.state.settings.data_dir)
+    base = f"http://{host}:{port}"
+    print(
+        "telerehab demo (research prototype, not for clinical use)\n"
+        f"  therapist log-in: {logins.therapist_username} / {logins.therapist_password}\n"
+        f"  patient log-in:   {logins.patient_username} / {logins.patient_password}\n"
+        f"  patient record:   {logins.patient_code} (linked to {logins.patient_username})\n"
+        f"  API docs:         {base}/docs\n"
+        f"  log-ins kept in:  {app.state.settings.data_dir / 'demo_logins.json'}",
+        flush=True,
+    )

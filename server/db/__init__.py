@@ -1,0 +1,1 @@
+"""Persistence: models, engine, migrations and the crud functions (``server.db.crud``)."""

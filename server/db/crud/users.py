@@ -1,0 +1,45 @@
+"""Accounts."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from server.db.crud.pagination import page
+from server.db.models import User
+
+
+class UsernameTakenError(Exception):
+    """Another account already has this username."""
+
+
+def create_user(db: Session, username: str, role: str, password_hash: str) -> User:
+    """Add an account (flushes; the caller commits). Raises ``UsernameTakenError``."""
+    user = User(username=username, role=role, password_hash=password_hash, active=True)
+    try:
+        with db.begin_nested():
+            db.add(user)
+    except IntegrityError:
+        raise UsernameTakenError(f"username {username!r} is taken") from None
+    return user
+
+
+def get_user(db: Session, user_id: int) -> User | None:
+    return db.get(User, user_id)
+
+
+def get_user_by_username(db: Session, username: str) -> User | None:
+    return db.scalar(select(User).where(User.username == username))
+
+
+def list_users(db: Session, *, limit: int, offset: int) -> tuple[Sequence[User], int]:
+    return page(db, select(User), limit=limit, offset=offset, order_by=User.id)
+
+
+def set_user_active(db: Session, user: User, active: bool) -> User:
+    user.active = active
+    db.flush()
+    return user

@@ -1,0 +1,217 @@
+"""The persistent data model (SQLAlchemy 2, typed ``Mapped[...]``).
+
+Every schema change goes through an Alembic revision in ``server/migrations/versions``;
+``tests/server/test_migrations.py`` checks that the models and the migrations agree.
+Episodes reference their iteration by ``(session_id, iteration)`` without a foreign key,
+because a finished episode is committed before its iteration's policy update exists.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, ClassVar
+
+from sqlalchemy import (
+    JSON,
+    CheckConstraint,
+    ForeignKey,
+    Integer,
+    LargeBinary,
+    MetaData,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+from server.db.types import UTCDateTime, utcnow
+
+ROLES = ("admin", "therapist", "patient")
+SESSION_STATUSES = (
+    "created",
+    "running",
+    "paused",
+    "completed",
+    "stopped",
+    "faulted",
+    "interrupted",
+)
+METHODS = ("proposed", "baseline1", "baseline2", "reproduced")
+PACES = ("realtime", "fast")
+
+NAMING_CONVENTION = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_N_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+
+def _one_of(column: str, values: tuple[str, ...]) -> str:
+    return f"{column} IN ({', '.join(repr(v) for v in values)})"
+
+
+class Base(DeclarativeBase):
+    """Declarative base with deterministic constraint names (the same on every database)."""
+
+    metadata = MetaData(naming_convention=NAMING_CONVENTION)
+    type_annotation_map: ClassVar[dict[Any, Any]] = {
+        datetime: UTCDateTime(),
+        dict[str, Any]: JSON(),
+        list[Any]: JSON(),
+    }
+
+
+class User(Base):
+    """An account: admin (manages accounts), therapist (runs sessions) or patient."""
+
+    __tablename__ = "users"
+    __table_args__ = (CheckConstraint(_one_of("role", ROLES), name="role"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    username: Mapped[str] = mapped_column(String(64), unique=True)
+    role: Mapped[str] = mapped_column(String(16))
+    password_hash: Mapped[str] = mapped_column(String(255))
+    active: Mapped[bool] = mapped_column(default=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Patient(Base):
+    """A patient record under a pseudonymous code, owned by one therapist.
+
+    Codes are unique per therapist, so creating a record never reveals another therapist's
+    codes.
+    """
+
+    __tablename__ = "patients"
+    __table_args__ = (UniqueConstraint("therapist_id", "code"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    code: Mapped[str] = mapped_column(String(64))
+    therapist_id: Mapped[int] = mapped_column(
+        ForeignKey("users.id", ondelete="RESTRICT"), index=True
+    )
+    user_id: Mapped[int | None] = mapped_column(
+        ForeignKey("users.id", ondelete="SET NULL"), unique=True
+    )
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+    therapist: Mapped[User] = relationship(foreign_keys=[therapist_id])
+    user: Mapped[User | None] = relationship(foreign_keys=[user_id])
+
+
+class SkillModel(Base):
+    """A fitted therapist skill model (PLS: iteration state -> via-points) for one task."""
+
+    __tablename__ = "skill_models"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    owner_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="RESTRICT"), index=True)
+    name: Mapped[str | None] = mapped_column(String(100))
+    task: Mapped[Any] = mapped_column(JSON())
+    task_key: Mapped[str] = mapped_column(Text)
+    source_session_ids: Mapped[list[Any]] = mapped_column()
+    model: Mapped[dict[str, Any]] = mapped_column()
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class TherapySession(Base):
+    """One therapy session: ``iterations`` x ``episodes`` of one task with one method."""
+
+    __tablename__ = "sessions"
+    __table_args__ = (
+        CheckConstraint(_one_of("status", SESSION_STATUSES), name="status"),
+        CheckConstraint(_one_of("method", METHODS), name="method"),
+        CheckConstraint(_one_of("pace", PACES), name="pace"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    patient_id: Mapped[int] = mapped_column(
+        ForeignKey("patients.id", ondelete="RESTRICT"), index=True
+    )
+    therapist_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="RESTRICT"))
+    task: Mapped[Any] = mapped_column(JSON())
+    task_key: Mapped[str] = mapped_column(Text)
+    method: Mapped[str] = mapped_column(String(16))
+    stage: Mapped[int] = mapped_column()
+    patient_side: Mapped[dict[str, Any]] = mapped_column()
+    therapist_side: Mapped[dict[str, Any]] = mapped_column()
+    skill_id: Mapped[int | None] = mapped_column(ForeignKey("skill_models.id", ondelete="RESTRICT"))
+    iterations: Mapped[int] = mapped_column()
+    episodes: Mapped[int] = mapped_column()
+    pace: Mapped[str] = mapped_column(String(16))
+    seeds: Mapped[dict[str, Any]] = mapped_column()
+    parameters: Mapped[dict[str, Any]] = mapped_column()
+    status: Mapped[str] = mapped_column(String(16), default="created", index=True)
+    status_reason: Mapped[str | None] = mapped_column(String(500))
+    current_iteration: Mapped[int] = mapped_column(default=0)
+    current_episode: Mapped[int] = mapped_column(default=0)
+    overrun_count: Mapped[int] = mapped_column(default=0)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column()
+    ended_at: Mapped[datetime | None] = mapped_column()
+
+    patient: Mapped[Patient] = relationship(lazy="joined")
+    iteration_rows: Mapped[list[Iteration]] = relationship(
+        order_by="Iteration.index", back_populates="session", passive_deletes=True
+    )
+
+
+class Iteration(Base):
+    """The policy update after one iteration: next reference, GMR, via-points, metrics.
+
+    ``reference``, ``gmr`` and ``therapist_state`` are ``np.savez_compressed`` archives;
+    ``checksums`` maps each stored blob's column name to its SHA-256 hex digest.
+    """
+
+    __tablename__ = "iterations"
+    __table_args__ = (UniqueConstraint("session_id", "index"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id", ondelete="CASCADE"))
+    index: Mapped[int] = mapped_column(Integer)
+    reference: Mapped[bytes] = mapped_column(LargeBinary)
+    gmr: Mapped[bytes | None] = mapped_column(LargeBinary)
+    via_points: Mapped[list[Any]] = mapped_column()
+    therapist_state: Mapped[bytes | None] = mapped_column(LargeBinary)
+    metrics: Mapped[dict[str, Any]] = mapped_column()
+    checksums: Mapped[dict[str, Any]] = mapped_column()
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+    session: Mapped[TherapySession] = relationship(back_populates="iteration_rows")
+
+
+class Episode(Base):
+    """One finished episode: its metrics and the 1 kHz record (npz blob + SHA-256)."""
+
+    __tablename__ = "episodes"
+    __table_args__ = (UniqueConstraint("session_id", "iteration", "index"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id", ondelete="CASCADE"))
+    iteration: Mapped[int] = mapped_column()
+    index: Mapped[int] = mapped_column(Integer)
+    metrics: Mapped[dict[str, Any]] = mapped_column()
+    record: Mapped[bytes] = mapped_column(LargeBinary)
+    record_sha256: Mapped[str] = mapped_column(String(64))
+    record_meta: Mapped[dict[str, Any]] = mapped_column()
+    started_at: Mapped[datetime | None] = mapped_column()
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class AuditEntry(Base):
+    """An append-only, hash-chained audit record (see ``server.db.audit``)."""
+
+    __tablename__ = "audit_log"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    time: Mapped[datetime] = mapped_column(default=utcnow, index=True)
+    actor_id: Mapped[int | None] = mapped_column()
+    actor: Mapped[str | None] = mapped_column(String(64))
+    action: Mapped[str] = mapped_column(String(64), index=True)
+    target: Mapped[str | None] = mapped_column(String(128))
+    details: Mapped[dict[str, Any]] = mapped_column()
+    prev_hash: Mapped[str] = mapped_column(String(64))
+    hash: Mapped[str] = mapped_column(String(64))

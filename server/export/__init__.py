@@ -1,0 +1,1 @@
+"""Turning stored rows into answers: metric aggregates, CSV records, the FHIR bundle."""

@@ -1,0 +1,1 @@
+"""API schemas (pydantic, the HTTP edge only): ``XCreate`` in, ``XPublic``/``XsPublic`` out."""

@@ -1,0 +1,241 @@
+"""Therapy-session schemas: the ``POST /api/sessions`` contract and the public view.
+
+Consistency rules (checked in ``SessionCreate``):
+
+* ``reproduced`` needs ``skill_id`` and ``therapist.kind == "none"`` (the skill model
+  replaces the therapist); every other method refuses ``skill_id``.
+* ``proposed`` and ``baseline2`` need a therapist (``simulated`` or ``browser``): their
+  algorithms consume the therapist's forces. ``baseline1`` accepts any therapist kind
+  (the therapist may watch; the method ignores their input).
+* ``pace: "fast"`` needs simulated humans only (a browser human can only act in real time).
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import Discriminator, Field, Tag, field_validator, model_validator
+
+from server.schemas.common import Id, PagePublic, PublicModel, StrictModel
+from server.sessions import tasks
+
+Seed = Annotated[int, Field(ge=0, le=2**32 - 1, description="numpy Generator seed")]
+Coordinate = Annotated[float, Field(ge=-10.0, le=10.0)]  # [m]; box check below
+Corner = Annotated[list[Coordinate], Field(min_length=2, max_length=2, description="[x, y] [m]")]
+Method = Literal["proposed", "baseline1", "baseline2", "reproduced"]
+Pace = Literal["realtime", "fast"]
+StatusName = Literal[
+    "created", "running", "paused", "completed", "stopped", "faulted", "interrupted"
+]
+
+
+class CustomTask(StrictModel):
+    """A closed polygon inside the workspace box, traced once in ``duration`` seconds."""
+
+    corners: Annotated[
+        list[Corner],
+        Field(
+            min_length=tasks.MIN_CORNERS,
+            max_length=tasks.MAX_CORNERS,
+            description="corners [[x, y], ...] [m]; x in [0.25, 0.75], y in [-0.35, 0.35]",
+        ),
+    ]
+    duration: Annotated[
+        float, Field(ge=tasks.MIN_DURATION, le=tasks.MAX_DURATION, description="[s]")
+    ]
+
+    @field_validator("corners")
+    @classmethod
+    def _inside_workspace(cls, corners: list[list[float]]) -> list[list[float]]:
+        problems = [
+            f"corner {i}: {why}"
+            for i, c in enumerate(corners)
+            if (why := tasks.outside_workspace(c)) is not None
+        ]
+        if problems:
+            raise ValueError("; ".join(problems))
+        return corners
+
+    @model_validator(mode="after")
+    def _safe_polygon(self) -> CustomTask:
+        problems = tasks.polygon_problems(self.corners, self.duration)
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+
+def _task_tag(value: Any) -> str:
+    return "named" if isinstance(value, str) else "custom"
+
+
+TaskSpec = Annotated[
+    Annotated[Literal["triangle", "rectangle"], Tag("named")]
+    | Annotated[CustomTask, Tag("custom")],
+    Discriminator(_task_tag),
+]
+
+
+class SimulatedPatient(StrictModel):
+    kind: Literal["simulated"]
+    seed: Seed | None = None
+
+
+class BrowserPatient(StrictModel):
+    kind: Literal["browser"]
+
+
+class SimulatedTherapist(StrictModel):
+    kind: Literal["simulated"]
+    seed: Seed | None = None
+
+
+class BrowserTherapist(StrictModel):
+    kind: Literal["browser"]
+
+
+class NoTherapist(StrictModel):
+    kind: Literal["none"]
+
+
+PatientSide = Annotated[SimulatedPatient | BrowserPatient, Field(discriminator="kind")]
+TherapistSide = Annotated[
+    SimulatedTherapist | BrowserTherapist | NoTherapist, Field(discriminator="kind")
+]
+
+
+class SessionParameters(StrictModel):
+    """Optional overrides of the runner's defaults (paper values in brackets); all optional."""
+
+    via_point_force_threshold: Annotated[float, Field(ge=1, le=50)] | None = Field(
+        default=None, description="therapist force that creates a via-point [N] (paper: 10)"
+    )
+    via_point_delay: Annotated[float, Field(ge=0, le=0.5)] | None = Field(
+        default=None, description="via-point time offset after the push [s] (paper: 0.05)"
+    )
+    max_corrective_force: Annotated[float, Field(ge=1, le=30)] | None = Field(
+        default=None, description="planar corrective-force saturation [N] (safety: 30)"
+    )
+    patient_stiffness_xy: Annotated[float, Field(ge=0, le=2000)] | None = Field(
+        default=None, description="patient-side planar stiffness K_P [N/m] (paper: 200)"
+    )
+    patient_damping_xy: Annotated[float, Field(ge=0, le=200)] | None = Field(
+        default=None, description="patient-side planar damping D_P [N*s/m] (paper: 10)"
+    )
+    gmm_components: Annotated[int, Field(ge=1, le=30)] | None = Field(
+        default=None, description="GMM components of the preference model (paper: 10)"
+    )
+    input_ttl: Annotated[float, Field(ge=0.05, le=1.0)] | None = Field(
+        default=None, description="how long a browser force stays valid [s] (default 0.25)"
+    )
+
+
+class SessionCreate(StrictModel):
+    """A new therapy session (status ``created``; start it with ``POST .../start``)."""
+
+    patient_id: Id
+    task: TaskSpec
+    method: Method
+    stage: Literal[1, 2]
+    patient: PatientSide
+    therapist: TherapistSide
+    skill_id: Id | None = None
+    iterations: Annotated[int, Field(ge=1, le=50)]
+    episodes: Annotated[int, Field(ge=1, le=20, description="episodes per iteration")]
+    pace: Pace
+    seed: Seed | None = Field(default=None, description="session seed; random when omitted")
+    parameters: SessionParameters = Field(default_factory=SessionParameters)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> SessionCreate:
+        problems = _method_problems(self) + _pace_problems(self)
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+
+def _method_problems(body: SessionCreate) -> list[str]:
+    kind = body.therapist.kind
+    if body.method == "reproduced":
+        problems = (
+            []
+            if body.skill_id is not None
+            else ["skill_id: method 'reproduced' needs the id of a skill model (GET /api/skills)"]
+        )
+        if kind != "none":
+            problems.append(f"therapist.kind: method 'reproduced' needs 'none', not {kind!r}")
+        return problems
+    problems = (
+        []
+        if body.skill_id is None
+        else [f"skill_id: only method 'reproduced' uses a skill model, not {body.method!r}"]
+    )
+    if body.method in ("proposed", "baseline2") and kind == "none":
+        problems.append(f"therapist.kind: method {body.method!r} needs 'simulated' or 'browser'")
+    return problems
+
+
+def _pace_problems(body: SessionCreate) -> list[str]:
+    if body.pace != "fast":
+        return []
+    browsers = [
+        side
+        for side, s in (("patient", body.patient), ("therapist", body.therapist))
+        if s.kind == "browser"
+    ]
+    return [
+        f"pace: 'fast' needs simulated humans; {side}.kind is 'browser' (use 'realtime')"
+        for side in browsers
+    ]
+
+
+class TaskPublic(PublicModel):
+    corners: list[list[float]]
+    duration: float
+
+
+class SidePublic(PublicModel):
+    kind: str
+    seed: int | None = None
+
+
+class SessionPublic(PublicModel):
+    """A session with its progress (``iteration``/``episode``: 0-based, now running)."""
+
+    id: int
+    patient_id: int
+    patient_code: str
+    therapist_id: int
+    task: str | TaskPublic
+    method: Method
+    stage: int
+    patient: SidePublic
+    therapist: SidePublic
+    skill_id: int | None
+    iterations: int
+    episodes: int
+    pace: Pace
+    seeds: dict[str, int | None]
+    parameters: dict[str, float | int]
+    status: StatusName
+    status_reason: str | None
+    iteration: int
+    episode: int
+    overrun_count: int
+    allowed_actions: list[str]
+    created_at: datetime
+    updated_at: datetime
+    started_at: datetime | None
+    ended_at: datetime | None
+
+
+class SessionsPublic(PagePublic):
+    items: list[SessionPublic]
+
+
+class LiveStatePublic(PublicModel):
+    """The runner's newest snapshot (``state`` is null while the session is not live)."""
+
+    session_id: int
+    status: StatusName
+    state: dict[str, Any] | None

@@ -1,0 +1,125 @@
+"""Passwords (argon2id via argon2-cffi), access tokens (JWT HS256 via pyjwt), the secret key."""
+
+from __future__ import annotations
+
+import os
+import secrets
+from dataclasses import dataclass
+from datetime import timedelta
+from pathlib import Path
+
+import jwt
+from argon2 import PasswordHasher
+from argon2.exceptions import InvalidHashError, VerificationError, VerifyMismatchError
+
+from server.db.models import User
+from server.db.types import utcnow
+from server.settings import MIN_SECRET_KEY_LENGTH, Settings
+
+SECRET_KEY_FILE = "secret_key"
+TOKEN_ISSUER = "telerehab"
+JWT_ALGORITHM = "HS256"
+
+
+class PasswordService:
+    """Hash and verify passwords; the cost parameters come from the settings."""
+
+    def __init__(self, time_cost: int, memory_cost: int, parallelism: int) -> None:
+        self._hasher = PasswordHasher(
+            time_cost=time_cost,
+            memory_cost=max(memory_cost, 8 * parallelism),
+            parallelism=parallelism,
+        )
+        self._dummy_hash = self._hasher.hash(secrets.token_urlsafe(16))
+
+    @classmethod
+    def from_settings(cls, settings: Settings) -> PasswordService:
+        return cls(
+            settings.argon2_time_cost, settings.argon2_memory_cost, settings.argon2_parallelism
+        )
+
+    def hash(self, password: str) -> str:
+        return self._hasher.hash(password)
+
+    def verify(self, password_hash: str, password: str) -> bool:
+        try:
+            return self._hasher.verify(password_hash, password)
+        except (VerifyMismatchError, VerificationError, InvalidHashError):
+            return False
+
+    def burn(self, password: str) -> None:
+        """Spend the time of one verification (unknown users answer as slowly as known ones)."""
+        self.verify(self._dummy_hash, password)
+
+
+@dataclass(frozen=True)
+class TokenClaims:
+    """What a valid access token says."""
+
+    user_id: int
+    role: str
+
+
+class TokenService:
+    """Issue and check signed access tokens."""
+
+    def __init__(self, secret_key: str, lifetime: int) -> None:
+        self._key = secret_key
+        self.lifetime = lifetime  # [s]
+
+    def issue(self, user: User) -> str:
+        now = utcnow()
+        claims = {
+            "sub": str(user.id),
+            "role": user.role,
+            "iss": TOKEN_ISSUER,
+            "iat": now,
+            "exp": now + timedelta(seconds=self.lifetime),
+        }
+        return jwt.encode(claims, self._key, algorithm=JWT_ALGORITHM)
+
+    def decode(self, token: str) -> TokenClaims | None:
+        """The claims of a valid, unexpired token; ``None`` for anything else."""
+        try:
+            claims = jwt.decode(
+                token,
+                self._key,
+                algorithms=[JWT_ALGORITHM],
+                issuer=TOKEN_ISSUER,
+                options={"require": ["exp", "iat", "sub", "iss"]},
+            )
+            return TokenClaims(user_id=int(claims["sub"]), role=str(claims["role"]))
+        except (jwt.PyJWTError, KeyError, ValueError, TypeError):
+            return None
+
+
+def load_or_create_secret_key(settings: Settings) -> str:
+    """The configured key, or (loopback only) a random key kept in ``data_dir/secret_key``."""
+    if settings.secret_key is not None:
+        return settings.secret_key.get_secret_value()
+    if not settings.loopback:  # Settings already refuse this; keep the guard local too
+        raise ValueError("secret_key is required when the host is not loopback")
+    return _read_or_create_key_file(settings.data_dir / SECRET_KEY_FILE)
+
+
+def _read_or_create_key_file(path: Path) -> str:
+    """Create the key file atomically (write a temporary file, then hard-link it)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not path.exists():
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as handle:
+            handle.write(secrets.token_urlsafe(48) + "\n")
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            pass  # another process won the race; use its key
+        finally:
+            tmp.unlink()
+    key = path.read_text().strip()
+    if len(key) < MIN_SECRET_KEY_LENGTH:
+        raise ValueError(
+            f"{path} holds a key shorter than {MIN_SECRET_KEY_LENGTH} characters; "
+            "delete it to generate a new one"
+        )
+    return key

@@ -1,0 +1,1 @@
+"""Therapy-session rules that need no database: the state machine and task geometry."""

@@ -1,0 +1,73 @@
+"""Task geometry checks for custom polygons (pure functions, no pydantic).
+
+Coordinates are in the robot-base X-Y plane [m]. A custom task is a closed polygon traced
+once in ``duration`` seconds: corner 0 -> 1 -> ... -> n-1 -> 0.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from typing import Any
+
+NAMED_TASKS = ("triangle", "rectangle")
+WORKSPACE_X = (0.25, 0.75)  # [m] planar workspace box, robot-base frame
+WORKSPACE_Y = (-0.35, 0.35)  # [m]
+MIN_EDGE = 0.01  # [m] shortest edge between consecutive corners
+MIN_AREA = 1e-4  # [m^2] smallest enclosed area (1 cm^2): corners must not lie on one line
+MAX_MEAN_SPEED = 0.25  # [m/s] reference speed bound of the safety layer (domain spec 4.3)
+MIN_DURATION, MAX_DURATION = 4.0, 60.0  # [s]
+MIN_CORNERS, MAX_CORNERS = 3, 32
+
+Point = Sequence[float]
+
+
+def outside_workspace(point: Point) -> str | None:
+    """Why ``point`` is outside the workspace box, or ``None`` when it is inside."""
+    x, y = point
+    if not WORKSPACE_X[0] <= x <= WORKSPACE_X[1]:
+        return f"x = {x} m is outside the workspace [{WORKSPACE_X[0]}, {WORKSPACE_X[1]}] m"
+    if not WORKSPACE_Y[0] <= y <= WORKSPACE_Y[1]:
+        return f"y = {y} m is outside the workspace [{WORKSPACE_Y[0]}, {WORKSPACE_Y[1]}] m"
+    return None
+
+
+def closed_edges(corners: Sequence[Point]) -> list[float]:
+    """Edge lengths [m] of the closed polygon (the last edge returns to corner 0)."""
+    return [math.dist(corners[i], corners[(i + 1) % len(corners)]) for i in range(len(corners))]
+
+
+def polygon_area(corners: Sequence[Point]) -> float:
+    """Absolute shoelace area [m^2]."""
+    total = 0.0
+    for i, (x0, y0) in enumerate(corners):
+        x1, y1 = corners[(i + 1) % len(corners)]
+        total += x0 * y1 - x1 * y0
+    return abs(total) / 2
+
+
+def polygon_problems(corners: Sequence[Point], duration: float) -> list[str]:
+    """Every reason the polygon cannot be a safe task (empty list: it can)."""
+    problems: list[str] = []
+    for i, length in enumerate(closed_edges(corners)):
+        if length < MIN_EDGE:
+            j = (i + 1) % len(corners)
+            problems.append(f"corners {i} and {j} are {length:.4f} m apart; need >= {MIN_EDGE} m")
+    if polygon_area(corners) < MIN_AREA:
+        problems.append(f"the corners enclose less than {MIN_AREA} m^2 (do they lie on a line?)")
+    perimeter = sum(closed_edges(corners))
+    if perimeter / duration > MAX_MEAN_SPEED:
+        needed = perimeter / MAX_MEAN_SPEED
+        problems.append(
+            f"duration {duration} s is too short: a perimeter of {perimeter:.3f} m at "
+            f"<= {MAX_MEAN_SPEED} m/s needs >= {needed:.1f} s"
+        )
+    return problems
+
+
+def task_key(task: Any) -> str:
+    """A canonical string naming the task, used to match sessions and skill models."""
+    if isinstance(task, str):
+        return task
+    return json.dumps(task, sort_keys=True, separators=(",", ":"))

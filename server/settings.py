@@ -1,0 +1,164 @@
+"""Service settings, read from ``TELEREHAB_*`` environment variables (pydantic-settings).
+
+Build them with :func:`load_settings` (or ``Settings(**overrides)``) when the process starts;
+nothing in the package builds settings at import time. Validators refuse unsafe values and
+name the field, e.g. a missing or short secret key when the service listens beyond loopback.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+from pathlib import Path
+from typing import Annotated, Any, Literal
+from urllib.parse import urlsplit
+
+from pydantic import Field, SecretStr, field_validator, model_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+MIN_SECRET_KEY_LENGTH = 32  # [characters]
+WEAK_SECRET_KEYS = frozenset(
+    {"changeme", "change-me", "secret", "secret-key", "dev", "development", "telerehab"}
+)
+LOOPBACK_NAMES = frozenset({"localhost", "localhost.localdomain", "ip6-localhost"})
+SUPPORTED_DATABASE_SCHEMES = ("sqlite", "postgresql+psycopg")
+
+
+def is_loopback(host: str) -> bool:
+    """True when ``host`` only accepts connections from this machine."""
+    if host.lower() in LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+class Settings(BaseSettings):
+    """Everything the service needs to start; see the field descriptions for units."""
+
+    model_config = SettingsConfigDict(
+        env_prefix="TELEREHAB_", extra="forbid", validate_default=True, frozen=True
+    )
+
+    data_dir: Path = Field(
+        default=Path("./data"), description="directory for the SQLite file and the key file"
+    )
+    database_url: str | None = Field(
+        default=None,
+        description="SQLAlchemy URL; default: SQLite file telerehab.db under data_dir. "
+        "PostgreSQL: postgresql+psycopg://user:password@host/db",
+    )
+    secret_key: SecretStr | None = Field(
+        default=None,
+        description="JWT signing key (>= 32 characters). Required when host is not loopback; "
+        "on loopback a random key is generated once and kept in data_dir/secret_key",
+    )
+    host: str = Field(default="127.0.0.1", description="interface uvicorn binds to")
+    port: int = Field(default=8000, ge=0, le=65535, description="TCP port; 0 = any free port")
+    token_lifetime: int = Field(
+        default=3600, ge=60, le=7 * 24 * 3600, description="access-token lifetime [s]"
+    )
+    allowed_origins: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="browser origins allowed by CORS, comma separated (scheme://host[:port])",
+    )
+    cookie_secure: bool | None = Field(
+        default=None,
+        description="mark the session cookie Secure; default: on unless host is loopback",
+    )
+    argon2_time_cost: int = Field(default=3, ge=1, le=20, description="argon2 iterations")
+    argon2_memory_cost: int = Field(
+        default=65536, ge=8, le=4 * 1024 * 1024, description="argon2 memory [KiB]"
+    )
+    argon2_parallelism: int = Field(default=4, ge=1, le=64, description="argon2 lanes")
+    max_request_bytes: int = Field(
+        default=1024 * 1024, ge=1024, description="largest accepted request body [bytes]"
+    )
+    log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
+    log_format: Literal["json", "text"] = "json"
+
+    @field_validator("data_dir")
+    @classmethod
+    def _absolute_data_dir(cls, value: Path) -> Path:
+        return value.expanduser().resolve()
+
+    @field_validator("database_url")
+    @classmethod
+    def _known_database(cls, value: str | None) -> str | None:
+        if value is None or value == "":
+            return None
+        if value.startswith(("postgresql://", "postgres://")):
+            value = "postgresql+psycopg://" + value.split("://", 1)[1]
+        scheme = value.split("://", 1)[0]
+        if scheme not in SUPPORTED_DATABASE_SCHEMES:
+            known = ", ".join(f"{s}://" for s in SUPPORTED_DATABASE_SCHEMES)
+            raise ValueError(f"unsupported database URL scheme {scheme!r}; use one of: {known}")
+        return value
+
+    @field_validator("allowed_origins", mode="before")
+    @classmethod
+    def _split_origins(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            return [part.strip() for part in value.split(",") if part.strip()]
+        return value
+
+    @field_validator("allowed_origins")
+    @classmethod
+    def _valid_origins(cls, value: list[str]) -> list[str]:
+        for origin in value:
+            parts = urlsplit(origin)
+            if origin == "*" or parts.scheme not in ("http", "https") or not parts.netloc:
+                raise ValueError(
+                    f"origin {origin!r} is not of the form scheme://host[:port] "
+                    "('*' is refused because the API accepts credentials)"
+                )
+            if parts.path not in ("", "/") or parts.query:
+                raise ValueError(f"origin {origin!r} must not contain a path or query")
+        return [o.rstrip("/") for o in value]
+
+    @field_validator("secret_key")
+    @classmethod
+    def _strong_secret_key(cls, value: SecretStr | None) -> SecretStr | None:
+        if value is None or value.get_secret_value() == "":
+            return None
+        key = value.get_secret_value()
+        if key.lower() in WEAK_SECRET_KEYS or len(set(key)) < 8:
+            raise ValueError(
+                "secret key is a well-known or repetitive value; generate one with "
+                "`python -c 'import secrets; print(secrets.token_urlsafe(48))'`"
+            )
+        if len(key) < MIN_SECRET_KEY_LENGTH:
+            raise ValueError(
+                f"secret key has {len(key)} characters; use at least {MIN_SECRET_KEY_LENGTH}"
+            )
+        return value
+
+    @model_validator(mode="after")
+    def _secret_key_beyond_loopback(self) -> Settings:
+        if self.secret_key is None and not is_loopback(self.host):
+            raise ValueError(
+                f"secret_key: TELEREHAB_SECRET_KEY must be set (>= {MIN_SECRET_KEY_LENGTH} "
+                f"characters) when host is {self.host!r} (not loopback); a generated key is "
+                "only used on 127.0.0.1/::1"
+            )
+        return self
+
+    @property
+    def loopback(self) -> bool:
+        """True when the service only listens on this machine."""
+        return is_loopback(self.host)
+
+    @property
+    def effective_database_url(self) -> str:
+        """The database URL, defaulting to ``sqlite:///<data_dir>/telerehab.db``."""
+        return self.database_url or f"sqlite:///{self.data_dir / 'telerehab.db'}"
+
+    @property
+    def effective_cookie_secure(self) -> bool:
+        """Whether the session cookie carries the Secure flag."""
+        return (not self.loopback) if self.cookie_secure is None else self.cookie_secure
+
+
+def load_settings(**overrides: Any) -> Settings:
+    """Build settings from the environment, with keyword overrides taking precedence."""
+    return Settings(**{k: v for k, v in overrides.items() if v is not None})
