@@ -1,0 +1,247 @@
+"""Simulated humans and the external (browser) human input.
+
+Patient (parameters: robot_spec.md section 4.1, domain_spec.md section 6; all assumed, then
+calibrated here so that with x_r = x_e the patient misses the far corners by 2-6 cm at
+Stage 1 and clearly more at Stage 2):
+
+* preferred path x_pref(t) = LPF_tau_f(c + s (x_e(t - lag) - c)): lagged, shrunk about the
+  centroid c, corner-rounded by a first-order low-pass;
+* intent f = sat_Fmax(K_h (x_pref - x) + D_h (v_pref - v)) in the task plane (norm
+  saturation), plus a seeded Ornstein-Uhlenbeck force noise, optional tremor A sin(2 pi f t)
+  and optional spasticity -k_sp max(0, |v| - v_th) v/|v|;
+* an elastic band from the hand to an anchor (tension only, piecewise linear in elongation,
+  TheraBand red for Stage 1 and blue for Stage 2), see :func:`band_force`.
+
+Therapist: passive except near the task's key points. Within +-window of a key point's time,
+if the reproduced position (the therapist arm's handle) is farther than ``threshold`` from
+that key point, after a reaction delay the therapist applies one raised-cosine push of
+``peak_force`` toward it on the therapist arm's handle (one push per key point and episode).
+
+External input: a force with a timestamp written by another process (the browser human),
+applied only while younger than the TTL and clamped to ``max_force`` (safety lives here,
+in the worker, not in the browser).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import lfilter
+
+from control.config import BandConfig, PatientConfig, TherapistConfig
+from control.tasks import DesiredMotion
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PatientDrive:
+    """Per-step arrays of the simulated patient for one episode (base frame).
+
+    ``drive`` = K_h x_pref + D_h v_pref, so the intent is drive - K_h x - D_h v;
+    ``noise`` holds the OU noise plus tremor [N]. Shapes (T, 2).
+    """
+
+    preferred: FloatArray
+    preferred_velocity: FloatArray
+    drive: FloatArray
+    noise: FloatArray
+
+
+def preferred_path(task: DesiredMotion, t: FloatArray, cfg: PatientConfig) -> FloatArray:
+    """x_pref at times ``t`` (T,): lagged, shrunk and low-passed x_e, shape (T, 2) [m]."""
+    lagged, _, _ = task.sample(t - cfg.lag)
+    c = task.centroid
+    shrunk = c + cfg.shrink * (lagged - c)
+    return _low_pass(shrunk, t, cfg.smoothing)
+
+
+def _low_pass(x: FloatArray, t: FloatArray, tau: float) -> FloatArray:
+    """Exact first-order low-pass of uniformly sampled ``x``, started at rest at x[0]."""
+    if tau <= 0.0 or len(t) < 2:
+        return x.copy()
+    a = math.exp(-(t[1] - t[0]) / tau)
+    zi = (a * x[0])[None, :]
+    out, _ = lfilter([1.0 - a], [1.0, -a], x, axis=0, zi=zi)
+    return np.asarray(out)
+
+
+def ou_noise(n: int, dt: float, std: float, tau: float, rng: np.random.Generator) -> FloatArray:
+    """Stationary Ornstein-Uhlenbeck force noise, shape (n, 2) [N], from ``rng``."""
+    a = math.exp(-dt / tau)
+    shocks = rng.standard_normal((n, 2)) * std * math.sqrt(1.0 - a * a)
+    shocks[0] = rng.standard_normal(2) * std
+    out = lfilter([1.0], [1.0, -a], shocks, axis=0)
+    return np.asarray(out)
+
+
+def tremor(t: FloatArray, cfg: PatientConfig, rng: np.random.Generator) -> FloatArray:
+    """Tremor force A sin(2 pi f t + phi) along a random planar direction, shape (T, 2) [N]."""
+    if cfg.tremor_amplitude == 0.0:
+        return np.zeros((len(t), 2))
+    angle, phase = rng.uniform(0.0, 2 * math.pi, size=2)
+    wave = cfg.tremor_amplitude * np.sin(2 * math.pi * cfg.tremor_frequency * t + phase)
+    return wave[:, None] * np.array([math.cos(angle), math.sin(angle)])
+
+
+def patient_drive(
+    task: DesiredMotion, t: FloatArray, cfg: PatientConfig, rng: np.random.Generator | None
+) -> PatientDrive:
+    """Precompute the patient's per-step drive and noise for an episode on times ``t``."""
+    pref = preferred_path(task, t, cfg)
+    vel = np.gradient(pref, t, axis=0) if len(t) > 1 else np.zeros_like(pref)
+    dt = float(t[1] - t[0]) if len(t) > 1 else 0.001
+    if rng is None or cfg.noise_std == 0.0:
+        noise = np.zeros((len(t), 2))
+    else:
+        noise = ou_noise(len(t), dt, cfg.noise_std, cfg.noise_tau, rng)
+    if rng is not None:
+        noise = noise + tremor(t, cfg, rng)
+    drive = cfg.stiffness * pref + cfg.damping * vel
+    return PatientDrive(pref, vel, drive, noise)
+
+
+def band_force(x: float, y: float, band: BandConfig) -> tuple[float, float]:
+    """Planar band force on the hand at (x, y) [m, base frame], toward the anchor [N].
+
+    Tension only: zero while the band is shorter than its rest length L0. The magnitude is
+    piecewise linear in elongation e = (l - L0)/L0 through (0, 0), (1, F100), (2, F200) and
+    extrapolated with the second slope beyond 200 %.
+    """
+    dx = band.anchor[0] - x
+    dy = band.anchor[1] - y
+    length = math.hypot(dx, dy)
+    elong = (length - band.rest_length) / band.rest_length
+    if elong <= 0.0 or length == 0.0:
+        return 0.0, 0.0
+    if elong <= 1.0:
+        mag = band.force_100 * elong
+    else:
+        mag = band.force_100 + (band.force_200 - band.force_100) * (elong - 1.0)
+    return mag * dx / length, mag * dy / length
+
+
+def saturate(fx: float, fy: float, limit: float) -> tuple[float, float]:
+    """Scale (fx, fy) down to norm ``limit`` if it is longer."""
+    norm = math.hypot(fx, fy)
+    if norm > limit > 0.0:
+        scale = limit / norm
+        return fx * scale, fy * scale
+    return fx, fy
+
+
+def spasticity(vx: float, vy: float, cfg: PatientConfig) -> tuple[float, float]:
+    """Velocity-dependent resistance above the speed threshold [N]."""
+    speed = math.hypot(vx, vy)
+    excess = speed - cfg.spasticity_speed
+    if cfg.spasticity_gain == 0.0 or excess <= 0.0:
+        return 0.0, 0.0
+    scale = -cfg.spasticity_gain * excess / speed
+    return scale * vx, scale * vy
+
+
+class SimulatedTherapist:
+    """Watches the reproduced motion near key points and pushes when it misses them.
+
+    Call :meth:`force` with the step index and the therapist handle position (base frame);
+    it returns the planar force the therapist applies [N]. ``busy[k]`` tells whether step k
+    can need the therapist at all, so the 1 kHz loop skips it otherwise.
+    """
+
+    def __init__(self, task: DesiredMotion, cfg: TherapistConfig, dt: float, n_steps: int) -> None:
+        self.cfg = cfg
+        self.dt = dt
+        self.points = task.key_points
+        k_times = task.key_times
+        w = int(round(cfg.window / dt))
+        self.windows = [(int(round(tk / dt)) - w, int(round(tk / dt)) + w) for tk in k_times]
+        self.delay = int(round(cfg.reaction_delay / dt))
+        self.length = max(1, int(round(cfg.duration / dt)))
+        u = np.arange(self.length) / self.length
+        self.shape = (0.5 * (1.0 - np.cos(2.0 * math.pi * u))).tolist()  # raised cosine
+        self.fired = [False] * len(self.windows)
+        self.pulses: list[tuple[int, float, float]] = []  # (start step, direction x, y)
+        self.busy = self._busy_mask(n_steps)
+
+    def _busy_mask(self, n_steps: int) -> list[bool]:
+        mask = np.zeros(n_steps, dtype=bool)
+        for lo, hi in self.windows:
+            mask[max(lo, 0) : max(min(hi + self.delay + self.length, n_steps), 0)] = True
+        return mask.tolist()
+
+    def force(self, k: int, x: float, y: float) -> tuple[float, float]:
+        """Planar therapist force at step ``k`` given the therapist handle at (x, y) [m]."""
+        for i, (lo, hi) in enumerate(self.windows):
+            if not self.fired[i] and lo <= k <= hi:
+                self._decide(i, k, x, y)
+        fx = fy = 0.0
+        for start, ux, uy in self.pulses:
+            j = k - start
+            if 0 <= j < self.length:
+                mag = self.cfg.peak_force * self.shape[j]
+                fx += mag * ux
+                fy += mag * uy
+        return fx, fy
+
+    def _decide(self, i: int, k: int, x: float, y: float) -> None:
+        px, py = float(self.points[i, 0]), float(self.points[i, 1])
+        dist = math.hypot(px - x, py - y)
+        if dist > self.cfg.threshold:
+            self.fired[i] = True
+            self.pulses.append((k + self.delay, (px - x) / dist, (py - y) / dist))
+
+    @property
+    def interventions(self) -> int:
+        """Number of pushes decided so far in this episode."""
+        return len(self.pulses)
+
+
+class ExternalInput:
+    """A human force written by another process, applied only while fresh and clamped.
+
+    ``buffer`` is a float64 array [fx, fy, fz, stamp] (forces [N] in the arm's base frame,
+    ``stamp`` a ``time.monotonic()`` value [s] taken when the input was received). It may
+    live in shared memory; readers tolerate torn writes by re-checking the stamp.
+    """
+
+    def __init__(
+        self,
+        buffer: FloatArray | None = None,
+        ttl: float = 0.25,
+        max_force: float = 30.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.buffer = buffer if buffer is not None else np.array([0.0, 0.0, 0.0, -math.inf])
+        self.ttl = ttl
+        self.max_force = max_force
+        self.clock = clock
+
+    def set(self, fx: float, fy: float, fz: float = 0.0, stamp: float | None = None) -> None:
+        """Write a force [N]; ``stamp`` defaults to now."""
+        self.buffer[3] = -math.inf  # invalidate while writing
+        self.buffer[0:3] = (fx, fy, fz)
+        self.buffer[3] = self.clock() if stamp is None else stamp
+
+    def clear(self) -> None:
+        """Release at once (mouse up, page left, disconnect)."""
+        self.buffer[3] = -math.inf
+        self.buffer[0:3] = 0.0
+
+    def read(self) -> tuple[float, float, float]:
+        """The force to apply now: zero if older than the TTL or non-finite; else clamped."""
+        stamp = float(self.buffer[3])
+        fx, fy, fz = (float(v) for v in self.buffer[0:3])
+        if not (self.clock() - stamp <= self.ttl) or float(self.buffer[3]) != stamp:
+            return 0.0, 0.0, 0.0
+        if not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)):
+            return 0.0, 0.0, 0.0
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        if norm > self.max_force:
+            s = self.max_force / norm
+            return fx * s, fy * s, fz * s
+        return fx, fy, fz

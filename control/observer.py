@@ -1,0 +1,104 @@
+"""Joint-torque momentum observer and the handle Jacobian cache of both arms.
+
+Observer (De Luca's generalized-momentum residual, discrete form). With p = M q' and the
+equations of motion M q'' + b = tau + tau_ext (b = qfrc_bias), one step of the integrator
+gives M_{k-1} (q'_k - q'_{k-1}) = h (tau + tau_ext - b)_{k-1}, so the residual
+
+    r_k = (1 - K_O h) r_{k-1} + K_O [ M_{k-1} (q'_k - q'_{k-1}) - h (tau_J + tau_pass - b)_{k-1} ]
+
+is tau_ext low-passed at K_O [1/s]. tau_J is the robot's own actuator torque (impedance
+actuators and motors) plus joint damping; human forces enter only through tau_ext, so the
+observer sees exactly what a Panda's ``tau_ext_hat_filtered`` would. The Cartesian estimate
+at the handle is F = pinv(J^T) r (``O_F_ext_hat_K``-like). Realism options: a mass-model
+error (M and b scaled by 1 + e) and Gaussian joint-torque noise.
+
+:meth:`MomentumObserver.update` must be called right before ``mj_step1``: then ``qM``,
+``qfrc_bias``, ``qfrc_passive`` and ``qfrc_actuator`` still describe step k-1 while
+``qvel`` is already q'_k.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from control.config import ObserverConfig
+from control.scene import ArmIndex
+
+FloatArray = NDArray[np.float64]
+
+
+class MomentumObserver:
+    """Residual r (nv,) of all joints; one instance per MjData."""
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        cfg: ObserverConfig,
+        noise: FloatArray | None = None,
+    ) -> None:
+        self.model, self.data = model, data
+        nv = model.nv
+        self.h = float(model.opt.timestep)
+        self.gain = cfg.gain
+        self.decay = 1.0 - cfg.gain * self.h
+        self.scale = 1.0 + cfg.mass_error
+        self.noise = noise  # (T, nv) torque noise [Nm] or None
+        self.r = np.zeros(nv)
+        self._qvel_prev = data.qvel.copy()
+        self._dq = np.zeros(nv)
+        self._mdq = np.zeros(nv)
+        self._w = np.zeros(nv)
+
+    def reset(self) -> None:
+        """Restart from the current velocity with a zero residual."""
+        self.r[:] = 0.0
+        self._qvel_prev[:] = self.data.qvel
+
+    def update(self, k: int = 0) -> None:
+        """Advance the residual by one step (call before ``mj_step1``)."""
+        d, w = self.data, self._w
+        np.subtract(d.qvel, self._qvel_prev, out=self._dq)
+        mujoco.mj_mulM(self.model, d, self._mdq, self._dq)
+        self._qvel_prev[:] = d.qvel
+        np.add(d.qfrc_actuator, d.qfrc_passive, out=w)
+        if self.scale != 1.0:
+            w -= self.scale * d.qfrc_bias
+            self._mdq *= self.scale
+        else:
+            w -= d.qfrc_bias
+        if self.noise is not None:
+            w += self.noise[min(k, len(self.noise) - 1)]
+        w *= -self.h
+        w += self._mdq
+        w *= self.gain
+        self.r *= self.decay
+        self.r += w
+
+
+class JacobianCache:
+    """Handle Jacobian, pinv(J^T) and the null-space projector of one arm, refreshed on demand."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, arm: ArmIndex) -> None:
+        self.model, self.data, self.arm = model, data, arm
+        self._jacp = np.zeros((3, model.nv))
+        self._jacr = np.zeros((3, model.nv))
+        self.jacobian = np.zeros((6, 7))
+        self.pinv_jt = np.zeros((6, 7))  # F = pinv(J^T) tau
+        self.nullspace = np.eye(7)  # I - J^T pinv(J^T)
+
+    def refresh(self) -> None:
+        """Recompute J at the handle (after mj_step1 / mj_forward) and the derived matrices."""
+        mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, self.arm.handle_site)
+        j = self.jacobian
+        j[:3] = self._jacp[:, self.arm.dof]
+        j[3:] = self._jacr[:, self.arm.dof]
+        jjt = j @ j.T
+        self.pinv_jt[:] = np.linalg.solve(jjt, j)
+        self.nullspace[:] = np.eye(7) - j.T @ self.pinv_jt
+
+    def wrench(self, tau: FloatArray) -> FloatArray:
+        """Cartesian wrench (6,) [N, Nm] at the handle equivalent to joint torques ``tau`` (7,)."""
+        return self.pinv_jt @ tau

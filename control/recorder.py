@@ -1,0 +1,123 @@
+"""Preallocated per-step storage for one episode and its conversion to an EpisodeRecord."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from control.config import EpisodeConfig
+from control.record import EpisodeRecord, PlanarTrajectory
+from control.tasks import DesiredMotion
+
+if TYPE_CHECKING:
+    from control.episode import Testbed, _Plan
+
+
+class Recorder:
+    """Copies the step's state into preallocated arrays (a few row copies per step)."""
+
+    def __init__(
+        self,
+        n: int,
+        bed: Testbed,
+        task: DesiredMotion,
+        plan: _Plan,
+        reference: PlanarTrajectory | None,
+        cfg: EpisodeConfig,
+    ) -> None:
+        d = bed.data
+        self.bed, self.plan, self.task, self.cfg = bed, plan, task, cfg
+        pa, ta = bed.arms["patient"], bed.arms["therapist"]
+        self._views = (
+            d.site_xpos[pa.handle_site],
+            d.site_xpos[ta.handle_site],
+            d.actuator_velocity[pa.impedance.start : ta.impedance.stop],
+            d.actuator_force[pa.impedance.start : pa.impedance.start + 2],
+            d.qpos[: 2 * 7],
+        )
+        self.refresh = cfg.controller.nullspace_refresh
+        self.pos_p = np.zeros((n, 3))
+        self.pos_t = np.zeros((n, 3))
+        self.vel = np.zeros((n, 12))
+        self.corrective = np.zeros((n, 2))
+        self.q = np.zeros((n, 14))
+        self.residual = np.zeros((n, 14))
+        self.humans = np.zeros((n, 6))
+        self.stiffness = np.zeros(n)
+        self.pinv = np.zeros((n // self.refresh + 1, 2, 6, 7))
+
+    def store(
+        self,
+        k: int,
+        fx: float,
+        fy: float,
+        gx: float,
+        gy: float,
+        tx: float,
+        ty: float,
+        stiffness: float,
+    ) -> None:
+        """Record step ``k`` (called after the controllers and humans wrote their outputs)."""
+        pp, pt, vel, fc, q = self._views
+        self.pos_p[k] = pp
+        self.pos_t[k] = pt
+        self.vel[k] = vel
+        self.q[k] = q
+        self.residual[k] = self.bed._observer.r  # type: ignore[attr-defined]
+        self.humans[k] = (fx, fy, gx, gy, tx, ty)
+        self.stiffness[k] = stiffness
+        if k % self.refresh == 0:
+            j = k // self.refresh
+            self.pinv[j, 0] = self.bed.jac["patient"].pinv_jt
+            self.pinv[j, 1] = self.bed.jac["therapist"].pinv_jt
+
+    def store_applied(self, k: int) -> None:
+        """Record what step ``k`` applied (call after mj_step2: actuator forces exist then)."""
+        self.corrective[k] = self._views[3]
+
+    def finish(self, n: int, meta: dict[str, Any]) -> EpisodeRecord:
+        """The first ``n`` recorded steps as an EpisodeRecord (base-frame positions)."""
+        pa, ta = self.bed.arms["patient"], self.bed.arms["therapist"]
+        t = np.arange(n) * self.bed.dt
+        idx = np.arange(n) // self.refresh
+        est_p = np.einsum("kij,kj->ki", self.pinv[idx, 0], self.residual[:n, :7])
+        est_t = np.einsum("kij,kj->ki", self.pinv[idx, 1], self.residual[:n, 7:])
+        h = self.humans[:n]
+        zeros = np.zeros((n, 1))
+        meta = {**meta, **self._meta()}
+        return EpisodeRecord(
+            t=t,
+            x_e=self.plan.x_e[:n].copy(),
+            x_r=self.plan.track_pos[:n].copy(),
+            xd_r=self.plan.track_vel[:n].copy(),
+            patient_pos=self.pos_p[:n] - pa.base,
+            patient_vel=self.vel[:n, 0:3].copy(),
+            therapist_pos=self.pos_t[:n] - ta.base,
+            therapist_vel=self.vel[:n, 6:9].copy(),
+            corrective_force=self.corrective[:n].copy(),
+            patient_force=h[:, 0:2].copy(),
+            band_force=h[:, 2:4].copy(),
+            therapist_force=h[:, 4:6].copy(),
+            f_ext_therapist=est_t[:, :3],
+            f_ext_therapist_true=np.hstack([h[:, 4:6], zeros]),
+            f_ext_patient=est_p[:, :3],
+            f_ext_patient_true=np.hstack([h[:, 0:2] + h[:, 2:4], zeros]),
+            stiffness=self.stiffness[:n].copy(),
+            q_patient=self.q[:n, :7].copy(),
+            q_therapist=self.q[:n, 7:].copy(),
+            meta=meta,
+        )
+
+    def _meta(self) -> dict[str, Any]:
+        cfg = self.cfg
+        return {
+            "method": cfg.method,
+            "stage": cfg.stage,
+            "seed": cfg.seed,
+            "task": self.task.name,
+            "duration": self.task.duration,
+            "corners": self.task.corners.tolist(),
+            "key_points": self.task.key_points.tolist(),
+            "key_times": self.task.key_times.tolist(),
+        }

@@ -1,0 +1,150 @@
+"""Loading the two-Panda scene and resolving every id once (names -> index arrays).
+
+The scene (``models/scene.xml``) has two arms with the prefixes ``patient/`` and
+``therapist/``, one mocap target per arm, six Cartesian impedance site actuators per arm
+(handle site relative to its target, unit gears) and seven joint torque motors per arm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from control.config import ImpedanceGains, PlantConfig
+from control.errors import ModelError
+
+FloatArray = NDArray[np.float64]
+SIDES: tuple[str, str] = ("patient", "therapist")
+HOME_Q: tuple[float, ...] = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
+#: Coulomb friction levels A/2 of Gaz et al. 2019 (get_FrictionTorque.m) [Nm]
+COULOMB_FRICTION: tuple[float, ...] = (0.27, 0.44, 0.32, 0.64, 0.42, 0.15, 0.28)
+
+
+def models_dir() -> Path:
+    """The folder holding ``scene.xml``: the repository's ``models/`` or the installed copy."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here.parent / "models", here / "models"):
+        if (candidate / "scene.xml").is_file():
+            return candidate
+    raise ModelError(f"models/scene.xml not found next to {here}; is the checkout complete?")
+
+
+@lru_cache(maxsize=8)
+def _compiled_scene(path: str) -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_path(path)
+
+
+def load_scene(plant: PlantConfig | None = None, path: Path | None = None) -> mujoco.MjModel:
+    """A fresh copy of the compiled scene with the plant's joint parameters applied."""
+    plant = plant or PlantConfig()
+    target = path or models_dir() / "scene.xml"
+    try:
+        model = _copy_model(_compiled_scene(str(target)))
+    except ValueError as exc:  # mujoco raises ValueError on XML/compile errors
+        raise ModelError(f"cannot load {target}: {exc}") from exc
+    model.dof_armature[:] = plant.armature
+    model.dof_damping[:] = plant.damping
+    friction = np.tile(COULOMB_FRICTION, 2) if plant.coulomb_friction else 0.0
+    model.dof_frictionloss[:] = friction
+    return model
+
+
+def _copy_model(model: mujoco.MjModel) -> mujoco.MjModel:
+    import copy
+
+    return copy.copy(model)
+
+
+@dataclass(frozen=True)
+class ArmIndex:
+    """Ids and slices of one arm in the scene, resolved once by name."""
+
+    side: str
+    base: FloatArray  # base position in the world [m], shape (3,)
+    qpos: slice  # joint positions
+    dof: slice  # joint velocities / generalized forces
+    motors: slice  # the 7 joint torque motors in ctrl
+    impedance: slice  # the 6 Cartesian impedance actuators in ctrl
+    handle_site: int
+    flange_site: int
+    handle_body: int
+    mocap: int  # index into data.mocap_pos / mocap_quat
+
+    @classmethod
+    def from_model(cls, model: mujoco.MjModel, side: str) -> ArmIndex:
+        """Resolve the ids of ``side`` ('patient' or 'therapist') in ``model``."""
+        if side not in SIDES:
+            raise ModelError(f"unknown side {side!r}; known: {', '.join(SIDES)}")
+        p = f"{side}/"
+        joints = [_id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{p}joint{i}") for i in range(1, 8)]
+        motors = [_id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{p}actuator{i}") for i in range(1, 8)]
+        imp = [_id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{p}imp_{a}") for a in _AXES]
+        dofs = [int(model.jnt_dofadr[j]) for j in joints]
+        qadr = [int(model.jnt_qposadr[j]) for j in joints]
+        target_body = _id(model, mujoco.mjtObj.mjOBJ_BODY, f"{side}_target")
+        base_body = _id(model, mujoco.mjtObj.mjOBJ_BODY, f"{p}link0")
+        return cls(
+            side=side,
+            base=np.array(model.body_pos[base_body], dtype=float),
+            qpos=_contiguous(qadr, "joint qpos"),
+            dof=_contiguous(dofs, "joint dofs"),
+            motors=_contiguous(motors, "motors"),
+            impedance=_contiguous(imp, "impedance actuators"),
+            handle_site=_id(model, mujoco.mjtObj.mjOBJ_SITE, f"{p}handle"),
+            flange_site=_id(model, mujoco.mjtObj.mjOBJ_SITE, f"{p}flange"),
+            handle_body=_id(model, mujoco.mjtObj.mjOBJ_BODY, f"{p}handle"),
+            mocap=int(model.body_mocapid[target_body]),
+        )
+
+
+_AXES = ("x", "y", "z", "rx", "ry", "rz")
+
+
+def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
+    index = mujoco.mj_name2id(model, kind, name)
+    if index < 0:
+        raise ModelError(f"the scene has no {kind.name[6:].lower()} named {name!r}")
+    return int(index)
+
+
+def _contiguous(ids: list[int], what: str) -> slice:
+    if ids != list(range(ids[0], ids[0] + len(ids))):
+        raise ModelError(f"{what} must be contiguous in the model, got ids {ids}")
+    return slice(ids[0], ids[0] + len(ids))
+
+
+def set_impedance_gains(
+    model: mujoco.MjModel, arm: ArmIndex, gains: ImpedanceGains, force_cap: float | None = None
+) -> None:
+    """Write K, D into the arm's site actuators: force = ctrl - K length - D velocity.
+
+    The actuator gain is 1, so ``ctrl`` carries the feed-forward D * xdot_d plus any
+    commanded Cartesian force (baseline 2). ``force_cap`` [N] bounds each translational axis.
+    """
+    ids = range(arm.impedance.start, arm.impedance.stop)
+    for axis, i in enumerate(ids):
+        model.actuator_gainprm[i, 0] = 1.0
+        model.actuator_biasprm[i, :3] = (0.0, -gains.stiffness[axis], -gains.damping[axis])
+        limited = force_cap is not None and axis < 3
+        model.actuator_forcelimited[i] = 1 if limited else 0
+        if limited:
+            model.actuator_forcerange[i] = (-force_cap, force_cap)
+
+
+def reset_home(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """Both arms at the ``home`` keyframe, targets at the home handle poses, time 0."""
+    key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
+    if key < 0:
+        raise ModelError("the scene has no 'home' keyframe")
+    mujoco.mj_resetDataKeyframe(model, data, key)
+    mujoco.mj_forward(model, data)
+    for side in SIDES:
+        arm = ArmIndex.from_model(model, side)
+        data.mocap_pos[arm.mocap] = data.site_xpos[arm.handle_site]
+        data.mocap_quat[arm.mocap] = (1.0, 0.0, 0.0, 0.0)
+    mujoco.mj_forward(model, data)

@@ -1,0 +1,50 @@
+"""The second half of a MuJoCo step with a joint torque-rate limit.
+
+``mj_step2`` is ``mj_fwdActuation -> mj_fwdAcceleration -> mj_fwdConstraint ->
+mj_sensorAcc -> mj_checkAcc -> (warm start) -> mj_implicit`` for the implicitfast
+integrator; :meth:`TorqueRateLimiter.step2` runs the same stages and, between actuation and
+acceleration, limits how much each joint's total actuator torque may change per step
+(Franka: 1000 Nm/s, i.e. 1 Nm per 1 ms cycle). The result is bit-identical to
+``mj_step2`` whenever the limit is inactive (tested).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+
+class TorqueRateLimiter:
+    """Bounds |tau_k - tau_{k-1}| per joint on ``qfrc_actuator``; counts limited steps."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, rate: float) -> None:
+        self.model, self.data = model, data
+        self.max_delta = rate * float(model.opt.timestep)  # [Nm per step]
+        self.previous = np.zeros(model.nv)
+        self._delta = np.zeros(model.nv)
+        self.engaged = 0  # steps in which the limit changed a torque
+        self.primed = False
+
+    def reset(self) -> None:
+        """Forget the previous torque (the next step is not limited)."""
+        self.primed = False
+
+    def step2(self) -> None:
+        """Finish the step begun by ``mj_step1`` with the torque-rate limit applied."""
+        m, d = self.model, self.data
+        mujoco.mj_fwdActuation(m, d)
+        tau = d.qfrc_actuator
+        if self.primed:
+            np.subtract(tau, self.previous, out=self._delta)
+            if np.abs(self._delta).max() > self.max_delta:
+                np.clip(self._delta, -self.max_delta, self.max_delta, out=self._delta)
+                np.add(self.previous, self._delta, out=tau)
+                self.engaged += 1
+        self.previous[:] = tau
+        self.primed = True
+        mujoco.mj_fwdAcceleration(m, d)
+        mujoco.mj_fwdConstraint(m, d)
+        mujoco.mj_sensorAcc(m, d)
+        mujoco.mj_checkAcc(m, d)
+        d.qacc_warmstart[:] = d.qacc
+        mujoco.mj_implicit(m, d)

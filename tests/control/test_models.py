@@ -1,0 +1,102 @@
+"""The authored MJCF: kinematics equal the published DH table, gravity compensation holds,
+every model compiles and steps without warnings."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from control.dh import link_frames
+from control.scene import HOME_Q, SIDES, ArmIndex, load_scene, models_dir
+
+Q_MIN = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+
+
+def _panda() -> tuple[mujoco.MjModel, mujoco.MjData]:
+    model = mujoco.MjModel.from_xml_path(str(models_dir() / "franka_panda" / "panda.xml"))
+    return model, mujoco.MjData(model)
+
+
+def test_forward_kinematics_matches_dh_table_over_random_poses() -> None:
+    model, data = _panda()
+    rng = np.random.default_rng(7)
+    bodies = [model.body(f"link{i}").id for i in range(1, 8)]
+    flange = model.site("flange").id
+    worst = 0.0
+    for _ in range(200):
+        q = rng.uniform(Q_MIN, Q_MAX)
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        frames = link_frames(q)
+        for body, frame in zip(bodies, frames[:7], strict=True):
+            worst = max(worst, np.abs(data.xpos[body] - frame[:3, 3]).max())
+            worst = max(worst, np.abs(data.xmat[body].reshape(3, 3) - frame[:3, :3]).max())
+        worst = max(worst, np.abs(data.site_xpos[flange] - frames[7][:3, 3]).max())
+        worst = max(worst, np.abs(data.site_xmat[flange].reshape(3, 3) - frames[7][:3, :3]).max())
+    assert worst < 1e-9
+
+
+def test_home_flange_sits_at_published_position() -> None:
+    model, data = _panda()
+    data.qpos[:] = HOME_Q
+    mujoco.mj_kinematics(model, data)
+    np.testing.assert_allclose(data.site_xpos[model.site("flange").id], (0.30702, 0.0, 0.59027), atol=1e-5)
+
+
+def test_handle_frame_is_world_aligned_at_home_and_5cm_beyond_flange() -> None:
+    model, data = _panda()
+    data.qpos[:] = HOME_Q
+    mujoco.mj_kinematics(model, data)
+    handle, flange = model.site("handle").id, model.site("flange").id
+    np.testing.assert_allclose(data.site_xmat[handle].reshape(3, 3), np.eye(3), atol=1e-3)
+    gap = data.site_xpos[flange] - data.site_xpos[handle]
+    np.testing.assert_allclose(gap, (0.0, 0.0, 0.05), atol=1e-4)
+
+
+def test_gravity_compensation_holds_the_arm_still() -> None:
+    model = load_scene()
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(3)
+    for pose in [np.tile(HOME_Q, 2), np.tile(rng.uniform(Q_MIN + 0.2, Q_MAX - 0.2), 2)]:
+        mujoco.mj_resetData(model, data)
+        model.actuator_gainprm[:12, 0] = 0.0
+        model.actuator_biasprm[:12, :3] = 0.0
+        data.qpos[:] = pose
+        for _ in range(2000):
+            mujoco.mj_step1(model, data)
+            data.ctrl[12:26] = data.qfrc_bias
+            mujoco.mj_step2(model, data)
+        assert np.abs(data.qpos - pose).max() < 1e-6
+
+
+@pytest.mark.parametrize("path", ["franka_panda/panda.xml", "scene.xml"])
+def test_every_model_compiles_and_steps_one_second_without_warnings(path: str) -> None:
+    model = mujoco.MjModel.from_xml_path(str(models_dir() / path))
+    data = mujoco.MjData(model)
+    if model.nkey:
+        mujoco.mj_resetDataKeyframe(model, data, 0)
+    for _ in range(1000):
+        mujoco.mj_step1(model, data)
+        data.ctrl[-data.qfrc_bias.shape[0] :] = data.qfrc_bias
+        mujoco.mj_step2(model, data)
+    assert all(int(w.number) == 0 for w in data.warning), [w.number for w in data.warning]
+    assert np.all(np.isfinite(data.qpos))
+
+
+def test_scene_has_both_arms_with_their_prefixes_and_bases() -> None:
+    model = load_scene()
+    arms = {side: ArmIndex.from_model(model, side) for side in SIDES}
+    np.testing.assert_allclose(arms["patient"].base, (0.0, -0.6, 0.0))
+    np.testing.assert_allclose(arms["therapist"].base, (0.0, 0.6, 0.0))
+    assert model.nu == 26 and model.nv == 14
+    assert float(model.opt.timestep) == 0.001
+
+
+def test_published_torque_limits_are_the_motor_ranges() -> None:
+    model = load_scene()
+    arm = ArmIndex.from_model(model, "patient")
+    ranges = model.actuator_ctrlrange[arm.motors]
+    np.testing.assert_array_equal(ranges[:, 1], [87, 87, 87, 87, 12, 12, 12])
+    np.testing.assert_array_equal(model.jnt_actfrcrange[:7, 1], [87, 87, 87, 87, 12, 12, 12])
