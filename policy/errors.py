@@ -1,0 +1,40 @@
+"""Exceptions raised by the policy layer.
+
+Every error is a :class:`PolicyError`, which is also a :class:`ValueError`, so callers that only
+know "bad input" can catch ``ValueError``.  Messages name the offending field, what was found and
+what would have worked.
+"""
+
+from __future__ import annotations
+
+
+class PolicyError(ValueError):
+    """Base class of all policy-layer errors (bad shapes, too little data, bad settings)."""
+
+
+class InsufficientDataError(PolicyError):
+    """Raised when there is too little data for a fit (e.g. fewer samples than components)."""
+
+
+class ReferenceRejected(PolicyError):
+    """Raised when a generated reference violates a safety bound.
+
+    Attributes
+    ----------
+    bound : str
+        Name of the violated bound, e.g. ``"max_speed"``.
+    value : float
+        The worst value found, in the bound's unit.
+    limit : float
+        The configured limit, in the same unit.
+    """
+
+    def __init__(self, bound: str, value: float, limit: float, detail: str = "") -> None:
+        self.bound = bound
+        self.value = float(value)
+        self.limit = float(limit)
+        suffix = f" ({detail})" if detail else ""
+        super().__init__(
+            f"reference rejected: {bound} bound violated, found {self.value:.6g} "
+            f"but the limit is {self.limit:.6g}{suffix}"
+        )

@@ -1,0 +1,153 @@
+"""Therapist-force events: low-pass, rising edges over the threshold, debounce, merging.
+
+An event is a rising edge of ||f(t)|| over ``force_threshold`` (paper: |f_bar| = 10 N) at time
+t_v, with direction f_hat = f(t_v) / ||f(t_v)|| (or the mean direction over a short window).
+Edges closer than ``min_gap`` to the last accepted edge are ignored (debounce).  Events of the
+J episodes of an iteration are merged by time: events within ``merge_window`` of a cluster's
+running mean time join it; a cluster yields the mean onset time and the normalised mean
+direction (decision 5 of ``policy.config``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.signal import butter, sosfiltfilt
+
+from policy._arrays import FloatArray
+from policy.errors import PolicyError
+
+_FILTER_ORDER = 2
+
+
+@dataclass(frozen=True, eq=False)
+class ForceEvent:
+    """One therapist intervention (or a merged cluster of them).
+
+    Attributes
+    ----------
+    t_v : float
+        Onset time of the rising edge [s].
+    direction : ndarray, shape (d,)
+        Unit force direction f_hat [-].
+    magnitude : float
+        Force norm at the onset, after filtering [N].
+    count : int
+        Number of raw events merged into this one.
+    """
+
+    t_v: float
+    direction: FloatArray
+    magnitude: float
+    count: int = 1
+
+
+def lowpass_force(t: FloatArray, force: FloatArray, cutoff_hz: float | None) -> FloatArray:
+    """Zero-phase 2nd-order Butterworth low-pass of ``force`` (T, d) sampled at times ``t`` [s].
+
+    Returns the input unchanged when ``cutoff_hz`` is None or not below 0.45 x the sampling
+    rate.
+    """
+    if cutoff_hz is None:
+        return force
+    fs = 1.0 / float(np.median(np.diff(t)))
+    if cutoff_hz >= 0.45 * fs:
+        return force
+    sos = _butter_sos(float(cutoff_hz), round(fs, 6)).copy()  # sosfilt needs a writable array
+    min_len = 3 * (2 * sos.shape[0] + 1) + 1
+    if force.shape[0] < min_len:
+        raise PolicyError(
+            f"force needs at least {min_len} samples to be filtered, got {force.shape[0]}"
+        )
+    return np.asarray(sosfiltfilt(sos, force, axis=0))
+
+
+@lru_cache(maxsize=16)
+def _butter_sos(cutoff_hz: float, fs: float) -> FloatArray:
+    sos = butter(_FILTER_ORDER, cutoff_hz, fs=fs, output="sos")
+    return np.asarray(sos)
+
+
+def rising_edges(t: FloatArray, norm: FloatArray, threshold: float, min_gap: float) -> list[int]:
+    """Sample indices where ``norm`` rises above ``threshold``, debounced by ``min_gap`` [s].
+
+    A signal already above the threshold at the first sample counts as an edge there.
+    """
+    above = norm > threshold
+    starts = np.flatnonzero(above[1:] & ~above[:-1]) + 1
+    if above.size and above[0]:
+        starts = np.concatenate([[0], starts])
+    accepted: list[int] = []
+    for k in starts:
+        if not accepted or t[k] - t[accepted[-1]] >= min_gap:
+            accepted.append(int(k))
+    return accepted
+
+
+def detect_force_events(
+    t: FloatArray,
+    force: FloatArray,
+    threshold: float,
+    min_gap: float,
+    lowpass_hz: float | None,
+    direction_window: float = 0.0,
+) -> list[ForceEvent]:
+    """Events in one episode's therapist force.
+
+    Parameters
+    ----------
+    t : ndarray, shape (T,)
+        Sample times [s].
+    force : ndarray, shape (T, d)
+        Therapist-side force in the task axes [N].
+    threshold : float
+        Force-norm threshold [N].
+    min_gap : float
+        Debounce interval [s].
+    lowpass_hz : float or None
+        Low-pass cut-off [Hz].
+    direction_window : float
+        Average the direction over [t_v, t_v + window] [s]; 0 uses the onset sample.
+    """
+    filtered = lowpass_force(t, force, lowpass_hz)
+    norm = np.linalg.norm(filtered, axis=1)
+    events = []
+    for k in rising_edges(t, norm, threshold, min_gap):
+        window = (t >= t[k]) & (t <= t[k] + direction_window)
+        mean_force = filtered[window].mean(axis=0) if direction_window > 0 else filtered[k]
+        direction = mean_force / np.linalg.norm(mean_force)
+        events.append(ForceEvent(t_v=float(t[k]), direction=direction, magnitude=float(norm[k])))
+    return events
+
+
+def merge_events(events: Sequence[ForceEvent], window: float) -> list[ForceEvent]:
+    """Cluster events (from several episodes) by time and average each cluster.
+
+    Events sorted by onset join the current cluster while within ``window`` [s] of its running
+    mean time.  The merged direction is the normalised mean of the unit directions (the
+    strongest event's direction if they cancel).
+    """
+    ordered = sorted(events, key=lambda e: e.t_v)
+    clusters: list[list[ForceEvent]] = []
+    for event in ordered:
+        if clusters and event.t_v - np.mean([e.t_v for e in clusters[-1]]) <= window:
+            clusters[-1].append(event)
+        else:
+            clusters.append([event])
+    return [_merge_cluster(cluster) for cluster in clusters]
+
+
+def _merge_cluster(cluster: list[ForceEvent]) -> ForceEvent:
+    mean_dir = np.mean([e.direction for e in cluster], axis=0)
+    norm = float(np.linalg.norm(mean_dir))
+    if norm < 1e-9:
+        mean_dir, norm = max(cluster, key=lambda e: e.magnitude).direction, 1.0
+    return ForceEvent(
+        t_v=float(np.mean([e.t_v for e in cluster])),
+        direction=mean_dir / norm,
+        magnitude=float(np.mean([e.magnitude for e in cluster])),
+        count=sum(e.count for e in cluster),
+    )
