@@ -1,0 +1,39 @@
+"""Fixtures: every test runs on SQLite, and also on PostgreSQL when
+``TELEREHAB_TEST_POSTGRES_URL`` is set (see ``tests/provision_postgres.sh``)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from server_testkit import POSTGRES_ENV, LiveServer, fresh_database, make_settings, run_server
+
+BACKENDS = [
+    pytest.param("sqlite", id="sqlite"),
+    pytest.param("postgres", id="postgres", marks=[
+        pytest.mark.postgres,
+        pytest.mark.skipif(not os.environ.get(POSTGRES_ENV), reason=f"{POSTGRES_ENV} not set"),
+    ]),
+]
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
+def backend(request: pytest.FixtureRequest) -> str:
+    name: str = request.param
+    return name
+
+
+@pytest.fixture
+def database_url(backend: str, tmp_path: Path) -> Iterator[str]:
+    """An empty database (SQLite file or fresh PostgreSQL schema) for one test."""
+    with fresh_database(backend, tmp_path) as url:
+        yield url
+
+
+@pytest.fixture
+def live(database_url: str, tmp_path: Path) -> Iterator[LiveServer]:
+    """A real uvicorn server on loopback with a fresh database and a NullRunner."""
+    with run_server(make_settings(tmp_path, database_url)) as handle:
+        yield handle

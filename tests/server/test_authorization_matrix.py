@@ -1,0 +1,282 @@
+"""The authorization matrix: every route x {anonymous, patient A, patient B, therapist A,
+therapist B, admin}.
+
+All ids in the paths belong to therapist A's world. A caller who may not see them gets
+401/403/404, and for those callers a foreign id answers byte-for-byte like an id that does
+not exist, so a response never reveals whether another patient's data exists.
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from server_testkit import (
+    PASSWORD,
+    RECORD_UNITS,
+    LiveServer,
+    fresh_database,
+    make_settings,
+    run_server,
+    sample_metrics,
+    sample_record,
+    session_body,
+)
+
+from server.db.crud.records import add_episode, add_iteration
+from server.db.crud.skills import create_skill
+from server.db.crud.users import get_user_by_username
+
+ACTORS = ("anonymous", "patient-a", "patient-b", "therapist-a", "therapist-b", "admin")
+MISSING = 999_999
+OK = "ok"  # passed authorization: any answer except 401/403/404 and 5xx
+
+
+@dataclass
+class World:
+    live: LiveServer
+    ids: dict[str, int]
+
+    def client(self, actor: str) -> httpx.Client:
+        return self.live.client() if actor == "anonymous" else self.live.as_user(actor)
+
+    def fresh_session(self) -> int:
+        response = self.live.as_user("therapist-a").post(
+            "/api/sessions", json=session_body(self.ids["pa"]))
+        assert response.status_code == 201, response.text
+        session_id: int = response.json()["id"]
+        return session_id
+
+    def fresh_user(self) -> int:
+        return self.live.add_user(f"u-{uuid.uuid4().hex[:8]}", "patient").id
+
+
+def _seed(live: LiveServer) -> dict[str, int]:
+    for name, role in (("admin", "admin"), ("therapist-a", "therapist"),
+                       ("therapist-b", "therapist"), ("patient-a", "patient"),
+                       ("patient-b", "patient")):
+        live.add_user(name, role)
+    ids: dict[str, int] = {}
+    for side in ("a", "b"):
+        therapist = live.as_user(f"therapist-{side}")
+        patient = therapist.post("/api/patients", json={"code": f"p-{side}",
+                                                        "username": f"patient-{side}"})
+        assert patient.status_code == 201, patient.text
+        ids[f"p{side}"] = patient.json()["id"]
+        session = therapist.post("/api/sessions", json=session_body(ids[f"p{side}"]))
+        ids[f"s{side}"] = session.json()["id"]
+    with live.db() as db:
+        for side in ("a", "b"):
+            add_episode(db, ids[f"s{side}"], 0, 0, sample_metrics(0, 0), sample_record(),
+                        units=RECORD_UNITS)
+            add_iteration(db, ids[f"s{side}"], 0, reference={"t": sample_record()["t"]},
+                          via_points=[], metrics={"M1_mean": 5.0})
+            owner = get_user_by_username(db, f"therapist-{side}")
+            assert owner is not None
+            skill = create_skill(db, owner, task="triangle", task_key="triangle",
+                                 source_session_ids=[], model={"kind": "test"})
+            db.commit()
+            ids[f"k{side}"] = skill.id
+    return ids
+
+
+@pytest.fixture(scope="module")
+def world(backend: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[World]:
+    tmp: Path = tmp_path_factory.mktemp(f"matrix-{backend}")
+    with fresh_database(backend, tmp) as url, run_server(make_settings(tmp, url)) as live:
+        yield World(live, _seed(live))
+
+
+Expect = Callable[[str], str | int]
+
+
+@dataclass(frozen=True)
+class Route:
+    method: str
+    path: str  # placeholders: {sa} seeded session, {fresh} new session, {pa}, {ka}, {user}
+    expect: Expect
+    body: Callable[[World], dict[str, Any]] | None = None
+    form: dict[str, str] | None = None
+    query: str = ""
+
+    @property
+    def id(self) -> str:
+        return f"{self.method} {self.path}{self.query}"
+
+
+def public(actor: str) -> str | int:
+    return OK
+
+
+def authenticated(actor: str) -> str | int:
+    return 401 if actor == "anonymous" else OK
+
+
+def admin_only(actor: str) -> str | int:
+    return {"anonymous": 401, "admin": OK}.get(actor, 403)
+
+
+def therapist_only(actor: str) -> str | int:
+    return {"anonymous": 401, "therapist-a": OK, "therapist-b": OK}.get(actor, 403)
+
+
+def therapists_own(actor: str) -> str | int:
+    """Therapist-only on A's resource: B sees nothing, patients are refused by role."""
+    return {"anonymous": 401, "therapist-a": OK, "therapist-b": 404}.get(actor, 403)
+
+
+def clinical_list(actor: str) -> str | int:
+    return {"anonymous": 401, "admin": 403}.get(actor, OK)
+
+
+def clinical_read(actor: str) -> str | int:
+    """A's session data: therapist A and patient A; others get 404 (admin: 403 by role)."""
+    return {"anonymous": 401, "admin": 403, "therapist-a": OK, "patient-a": OK}.get(actor, 404)
+
+
+def therapist_action(actor: str) -> str | int:
+    """Therapist-only action on A's session: patient A is refused by role after lookup."""
+    return {"anonymous": 401, "admin": 403, "therapist-a": OK, "patient-a": 403}.get(actor, 404)
+
+
+def patient_may(actor: str) -> str | int:
+    """pause/estop: therapist A and patient A."""
+    return clinical_read(actor)
+
+
+def _session_create(world: World) -> dict[str, Any]:
+    return session_body(world.ids["pa"])
+
+
+ROUTES = [
+    Route("GET", "/api/health", public),
+    Route("GET", "/api/ready", public),
+    Route("POST", "/api/auth/token", public, form={"username": "admin", "password": PASSWORD}),
+    Route("POST", "/api/auth/login", public, form={"username": "admin", "password": PASSWORD}),
+    Route("POST", "/api/auth/logout", public),
+    Route("GET", "/api/me", authenticated),
+    Route("POST", "/api/users", admin_only, body=lambda w: {
+        "username": f"n-{uuid.uuid4().hex[:8]}", "role": "patient", "password": PASSWORD}),
+    Route("GET", "/api/users", admin_only),
+    Route("GET", "/api/users/{user}", admin_only),
+    Route("POST", "/api/users/{user}/deactivate", admin_only),
+    Route("POST", "/api/users/{user}/activate", admin_only),
+    Route("POST", "/api/patients", therapist_only,
+          body=lambda w: {"code": f"c-{uuid.uuid4().hex[:8]}"}),
+    Route("GET", "/api/patients", clinical_list),
+    Route("GET", "/api/patients/{pa}", clinical_read),
+    Route("POST", "/api/sessions", therapists_own, body=_session_create),
+    Route("GET", "/api/sessions", clinical_list),
+    Route("GET", "/api/sessions/{sa}", clinical_read),
+    Route("PATCH", "/api/sessions/{fresh}/parameters", therapist_action,
+          body=lambda w: {"via_point_force_threshold": 12.0}),
+    Route("GET", "/api/sessions/{sa}/state", clinical_read),
+    Route("POST", "/api/sessions/{fresh}/start", therapist_action),
+    Route("POST", "/api/sessions/{fresh}/pause", patient_may),
+    Route("POST", "/api/sessions/{fresh}/resume", therapist_action),
+    Route("POST", "/api/sessions/{fresh}/stop", therapist_action),
+    Route("POST", "/api/sessions/{fresh}/estop", patient_may),
+    Route("GET", "/api/sessions/{sa}/iterations", clinical_read),
+    Route("GET", "/api/sessions/{sa}/iterations/0", clinical_read),
+    Route("GET", "/api/sessions/{sa}/metrics", clinical_read),
+    Route("GET", "/api/sessions/{sa}/iterations/0/episodes/0/record", clinical_read,
+          query="?format=csv"),
+    Route("GET", "/api/sessions/{sa}/iterations/0/episodes/0/record", clinical_read,
+          query="?format=npz"),
+    Route("GET", "/api/sessions/{sa}/summary", clinical_read),
+    Route("GET", "/api/sessions/{sa}/export", clinical_read, query="?format=fhir"),
+    Route("POST", "/api/skills", therapist_only, body=lambda w: {"task": "triangle"}),
+    Route("GET", "/api/skills", therapist_only),
+    Route("GET", "/api/skills/{ka}", therapists_own),
+    Route("GET", "/api/audit", admin_only),
+    Route("GET", "/api/audit/verify", admin_only),
+]
+UNENTITLED = ("anonymous", "patient-b", "therapist-b", "admin")
+
+
+def _ids(world: World, route: Route, *, missing: bool) -> dict[str, int]:
+    def pick(key: str) -> int:
+        return MISSING if missing else world.ids[key]
+
+    ids = {"sa": pick("sa"), "pa": pick("pa"), "ka": pick("ka")}
+    if "{fresh}" in route.path:
+        ids["fresh"] = MISSING if missing else world.fresh_session()
+    if "{user}" in route.path:
+        ids["user"] = MISSING if missing else world.fresh_user()
+    return ids
+
+
+def _call(world: World, route: Route, actor: str, *, missing: bool = False) -> httpx.Response:
+    url = route.path.format(**_ids(world, route, missing=missing)) + route.query
+    body = route.body(world) if route.body else None
+    if body is not None and missing and "patient_id" in body:
+        body["patient_id"] = MISSING
+    with world.client(actor) as client:
+        return client.request(route.method, url, json=body, data=route.form)
+
+
+def test_matrix_covers_every_api_route(world: World) -> None:
+    schema = world.live.client().get("/openapi.json").json()
+    documented = {(m.upper(), p) for p, ops in schema["paths"].items() for m in ops}
+    covered = {(r.method, r.path.replace("{sa}", "{session_id}").replace("{fresh}", "{session_id}")
+                .replace("{pa}", "{patient_id}").replace("{ka}", "{skill_id}")
+                .replace("{user}", "{user_id}").replace("/iterations/0/episodes/0",
+                                                         "/iterations/{index}/episodes/{episode}")
+                .replace("/iterations/0", "/iterations/{index}")) for r in ROUTES}
+    assert documented <= covered, f"routes missing from the matrix: {documented - covered}"
+
+
+@pytest.mark.parametrize("actor", ACTORS)
+@pytest.mark.parametrize("route", ROUTES, ids=lambda r: r.id)
+def test_route_answers_according_to_role(world: World, route: Route, actor: str) -> None:
+    expected = route.expect(actor)
+    response = _call(world, route, actor)
+    assert response.status_code < 500, response.text
+    if expected == OK:
+        assert response.status_code not in (401, 403, 404), response.text
+    else:
+        assert response.status_code == expected, response.text
+        assert "detail" in response.json()
+
+
+@pytest.mark.parametrize("actor", UNENTITLED)
+@pytest.mark.parametrize("route", [r for r in ROUTES if "{" in r.path or r.body is _session_create],
+                         ids=lambda r: r.id)
+def test_foreign_id_answers_exactly_like_missing_id(world: World, route: Route, actor: str) -> None:
+    if route.expect(actor) == OK:
+        pytest.skip("this caller may use the resource")
+    foreign = _call(world, route, actor)
+    missing = _call(world, route, actor, missing=True)
+    assert (foreign.status_code, foreign.content) == (missing.status_code, missing.content)
+
+
+@pytest.mark.parametrize(("actor", "visible"), [
+    ("therapist-a", {"sa"}), ("therapist-b", {"sb"}), ("patient-a", {"sa"}),
+    ("patient-b", {"sb"}),
+])
+def test_session_list_shows_only_the_callers_sessions(world: World, actor: str,
+                                                      visible: set[str]) -> None:
+    items = world.client(actor).get("/api/sessions", params={"limit": 200}).json()["items"]
+    seeded = {world.ids["sa"]: "sa", world.ids["sb"]: "sb"}
+    assert {seeded[i["id"]] for i in items if i["id"] in seeded} == visible
+    own_patient = world.ids["pa"] if "sa" in visible else world.ids["pb"]
+    assert all(i["patient_id"] == own_patient for i in items)
+
+
+def test_patient_list_shows_only_own_record(world: World) -> None:
+    items = world.client("patient-a").get("/api/patients").json()["items"]
+    assert [i["id"] for i in items] == [world.ids["pa"]]
+    mine = world.client("patient-a").get("/api/me").json()
+    assert mine["patient_ids"] == [world.ids["pa"]]
+
+
+def test_patient_cannot_create_sessions_for_themself(world: World) -> None:
+    response = world.client("patient-a").post("/api/sessions",
+                                              json=session_body(world.ids["pa"]))
+    assert response.status_code == 403
+    assert "therapist" in response.json()["detail"]
