@@ -186,7 +186,7 @@ class AccumulationBound:
 
 @dataclass(frozen=True)
 class ViaPointConfig:
-    """Settings of via-point extraction from the therapist force (``policy.events``, ``policy.viapoints``).
+    """Settings of via-point extraction (``policy.events``) and deformation (``policy.viapoints``).
 
     Attributes
     ----------

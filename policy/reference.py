@@ -72,6 +72,9 @@ def validate_reference(
             f"ReferenceBounds.workspace_low/high have {len(bounds.workspace_low)} axes; the "
             f"reference needs {d}"
         )
+    for name, arr in (("position", reference.position), ("velocity", reference.velocity)):
+        if not np.all(np.isfinite(arr)):
+            raise ReferenceRejected(f"finite {name}", float("nan"), 0.0, "NaN or inf samples")
     _check_workspace(reference.position, bounds)
     speed = peak_speed(reference.velocity)
     _check("max_speed", speed, bounds.max_speed, "m/s")

@@ -74,5 +74,5 @@ def planar_speed(velocity: FloatArray, axes: tuple[int, ...] = (0, 1)) -> FloatA
 def speed_from_positions(
     t: FloatArray, x: FloatArray, axes: tuple[int, ...] = (0, 1)
 ) -> FloatArray:
-    """Planar speed (T,) [m/s] from positions x (T, d) [m] at times t (T,) [s] (central differences)."""
+    """Planar speed (T,) [m/s] from positions x (T, d) [m] at times t (T,) [s] (central diff.)."""
     return planar_speed(np.gradient(np.asarray(x, float), np.asarray(t, float), axis=0), axes)

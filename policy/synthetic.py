@@ -87,9 +87,9 @@ class ToyPatient:
         Relative standard deviation of a per-episode time scaling [-].
     """
 
-    gain: float = 0.5
+    gain: float = 0.4
     lag: float = 0.15
-    shrink: float = 0.85
+    shrink: float = 0.8
     follow_tau: float = 0.25
     noise_sd: float = 0.004
     noise_tau: float = 0.3
@@ -157,7 +157,7 @@ class ToyTherapist:
     peak: float = 15.0
     duration: float = 0.6
     start: float = -0.1
-    tolerance: float = 0.015
+    tolerance: float = 0.01
     window: float = 0.3
 
 

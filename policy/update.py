@@ -207,7 +207,15 @@ def _gmr_cov(gmm: GMMParams) -> CovarianceAt:
 
 
 def _prior_kmp_cov(prior: KMPDatabase, config: PolicyConfig, duration: float) -> CovarianceAt:
-    return lambda times: fit_kmp(prior, config.kmp, duration).covariance(times)
+    """Covariance of the KMP over the prior points only; fitted on first use, then reused."""
+    fitted: list[KMPModel] = []
+
+    def cov_at(times: FloatArray) -> FloatArray:
+        if not fitted:
+            fitted.append(fit_kmp(prior, config.kmp, duration))
+        return fitted[0].covariance(times)
+
+    return cov_at
 
 
 def _interior(
