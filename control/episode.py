@@ -84,7 +84,7 @@ class Testbed:
         self.data = mujoco.MjData(self.model)
         self.arms = {side: ArmIndex.from_model(self.model, side) for side in SIDES}
         self.dt = float(self.model.opt.timestep)
-        self.jac = {side: JacobianCache(self.model, self.data, self.arms[side]) for side in SIDES}
+        self.jac = JacobianCache(self.model, self.data, [self.arms[side] for side in SIDES])
         self._snapshots: dict[tuple[Any, ...], tuple[FloatArray, ...]] = {}
         self.status: dict[str, Any] = {"step": 0, "phase": "idle"}
         self.last_forces = np.zeros(6)  # patient human xy, band xy, therapist xy [N]

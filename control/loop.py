@@ -72,7 +72,7 @@ def run_loop(
     offset = ta.base - pa.base
     damp_t = np.asarray(cfg.therapist_gains.damping)
     tau_ns = np.zeros(m.nv)
-    jac_p, jac_t = bed.jac["patient"], bed.jac["therapist"]
+    jac = bed.jac
     q_home = np.tile(np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]), 2)
     kn = cfg.controller.nullspace_stiffness
     dn = 2.0 * math.sqrt(kn)
@@ -113,7 +113,7 @@ def run_loop(
         mquat_t[:] = hquat_p
         np.multiply(damp_t, actvel_p, out=ctrl_t)
         if k % refresh == 0:
-            _nullspace(jac_p, jac_t, d, q_home, kn, dn, tau_ns)
+            _nullspace(jac, d, q_home, kn, dn, tau_ns)
         np.add(bias, tau_ns, out=ctrl_motor)
         # ---- patient side: set-point feed-forward and the method's schedule
         if estop_at >= 0:
@@ -164,7 +164,7 @@ def run_loop(
         xfrc_t[0] = tx
         xfrc_t[1] = ty
         if b2 is not None and estop_at < 0:
-            ftx, fty = jac_t.pinv_jt[:2] @ obs.r[ta.dof]
+            ftx, fty = jac.pinv_jt[1, :2] @ obs.r[ta.dof]
             ctrl_p[0], ctrl_p[1] = b2.step(float(ftx), float(fty))
         forces[0], forces[1], forces[2], forces[3], forces[4], forces[5] = fx, fy, gx, gy, tx, ty
         if rec is not None:
@@ -225,13 +225,11 @@ def _estop_gains(m: mujoco.MjModel, pa, ta, cfg: EpisodeConfig) -> None:  # type
         set_impedance_gains(m, arm, hold, cfg.safety.corrective_force_max)
 
 
-def _nullspace(jac_p, jac_t, d, q_home, kn, dn, out) -> None:  # type: ignore[no-untyped-def]
+def _nullspace(jac, d, q_home, kn, dn, out) -> None:  # type: ignore[no-untyped-def]
     """Null-space posture torque of both arms: N (k_n (q_home - q) - 2 sqrt(k_n) q')."""
-    jac_p.refresh()
-    jac_t.refresh()
-    posture = kn * (q_home - d.qpos[:14]) - dn * d.qvel[:14]
-    out[:7] = jac_p.nullspace @ posture[:7]
-    out[7:14] = jac_t.nullspace @ posture[7:14]
+    jac.refresh()
+    posture = (kn * (q_home - d.qpos[:14]) - dn * d.qvel[:14]).reshape(2, 7, 1)
+    out[:14] = (jac.nullspace @ posture).reshape(14)
 
 
 def _torque_noise(cfg: EpisodeConfig, n: int, nv: int, rng: np.random.Generator | None):  # type: ignore[no-untyped-def]

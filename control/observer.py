@@ -79,26 +79,29 @@ class MomentumObserver:
 
 
 class JacobianCache:
-    """Handle Jacobian, pinv(J^T) and the null-space projector of one arm, refreshed on demand."""
+    """Handle Jacobians of both arms, pinv(J^T) and the null-space projectors, refreshed together.
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, arm: ArmIndex) -> None:
-        self.model, self.data, self.arm = model, data, arm
+    ``jacobian[i]`` (6, 7), ``pinv_jt[i]`` (6, 7) with F = pinv(J^T) tau, and ``nullspace[i]``
+    (7, 7) = I - J^T pinv(J^T), for arm i in ``arms`` order (one batched solve per refresh).
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, arms: list[ArmIndex]) -> None:
+        self.model, self.data, self.arms = model, data, arms
         self._jacp = np.zeros((3, model.nv))
         self._jacr = np.zeros((3, model.nv))
-        self.jacobian = np.zeros((6, 7))
-        self.pinv_jt = np.zeros((6, 7))  # F = pinv(J^T) tau
-        self.nullspace = np.eye(7)  # I - J^T pinv(J^T)
+        n = len(arms)
+        self.jacobian = np.zeros((n, 6, 7))
+        self.pinv_jt = np.zeros((n, 6, 7))
+        self.nullspace = np.tile(np.eye(7), (n, 1, 1))
+        self._eye = np.tile(np.eye(7), (n, 1, 1))
 
     def refresh(self) -> None:
-        """Recompute J at the handle (after mj_step1 / mj_forward) and the derived matrices."""
-        mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, self.arm.handle_site)
+        """Recompute J at the handles (after mj_step1 / mj_forward) and the derived matrices."""
+        for i, arm in enumerate(self.arms):
+            mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, arm.handle_site)
+            self.jacobian[i, :3] = self._jacp[:, arm.dof]
+            self.jacobian[i, 3:] = self._jacr[:, arm.dof]
         j = self.jacobian
-        j[:3] = self._jacp[:, self.arm.dof]
-        j[3:] = self._jacr[:, self.arm.dof]
-        jjt = j @ j.T
-        self.pinv_jt[:] = np.linalg.solve(jjt, j)
-        self.nullspace[:] = np.eye(7) - j.T @ self.pinv_jt
-
-    def wrench(self, tau: FloatArray) -> FloatArray:
-        """Cartesian wrench (6,) [N, Nm] at the handle equivalent to joint torques ``tau`` (7,)."""
-        return self.pinv_jt @ tau
+        jt = j.transpose(0, 2, 1)
+        self.pinv_jt[:] = np.linalg.solve(j @ jt, j)
+        np.subtract(self._eye, jt @ self.pinv_jt, out=self.nullspace)

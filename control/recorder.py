@@ -59,7 +59,7 @@ class Recorder:
         stiffness: float,
     ) -> None:
         """Record step ``k`` (called after the controllers and humans wrote their outputs)."""
-        pp, pt, vel, fc, q = self._views
+        pp, pt, vel, _fc, q = self._views
         self.pos_p[k] = pp
         self.pos_t[k] = pt
         self.vel[k] = vel
@@ -69,8 +69,7 @@ class Recorder:
         self.stiffness[k] = stiffness
         if k % self.refresh == 0:
             j = k // self.refresh
-            self.pinv[j, 0] = self.bed.jac["patient"].pinv_jt
-            self.pinv[j, 1] = self.bed.jac["therapist"].pinv_jt
+            self.pinv[j] = self.bed.jac.pinv_jt
 
     def store_applied(self, k: int) -> None:
         """Record what step ``k`` applied (call after mj_step2: actuator forces exist then)."""
@@ -79,7 +78,7 @@ class Recorder:
     def finish(self, n: int, meta: dict[str, Any]) -> EpisodeRecord:
         """The first ``n`` recorded steps as an EpisodeRecord (base-frame positions)."""
         pa, ta = self.bed.arms["patient"], self.bed.arms["therapist"]
-        t = np.arange(n) * self.bed.dt
+        t = np.arange(n, dtype=np.float64) * self.bed.dt
         idx = np.arange(n) // self.refresh
         est_p = np.einsum("kij,kj->ki", self.pinv[idx, 0], self.residual[:n, :7])
         est_t = np.einsum("kij,kj->ki", self.pinv[idx, 1], self.residual[:n, 7:])

@@ -133,7 +133,7 @@ def set_impedance_gains(
         limited = force_cap is not None and axis < 3
         model.actuator_forcelimited[i] = 1 if limited else 0
         if limited:
-            model.actuator_forcerange[i] = (-force_cap, force_cap)
+            model.actuator_forcerange[i] = (-float(force_cap or 0.0), float(force_cap or 0.0))
 
 
 def reset_home(model: mujoco.MjModel, data: mujoco.MjData) -> None:

@@ -35,8 +35,9 @@ class TorqueRateLimiter:
         mujoco.mj_fwdActuation(m, d)
         tau = d.qfrc_actuator
         if self.primed:
-            np.subtract(tau, self.previous, out=self._delta)
-            if np.abs(self._delta).max() > self.max_delta:
+            delta = self._delta
+            np.subtract(tau, self.previous, out=delta)
+            if delta.max() > self.max_delta or delta.min() < -self.max_delta:
                 np.clip(self._delta, -self.max_delta, self.max_delta, out=self._delta)
                 np.add(self.previous, self._delta, out=tau)
                 self.engaged += 1

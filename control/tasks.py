@@ -125,7 +125,7 @@ class DesiredMotion:
     def time_grid(self, dt: float = 0.001) -> FloatArray:
         """Sample times 0, dt, ..., duration, shape (round(duration/dt) + 1,) [s]."""
         n = int(round(self.duration / dt))
-        return np.arange(n + 1) * dt
+        return np.arange(n + 1, dtype=np.float64) * dt
 
 
 def _min_jerk(u: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:

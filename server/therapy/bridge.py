@@ -1,0 +1,68 @@
+"""Conversions between control/'s and policy/'s data types (the same arrays, two owners)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+import policy
+from control.record import EpisodeRecord, PlanarTrajectory
+from control.tasks import DesiredMotion
+
+DT = 0.001  # control period [s]
+
+
+def task_spec(task: DesiredMotion, dt: float = DT) -> policy.TaskSpec:
+    """The policy's view of a desired motion: x_e at 1 kHz plus the interior key points."""
+    t = task.time_grid(dt)
+    x_e, _, _ = task.sample(t)
+    return policy.TaskSpec(t, x_e, task.duration, task.key_times, task.key_points)
+
+
+def demonstration(record: EpisodeRecord) -> policy.Demonstration:
+    """The patient path and the estimated therapist-side force of one episode (planar)."""
+    t, x, f = record.to_policy()
+    return policy.Demonstration(t, x, f)
+
+
+def to_control(reference: policy.Reference) -> PlanarTrajectory:
+    """A policy reference as the controller's set-point trajectory."""
+    return PlanarTrajectory(
+        np.array(reference.t), np.array(reference.position), np.array(reference.velocity)
+    )
+
+
+def to_policy(trajectory: PlanarTrajectory) -> policy.Reference:
+    """A controller trajectory as a policy reference."""
+    return policy.Reference(trajectory.t, trajectory.position, trajectory.velocity)
+
+
+def episode_metrics(record: EpisodeRecord, spec: policy.TaskSpec) -> dict[str, Any]:
+    """The paper's metrics of one episode as a flat dict (SI units).
+
+    Keys: M1 [N], M2 (SPARC) [-], rms_error [m], keypoint_error (spatial) [m],
+    keypoint_error_at_time [m], keypoint_errors (per key point) [m], therapist_force_mean [N],
+    interventions [-], path_length_ratio [-].
+    """
+    from policy.metrics import episode_metrics as compute
+
+    m = compute(
+        record.t,
+        record.patient_pos[:, :2],
+        spec,
+        record.corrective_force,
+        velocity=record.patient_vel[:, :2],
+        f_therapist=record.f_ext_therapist[:, :2],
+    )
+    return {
+        "M1": m.m1_force,
+        "M2": m.sparc,
+        "rms_error": m.rms_error,
+        "keypoint_error": m.keypoint_error_spatial,
+        "keypoint_error_at_time": m.keypoint_error_at_time,
+        "keypoint_errors": list(m.keypoint_errors_spatial),
+        "therapist_force_mean": m.therapist_force,
+        "interventions": m.n_interventions,
+        "path_length_ratio": m.path_length_ratio,
+    }

@@ -1,0 +1,88 @@
+"""The whole test suite in one command (``./dev test``, also run by ``.ci/run``).
+
+1. Provision what the tests need when this machine allows it (root with apt-get; skip with
+   TELEREHAB_NO_PROVISION=1): Debian ``chromium`` for the browser tests and a PostgreSQL
+   server for the database tests (``tests/provision_postgres.sh``, which prints its URL).
+2. Lint and type-check: ``ruff check``, ``ruff format --check``, ``mypy`` on the packages.
+3. ``pytest`` (default selection ``-m "not slow"``; pass ``-m slow`` or any pytest argument to
+   change it). pytest's exit code 5 (no tests collected) is a failure, never a silent pass.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ["control", "policy", "server", "web"]
+
+
+def _run(cmd: list[str], **kw: object) -> int:
+    print("+", " ".join(cmd), flush=True)
+    return subprocess.call(cmd, cwd=ROOT, **kw)  # type: ignore[call-overload,no-any-return]
+
+
+def _can_provision() -> bool:
+    if os.environ.get("TELEREHAB_NO_PROVISION"):
+        return False
+    return hasattr(os, "geteuid") and os.geteuid() == 0 and shutil.which("apt-get") is not None
+
+
+def _apt_install(*packages: str) -> None:
+    env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
+    if _run(["apt-get", "update", "-qq"], env=env) == 0:
+        _run(["apt-get", "install", "-y", "-qq", "--no-install-recommends", *packages], env=env)
+
+
+def provision() -> None:
+    """Install chromium and start PostgreSQL if possible; export the test database URL."""
+    if not _can_provision():
+        print("runner: not provisioning (not root, no apt-get, or TELEREHAB_NO_PROVISION set)")
+        return
+    if not Path("/usr/bin/chromium").exists():
+        _apt_install("chromium", "fonts-dejavu-core")
+    script = ROOT / "tests" / "provision_postgres.sh"
+    if script.exists() and not os.environ.get("TELEREHAB_TEST_POSTGRES_URL"):
+        out = subprocess.run(["bash", str(script)], cwd=ROOT, capture_output=True, text=True)
+        sys.stdout.write(out.stderr)
+        url = out.stdout.strip().splitlines()[-1] if out.returncode == 0 and out.stdout else ""
+        if url.startswith("postgresql"):
+            os.environ["TELEREHAB_TEST_POSTGRES_URL"] = url
+            print(f"runner: PostgreSQL tests enabled ({url.split('@')[-1]})")
+        else:
+            print(f"runner: PostgreSQL provisioning failed (exit {out.returncode}); skipping it")
+
+
+def lint() -> int:
+    """ruff and mypy on the packages and tests; returns the first failing exit code or 0."""
+    for cmd in (
+        ["ruff", "check", *PACKAGES, "tests"],
+        ["ruff", "format", "--check", *PACKAGES, "tests"],
+        ["mypy"],
+    ):
+        code = _run([sys.executable, "-m", *cmd])
+        if code:
+            return code
+    return 0
+
+
+def main(argv: list[str]) -> int:
+    """Provision, lint, then run pytest with ``argv`` (default: not slow)."""
+    provision()
+    code = lint()
+    if code:
+        print(f"runner: lint/type check failed (exit {code})")
+        return code
+    args = argv or ["-m", "not slow"]
+    code = _run([sys.executable, "-m", "pytest", *args])
+    if code == 5:
+        print("runner: pytest collected no tests; that is a failure")
+        return 1
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
