@@ -21,19 +21,23 @@ from policy.events import ForceEvent, detect_force_events, merge_events
 from policy.gmm import GMMParams, fit_gmm
 from policy.gmr import gmr
 from policy.kmp import KMPDatabase, KMPModel, fit_kmp
+from policy.metrics import EpisodeMetrics, IterationMetrics, aggregate_metrics, episode_metrics
 from policy.reference import ReferenceCheck, reference_from_desired, validate_reference
 from policy.resample import resample_demonstrations, time_grid
 from policy.skill import SkillModel, fit_skill_model
 from policy.slots import SkillSample
+from policy.sparc import planar_speed, sparc, speed_from_positions
 from policy.update import PolicyUpdate, UpdateDiagnostics, update_policy
 
 __all__ = [
     "AccumulationBound",
     "Demonstration",
+    "EpisodeMetrics",
     "ForceEvent",
     "GMMConfig",
     "GMMParams",
     "InsufficientDataError",
+    "IterationMetrics",
     "KMPConfig",
     "KMPDatabase",
     "KMPModel",
@@ -51,14 +55,19 @@ __all__ = [
     "UpdateDiagnostics",
     "ViaPoint",
     "ViaPointConfig",
+    "aggregate_metrics",
     "detect_force_events",
+    "episode_metrics",
     "fit_gmm",
     "fit_kmp",
     "fit_skill_model",
     "gmr",
     "merge_events",
+    "planar_speed",
     "reference_from_desired",
     "resample_demonstrations",
+    "sparc",
+    "speed_from_positions",
     "time_grid",
     "update_policy",
     "validate_reference",

@@ -207,7 +207,7 @@ def fit_skill_model(
         Target representation (for metadata), component cap, imputation rounds.
     """
     x, y, mask = _stack(samples, task, config.min_rows)
-    observed = mask.any(axis=0)
+    observed = np.asarray(mask.any(axis=0), dtype=bool)
     cols = np.repeat(observed, 1 + task.dim)
     y, known = y[:, cols], np.repeat(mask[:, observed], 1 + task.dim, axis=1)
     y_mean, y_std = _column_stats(y, known)

@@ -27,7 +27,7 @@ import numpy as np
 from policy._arrays import FloatArray, interp_rows
 from policy._threads import single_blas_thread
 from policy.config import PolicyConfig
-from policy.data import Demonstration, Reference, TaskSpec, ViaPoint
+from policy.data import Demonstration, Reference, TaskSpec, ViaPoint, ViaSource
 from policy.errors import PolicyError
 from policy.events import detect_force_events, merge_events
 from policy.gmm import GMMParams, fit_gmm
@@ -306,7 +306,8 @@ def _finish(
     ends = np.array([0.0, task.duration])
     end_covs = via_covariances(ends, via_cfg.endpoint_cov_mode, via_cfg, _gmr_cov(gmm), kmp_cov, d)
     times, means, neutral = ends, task.desired_at(ends), task.desired_at(ends)
-    covs, sources = end_covs, ["start", "end"]
+    covs = end_covs
+    sources: list[ViaSource] = ["start", "end"]
     if interior is not None:
         cov_i = via_covariances(
             interior.times, via_cfg.cov_mode, via_cfg, _gmr_cov(gmm), kmp_cov, d
@@ -392,10 +393,9 @@ def _sample(
 
 
 def _via_points(
-    times: FloatArray, means: FloatArray, covs: FloatArray, sources: list[str]
+    times: FloatArray, means: FloatArray, covs: FloatArray, sources: list[ViaSource]
 ) -> tuple[ViaPoint, ...]:
     order = np.argsort(times, kind="stable")
     return tuple(
-        ViaPoint(t=float(times[k]), x=means[k], cov=covs[k], source=sources[k])  # type: ignore[arg-type]
-        for k in order
+        ViaPoint(t=float(times[k]), x=means[k], cov=covs[k], source=sources[k]) for k in order
     )

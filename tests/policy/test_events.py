@@ -47,6 +47,7 @@ def test_events_of_several_episodes_merge_by_time() -> None:
     raw = [event(3.30, 0.1), event(6.6, 2.0), event(3.40, -0.1), event(3.35, 0.0), event(6.7, 2.0)]
     merged = merge_events(raw, 0.5)
     assert [m.count for m in merged] == [3, 2]
-    assert abs(merged[0].t_v - 3.35) < 1e-12 and abs(merged[1].t_v - 6.65) < 1e-12
+    assert abs(merged[0].t_v - 3.35) < 1e-12
+    assert abs(merged[1].t_v - 6.65) < 1e-12
     np.testing.assert_allclose(merged[0].direction, [1.0, 0.0], atol=1e-12)
     assert abs(np.linalg.norm(merged[1].direction) - 1.0) < 1e-12

@@ -86,7 +86,9 @@ def test_inserting_returns_a_new_database_replacing_close_points(fitted: Fitted)
     prior = _prior(fitted)
     cov = 1e-8 * np.eye(2)
     near = prior.insert(np.array([fitted.grid[40] + 1e-4]), np.array([[0.5, 0.0]]), cov, 5e-4)
-    between = prior.insert(np.array([0.5 * (fitted.grid[40] + fitted.grid[41])]), np.zeros(2), cov, 5e-4)
+    between = prior.insert(
+        np.array([0.5 * (fitted.grid[40] + fitted.grid[41])]), np.zeros(2), cov, 5e-4
+    )
     assert (prior.size, near.size, between.size) == (200, 200, 201)
     assert np.all(np.diff(between.t) > 0)
     np.testing.assert_array_equal(prior.mean, fitted.mu)
@@ -108,13 +110,17 @@ def test_singular_system_falls_back_to_jitter() -> None:
 
 
 def test_indefinite_covariances_raise_a_clear_error() -> None:
-    db = KMPDatabase(t=np.array([0.0, 1.0]), mean=np.zeros((2, 2)), cov=-np.ones((2, 1, 1)) * np.eye(2))
+    db = KMPDatabase(
+        t=np.array([0.0, 1.0]), mean=np.zeros((2, 2)), cov=-np.ones((2, 1, 1)) * np.eye(2)
+    )
     with pytest.raises(PolicyError, match="not positive definite"):
         fit_kmp(db, KMPConfig(), 1.0)
 
 
 def test_database_shape_errors_name_the_expected_shape() -> None:
-    with pytest.raises(PolicyError, match=r"KMPDatabase.cov must have shape \(M, d, d\) = \(3, 2, 2\)"):
+    with pytest.raises(
+        PolicyError, match=r"KMPDatabase.cov must have shape \(M, d, d\) = \(3, 2, 2\)"
+    ):
         KMPDatabase(t=np.arange(3.0), mean=np.zeros((3, 2)), cov=np.zeros((4, 2, 2)))
 
 

@@ -59,7 +59,7 @@ def test_paper_rule_adds_the_correction_to_the_current_reference() -> None:
     f = np.array([[0.0, 1.0]])
     x_e, mu_w, x_r = np.array([[0.5, 0.1]]), np.array([[0.5, 0.07]]), np.array([[0.5, 0.12]])
     mean = therapist_via_means(f, x_e, mu_w, x_r, ViaPointConfig())
-    np.testing.assert_allclose(mean, x_r + [[0.0, 0.03]], atol=1e-15)
+    np.testing.assert_allclose(mean, x_r + np.array([[0.0, 0.03]]), atol=1e-15)
 
 
 def test_shift_clamp_carry_gain_and_offset_cap_bound_the_via_mean() -> None:
@@ -82,5 +82,9 @@ def test_covariance_modes() -> None:
         return sigma[: t.size]
 
     np.testing.assert_allclose(via_covariances(times, "paper", cfg, gmr_cov, None, 2), sigma)
-    np.testing.assert_allclose(via_covariances(times, "scaled", cfg, gmr_cov, None, 2), 1e-3 * sigma)
-    np.testing.assert_allclose(via_covariances(times, "fixed", cfg, gmr_cov, None, 2)[1], 1e-8 * np.eye(2))
+    np.testing.assert_allclose(
+        via_covariances(times, "scaled", cfg, gmr_cov, None, 2), 1e-3 * sigma
+    )
+    np.testing.assert_allclose(
+        via_covariances(times, "fixed", cfg, gmr_cov, None, 2)[1], 1e-8 * np.eye(2)
+    )
