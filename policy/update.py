@@ -24,12 +24,11 @@ from typing import Literal
 
 import numpy as np
 
-from policy._arrays import FloatArray, interp_rows
+from policy._arrays import FloatArray
 from policy._threads import single_blas_thread
 from policy.config import PolicyConfig
-from policy.data import Demonstration, Reference, TaskSpec, ViaPoint, ViaSource
+from policy.data import Demonstration, Reference, TaskSpec, ViaPoint
 from policy.errors import PolicyError
-from policy.events import detect_force_events, merge_events
 from policy.gmm import GMMParams, fit_gmm
 from policy.gmr import gmr
 from policy.kmp import KMPDatabase, KMPModel, fit_kmp, predict_batch
@@ -43,7 +42,14 @@ from policy.reference import (
 from policy.resample import joint_samples, resample_demonstrations, time_grid
 from policy.skill import SkillModel
 from policy.slots import SkillSample, skill_sample
-from policy.viapoints import CovarianceAt, clamp_norm, therapist_via_means, via_covariances
+from policy.sources import (
+    ViaRequests,
+    endpoint_requests,
+    gmr_covariance,
+    skill_requests,
+    therapist_requests,
+)
+from policy.viapoints import CovarianceAt
 
 ViaMode = Literal["therapist", "skill", "none"]
 VIA_MODES = ("therapist", "skill", "none")
@@ -120,17 +126,6 @@ class PolicyUpdate:
     diagnostics: UpdateDiagnostics
 
 
-@dataclass(frozen=True, eq=False)
-class _Interior:
-    """Interior via-point requests: times (L,), means (L, d), neutral means mu_w(t') (L, d)."""
-
-    times: FloatArray
-    means: FloatArray
-    neutral: FloatArray
-    source: Literal["therapist", "skill"]
-    n_events: int
-
-
 def update_policy(
     demos: Sequence[Demonstration],
     task: TaskSpec,
@@ -176,10 +171,18 @@ def update_policy(
         gmm = fit_gmm(joint_samples(grid, positions), config.gmm, previous_gmm)
         mu_w, sigma_w = gmr(gmm, grid)
         prior = KMPDatabase(t=grid, mean=mu_w, cov=sigma_w)
-        interior = _interior(
-            recent, task, reference, config, gmm, grid, mu_w, via_source, skill_model
-        )
-        return _finish(task, reference, config, gmm, grid, mu_w, sigma_w, prior, interior)
+        kmp_cov = _prior_kmp_cov(prior, config, task.duration)
+        interior: ViaRequests | None = None
+        if via_source == "therapist":
+            interior = therapist_requests(recent, task, reference, config, gmm, kmp_cov)
+        elif via_source == "skill" and skill_model is not None:
+            interior = skill_requests(
+                skill_model, task, reference, config, gmm, grid, mu_w, kmp_cov
+            )
+        requests = endpoint_requests(task, config, gmr_covariance(gmm), kmp_cov)
+        if interior is not None:
+            requests = requests.plus(interior)
+        return _finish(task, reference, config, gmm, prior, requests)
 
 
 def _check_inputs(
@@ -202,10 +205,6 @@ def _check_inputs(
         raise PolicyError(f"reference has d = {reference.dim} axes, the task has d = {task.dim}")
 
 
-def _gmr_cov(gmm: GMMParams) -> CovarianceAt:
-    return lambda times: gmr(gmm, times)[1]
-
-
 def _prior_kmp_cov(prior: KMPDatabase, config: PolicyConfig, duration: float) -> CovarianceAt:
     """Covariance of the KMP over the prior points only; fitted on first use, then reused."""
     fitted: list[KMPModel] = []
@@ -218,118 +217,26 @@ def _prior_kmp_cov(prior: KMPDatabase, config: PolicyConfig, duration: float) ->
     return cov_at
 
 
-def _interior(
-    demos: Sequence[Demonstration],
-    task: TaskSpec,
-    reference: Reference,
-    config: PolicyConfig,
-    gmm: GMMParams,
-    grid: FloatArray,
-    mu_w: FloatArray,
-    via_source: str,
-    skill_model: SkillModel | None,
-) -> _Interior | None:
-    if via_source == "therapist":
-        return _therapist_interior(demos, task, reference, config, gmm)
-    if via_source == "skill":
-        assert skill_model is not None
-        return _skill_interior(skill_model, task, reference, config, gmm, grid, mu_w)
-    return None
-
-
-def _therapist_interior(
-    demos: Sequence[Demonstration],
-    task: TaskSpec,
-    reference: Reference,
-    config: PolicyConfig,
-    gmm: GMMParams,
-) -> _Interior | None:
-    via = config.via
-    events = [
-        event
-        for demo in demos
-        for event in detect_force_events(
-            demo.t,
-            demo.f_therapist,
-            via.force_threshold,
-            via.min_gap,
-            via.lowpass_hz,
-            via.direction_window,
-        )
-    ]
-    merged = merge_events(events, via.merge_window)
-    times = np.array([e.t_v + via.delay for e in merged])
-    inside = (times > config.kmp.replace_tol) & (times < task.duration - config.kmp.replace_tol)
-    if not np.any(inside):
-        return None
-    times = times[inside]
-    directions = np.array([e.direction for e in merged])[inside]
-    x_e, mu = task.desired_at(times), gmr(gmm, times)[0]
-    means = therapist_via_means(directions, x_e, mu, reference.position_at(times), via)
-    return _Interior(times, means, mu, "therapist", len(events))
-
-
-def _skill_interior(
-    model: SkillModel,
-    task: TaskSpec,
-    reference: Reference,
-    config: PolicyConfig,
-    gmm: GMMParams,
-    grid: FloatArray,
-    mu_w: FloatArray,
-) -> _Interior | None:
-    state = (mu_w - interp_rows(grid, task.t, task.x_e)).ravel()
-    predicted = model.predict_via_points(state, task, reference)
-    if not predicted:
-        return None
-    times = np.array([v.t for v in predicted])
-    x_e = task.desired_at(times)
-    offsets = clamp_norm(
-        np.array([v.x for v in predicted]) - x_e, config.via.accumulation.max_offset
-    )
-    return _Interior(times, x_e + offsets, gmr(gmm, times)[0], "skill", 0)
-
-
 def _finish(
     task: TaskSpec,
     reference: Reference,
     config: PolicyConfig,
     gmm: GMMParams,
-    grid: FloatArray,
-    mu_w: FloatArray,
-    sigma_w: FloatArray,
     prior: KMPDatabase,
-    interior: _Interior | None,
+    requests: ViaRequests,
 ) -> PolicyUpdate:
-    via_cfg, d = config.via, task.dim
-    kmp_cov = _prior_kmp_cov(prior, config, task.duration)
-    ends = np.array([0.0, task.duration])
-    end_covs = via_covariances(ends, via_cfg.endpoint_cov_mode, via_cfg, _gmr_cov(gmm), kmp_cov, d)
-    times, means, neutral = ends, task.desired_at(ends), task.desired_at(ends)
-    covs = end_covs
-    sources: list[ViaSource] = ["start", "end"]
-    if interior is not None:
-        cov_i = via_covariances(
-            interior.times, via_cfg.cov_mode, via_cfg, _gmr_cov(gmm), kmp_cov, d
-        )
-        times = np.concatenate([times, interior.times])
-        means = np.vstack([means, interior.means])
-        neutral = np.vstack([neutral, interior.neutral])
-        covs = np.concatenate([covs, cov_i])
-        sources += [interior.source] * interior.times.size
-    cleared = prior.remove_within(_clear_intervals(task.duration, interior, config))
-    model = fit_kmp(
-        cleared.insert(times, means, covs, config.kmp.replace_tol), config.kmp, task.duration
-    )
-    position, velocity, scale = _sample(model, cleared, task, config, times, means, neutral, covs)
+    """Clear, insert, fit the KMP, sample and validate the reference, assemble the result."""
+    cleared = prior.remove_within(_clear_intervals(task.duration, requests, config))
+    tol = config.kmp.replace_tol
+    database = cleared.insert(requests.times, requests.means, requests.covs, tol)
+    model = fit_kmp(database, config.kmp, task.duration)
+    position, velocity, scale = _sample(model, cleared, task, config, requests)
     new_reference = Reference(t=task.t, position=position, velocity=velocity)
     check = validate_reference(new_reference, task, config.bounds)
-    final_means = neutral + scale * (means - neutral)
-    vias = _via_points(times, final_means, covs, sources)
-    n_interior = 0 if interior is None else interior.times.size
+    vias = requests.scaled(scale).via_points()
     diagnostics = UpdateDiagnostics(
-        n_force_events=0 if interior is None else interior.n_events,
-        n_interior_via_points=n_interior,
+        n_force_events=requests.n_events,
+        n_interior_via_points=requests.interior_times().size,
         deformation_scale=scale,
         gmm_iterations=gmm.n_iter,
         gmm_converged=gmm.converged,
@@ -338,30 +245,31 @@ def _finish(
         reference_check=check,
     )
     return PolicyUpdate(
-        grid=grid,
-        mu_w=mu_w,
-        sigma_w=sigma_w,
+        grid=prior.t,
+        mu_w=prior.mean,
+        sigma_w=prior.cov,
         gmm=gmm,
         via_points=vias,
         reference=new_reference,
-        kmp_cov=model.covariance(grid),
-        skill_sample=skill_sample(vias, task, grid, mu_w, reference, config.pls),
+        kmp_cov=model.covariance(prior.t),
+        skill_sample=skill_sample(vias, task, prior.t, prior.mean, reference, config.pls),
         diagnostics=diagnostics,
     )
 
 
 def _clear_intervals(
-    duration: float, interior: _Interior | None, config: PolicyConfig
+    duration: float, requests: ViaRequests, config: PolicyConfig
 ) -> list[tuple[float, float]]:
+    """Time intervals [s] whose prior points are removed before the via-points go in."""
     via = config.via
     intervals: list[tuple[float, float]] = []
     if via.endpoint_clear_window > 0:
+        window = via.endpoint_clear_window
+        intervals += [(0.0, window), (duration - window, duration)]
+    if via.clear_window > 0:
         intervals += [
-            (0.0, via.endpoint_clear_window),
-            (duration - via.endpoint_clear_window, duration),
+            (t - via.clear_window, t + via.clear_window) for t in requests.interior_times()
         ]
-    if interior is not None and via.clear_window > 0:
-        intervals += [(t - via.clear_window, t + via.clear_window) for t in interior.times]
     return intervals
 
 
@@ -370,32 +278,25 @@ def _sample(
     cleared: KMPDatabase,
     task: TaskSpec,
     config: PolicyConfig,
-    times: FloatArray,
-    means: FloatArray,
-    neutral: FloatArray,
-    covs: FloatArray,
+    requests: ViaRequests,
 ) -> tuple[FloatArray, FloatArray, float]:
-    """Reference position/velocity on ``task.t`` and the governor scale s."""
+    """Reference position and velocity on ``task.t`` and the speed-governor scale s.
+
+    KMP is linear in the database means, so the reference with the via offsets scaled by s is
+    base + s (full - base), where base has every via-point at its neutral mean.
+    """
     ratio = config.via.accumulation.max_speed_ratio
-    if ratio is None or np.allclose(means, neutral):
+    if ratio is None or np.array_equal(requests.means, requests.neutral):
         position, velocity = model.mean_and_velocity(task.t)
         return position, velocity, 1.0
-    base_db = cleared.insert(times, neutral, covs, config.kmp.replace_tol)
+    base_db = cleared.insert(
+        requests.times, requests.neutral, requests.covs, config.kmp.replace_tol
+    )
     alpha_base = model.solve_means(base_db.mean)
     (pos_f, vel_f), (pos_b, vel_b) = predict_batch(
         model.database.t, model.rho, [model.alpha, alpha_base], task.t, model.offset
     )
-    limit = ratio * peak_speed(desired_velocity(task))
-    scale = governor_scale(vel_b, vel_f, limit)
+    scale = governor_scale(vel_b, vel_f, ratio * peak_speed(desired_velocity(task)))
     if scale >= 1.0:
         return pos_f, vel_f, 1.0
     return pos_b + scale * (pos_f - pos_b), vel_b + scale * (vel_f - vel_b), scale
-
-
-def _via_points(
-    times: FloatArray, means: FloatArray, covs: FloatArray, sources: list[ViaSource]
-) -> tuple[ViaPoint, ...]:
-    order = np.argsort(times, kind="stable")
-    return tuple(
-        ViaPoint(t=float(times[k]), x=means[k], cov=covs[k], source=sources[k]) for k in order
-    )

@@ -1,0 +1,184 @@
+"""Where the via-points of D_T come from: therapist forces, the skill model, and the task ends.
+
+``therapist_requests`` turns the J episodes' therapist forces into via-point means (events,
+merging, the bounded mean rule of ``policy.viapoints``); ``skill_requests`` asks a fitted
+:class:`policy.skill.SkillModel` instead (the ``reproduced`` method; its absolute predictions
+get the offset cap but not the leak, which only applies to the ILC rule); ``endpoint_requests``
+gives the start and end points x_e(0), x_e(dT).  Each request set also carries the *neutral*
+means mu_w(t') (no deformation), which the speed governor scales toward.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from policy._arrays import FloatArray, interp_rows
+from policy.config import PolicyConfig
+from policy.data import Demonstration, Reference, TaskSpec, ViaPoint, ViaSource
+from policy.events import ForceEvent, detect_force_events, merge_events
+from policy.gmm import GMMParams
+from policy.gmr import gmr
+from policy.skill import SkillModel
+from policy.viapoints import CovarianceAt, clamp_norm, therapist_via_means, via_covariances
+
+
+@dataclass(frozen=True, eq=False)
+class ViaRequests:
+    """Via-points before insertion.
+
+    Attributes
+    ----------
+    times : ndarray, shape (L,)
+        t' [s].
+    means : ndarray, shape (L, d)
+        Requested means [m].
+    neutral : ndarray, shape (L, d)
+        Means without deformation (mu_w(t') inside, x_e at the ends) [m].
+    covs : ndarray, shape (L, d, d)
+        Covariances [m^2].
+    sources : tuple of str
+        Source of each point.
+    n_events : int
+        Raw therapist events behind them (0 for other sources).
+    """
+
+    times: FloatArray
+    means: FloatArray
+    neutral: FloatArray
+    covs: FloatArray
+    sources: tuple[ViaSource, ...]
+    n_events: int = 0
+
+    @property
+    def size(self) -> int:
+        """Number of points L."""
+        return int(self.times.size)
+
+    def interior_times(self) -> FloatArray:
+        """Times of the therapist/skill points [s]."""
+        inside = np.array([s in ("therapist", "skill") for s in self.sources], dtype=bool)
+        return self.times[inside]
+
+    def with_means(self, means: FloatArray) -> ViaRequests:
+        """Same points with other means (L, d) [m]."""
+        return ViaRequests(self.times, means, self.neutral, self.covs, self.sources, self.n_events)
+
+    def scaled(self, scale: float) -> ViaRequests:
+        """Deformation scaled toward the neutral means: neutral + s (means - neutral)."""
+        return self.with_means(self.neutral + scale * (self.means - self.neutral))
+
+    def plus(self, other: ViaRequests) -> ViaRequests:
+        """Concatenation of two request sets."""
+        return ViaRequests(
+            times=np.concatenate([self.times, other.times]),
+            means=np.vstack([self.means, other.means]),
+            neutral=np.vstack([self.neutral, other.neutral]),
+            covs=np.concatenate([self.covs, other.covs]),
+            sources=self.sources + other.sources,
+            n_events=self.n_events + other.n_events,
+        )
+
+    def via_points(self) -> tuple[ViaPoint, ...]:
+        """Frozen via-points sorted by time."""
+        order = np.argsort(self.times, kind="stable")
+        return tuple(
+            ViaPoint(
+                t=float(self.times[k]), x=self.means[k], cov=self.covs[k], source=self.sources[k]
+            )
+            for k in order
+        )
+
+
+def endpoint_requests(
+    task: TaskSpec, config: PolicyConfig, gmr_cov: CovarianceAt, kmp_cov: CovarianceAt
+) -> ViaRequests:
+    """Start and end via-points at x_e(0) and x_e(dT) with ``endpoint_cov_mode`` covariances."""
+    ends = np.array([0.0, task.duration])
+    via = config.via
+    covs = via_covariances(ends, via.endpoint_cov_mode, via, gmr_cov, kmp_cov, task.dim)
+    x_e = task.desired_at(ends)
+    return ViaRequests(ends, x_e, x_e, covs, ("start", "end"))
+
+
+def therapist_events(demos: Sequence[Demonstration], config: PolicyConfig) -> list[ForceEvent]:
+    """Raw force events of all episodes (before merging)."""
+    via = config.via
+    found: list[ForceEvent] = []
+    for demo in demos:
+        found += detect_force_events(
+            demo.t,
+            demo.f_therapist,
+            via.force_threshold,
+            via.min_gap,
+            via.lowpass_hz,
+            via.direction_window,
+        )
+    return found
+
+
+def therapist_requests(
+    demos: Sequence[Demonstration],
+    task: TaskSpec,
+    reference: Reference,
+    config: PolicyConfig,
+    gmm: GMMParams,
+    kmp_cov: CovarianceAt,
+) -> ViaRequests | None:
+    """Via-points from the therapist forces: events merged across episodes, t' = t_v + delay.
+
+    Points outside (0, dT) are dropped.  Returns None when there is no event.
+    """
+    events = therapist_events(demos, config)
+    merged = merge_events(events, config.via.merge_window)
+    times = np.array([e.t_v + config.via.delay for e in merged])
+    tol = config.kmp.replace_tol
+    inside = (times > tol) & (times < task.duration - tol)
+    if not np.any(inside):
+        return None
+    times = times[inside]
+    directions = np.array([e.direction for e in merged])[inside]
+    x_e, mu = task.desired_at(times), gmr(gmm, times)[0]
+    means = therapist_via_means(directions, x_e, mu, reference.position_at(times), config.via)
+    covs = _interior_covs(times, config, gmm, kmp_cov, task.dim)
+    therapist: ViaSource = "therapist"
+    sources = (therapist,) * times.size
+    return ViaRequests(times, means, mu, covs, sources, len(events))
+
+
+def skill_requests(
+    model: SkillModel,
+    task: TaskSpec,
+    reference: Reference,
+    config: PolicyConfig,
+    gmm: GMMParams,
+    grid: FloatArray,
+    mu_w: FloatArray,
+    kmp_cov: CovarianceAt,
+) -> ViaRequests | None:
+    """Via-points predicted by the skill model from s_i; None when no slot clears the threshold."""
+    state = (mu_w - interp_rows(grid, task.t, task.x_e)).ravel()
+    predicted = model.predict_via_points(state, task, reference)
+    if not predicted:
+        return None
+    times = np.array([v.t for v in predicted])
+    x_e = task.desired_at(times)
+    cap = config.via.accumulation.max_offset
+    means = x_e + clamp_norm(np.array([v.x for v in predicted]) - x_e, cap)
+    covs = _interior_covs(times, config, gmm, kmp_cov, task.dim)
+    skill: ViaSource = "skill"
+    sources = (skill,) * times.size
+    return ViaRequests(times, means, gmr(gmm, times)[0], covs, sources)
+
+
+def _interior_covs(
+    times: FloatArray, config: PolicyConfig, gmm: GMMParams, kmp_cov: CovarianceAt, d: int
+) -> FloatArray:
+    return via_covariances(times, config.via.cov_mode, config.via, gmr_covariance(gmm), kmp_cov, d)
+
+
+def gmr_covariance(gmm: GMMParams) -> CovarianceAt:
+    """Sigma_hat_GMR(t) as a function of times (L,) -> (L, d, d) [m^2]."""
+    return lambda times: gmr(gmm, times)[1]
