@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 import uuid
 
@@ -32,10 +33,12 @@ class RequestContextMiddleware:
         started = time.perf_counter()
         status = 500
 
+        status_sent = False
+
         async def send_with_headers(message: Message) -> None:
-            nonlocal status
+            nonlocal status, status_sent
             if message["type"] == "http.response.start":
-                status = message["status"]
+                status, status_sent = message["status"], True
                 headers = list(message.get("headers", []))
                 headers.append((b"x-request-id", request_id.encode()))
                 headers.extend(SECURITY_HEADERS)
@@ -46,6 +49,12 @@ class RequestContextMiddleware:
 
         try:
             await self.app(scope, receive, send_with_headers)
+        except Exception as exc:  # last line of defence: a logged 500, nothing internal
+            log.error("unhandled error", exc_info=exc, extra={"fields": {
+                "request_id": request_id, "method": scope["method"], "path": scope["path"]}})
+            if status_sent:
+                raise
+            await _send_500(send_with_headers, request_id)
         finally:
             log.info(
                 "request",
@@ -59,3 +68,11 @@ class RequestContextMiddleware:
                     }
                 },
             )
+
+
+async def _send_500(send: Send, request_id: str) -> None:
+    body = json.dumps({"detail": f"internal server error (request id {request_id}); "
+                                 "the error was logged"}).encode()
+    await send({"type": "http.response.start", "status": 500, "headers": [
+        (b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+    await send({"type": "http.response.body", "body": body})

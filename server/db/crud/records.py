@@ -88,14 +88,14 @@ def add_episode(
 
 
 def _commit_new(db: Session, row: Episode | Iteration, what: str) -> None:
-    db.add(row)
+    """Insert in a savepoint so a duplicate leaves the caller's other objects usable."""
     try:
-        db.commit()
+        with db.begin_nested():
+            db.add(row)
     except IntegrityError:
-        db.rollback()
-        raise DuplicateRecordError(
-            f"{what} is already stored (or the session is unknown)"
-        ) from None
+        db.commit()
+        raise DuplicateRecordError(f"{what} is already stored (or the session is unknown)") from None
+    db.commit()
 
 
 def get_episode(db: Session, session_id: int, iteration: int, index: int) -> Episode | None:

@@ -1,0 +1,226 @@
+"""Algorithm 1 (the shape-adaptive AAN policy) as a step-able, I/O-free orchestration object.
+
+    x_r^0 <- x_e ;  D_T <- {}
+    for i = 0 .. I-1:
+        run J episodes with x_r^i                         (next_episode / record_episode)
+        encode the motion preference, via-points, KMP     (finish_iteration: policy update)
+        x_r^{i+1} <- KMP(D_P u D_T^i) ; D_T <- D_T + (s_i, via-points)
+
+The same object serves the headless study (a local :class:`control.episode.Testbed` runs the
+episodes) and the service (a control worker process runs them; the update runs off the event
+loop). It holds no MuJoCo state, so it can be rebuilt from stored iterations after a restart
+(:meth:`TherapyLoop.resume`).
+
+Per method:
+  proposed   -- therapist via-points (from the therapist-side *estimated* force), reference
+                from KMP; iteration rows go to the skill dataset;
+  reproduced -- via-points predicted by the PLS skill model, no therapist;
+  baseline1/2 -- the reference stays x_e; the preference model (GMR) is still computed for the
+                figures and the state s_i.
+A new reference that fails validation is not used: the loop keeps the last valid one and
+records why (domain_spec.md 4.3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+import policy
+from control.config import EpisodeConfig
+from control.record import EpisodeRecord, PlanarTrajectory
+from control.tasks import DesiredMotion
+from server.therapy.bridge import demonstration, episode_metrics, task_spec, to_control, to_policy
+
+REFERENCE_METHODS = ("proposed", "reproduced")  # methods whose reference is learned
+
+
+def episode_seed(seed: int, stage: int, iteration: int, episode: int) -> int:
+    """Seed of one episode's patient noise: independent of run order and of the method.
+
+    Methods share the seeds of a stage (common random numbers, so they are compared on the
+    same noise); stages draw different noise.
+    """
+    seq = np.random.SeedSequence(entropy=seed, spawn_key=(stage, iteration, episode))
+    return int(seq.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))
+
+
+@dataclass(frozen=True)
+class TherapyPlan:
+    """Everything one therapy run needs (a session or one study arm)."""
+
+    task: DesiredMotion
+    method: str
+    stage: int = 1
+    iterations: int = 10
+    episodes: int = 5
+    seed: int = 0
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    policy: policy.PolicyConfig = field(default_factory=policy.PolicyConfig.study_default)
+    skill_model: policy.SkillModel | None = None
+
+    def __post_init__(self) -> None:
+        if self.method == "reproduced" and self.skill_model is None:
+            raise ValueError("method 'reproduced' needs a fitted skill model (skill_model)")
+        if not (1 <= self.iterations <= 100 and 1 <= self.episodes <= 50):
+            raise ValueError("iterations must be in [1, 100] and episodes in [1, 50]")
+
+    def episode_config(self, iteration: int, episode: int) -> EpisodeConfig:
+        """The EpisodeConfig of episode (i, j): the plan's method, stage and derived seed."""
+        seed = episode_seed(self.seed, self.stage, iteration, episode)
+        therapist = None if self.method == "reproduced" else self.episode.therapist
+        return replace(
+            self.episode, method=self.method, stage=self.stage, seed=seed, therapist=therapist
+        )
+
+
+@dataclass(frozen=True)
+class EpisodeRequest:
+    """What the episode runner must run next."""
+
+    iteration: int
+    episode: int
+    config: EpisodeConfig
+    reference: PlanarTrajectory
+
+
+@dataclass
+class IterationResult:
+    """One finished iteration: its episodes' metrics and the policy update that followed."""
+
+    index: int
+    reference: PlanarTrajectory  # x_r^i the episodes ran on
+    metrics: list[dict[str, Any]]
+    update: policy.PolicyUpdate | None  # None for iterations without an update
+    next_reference: PlanarTrajectory
+    rejected: str | None = None  # why the KMP reference was not used, if it was not
+    records: list[EpisodeRecord] = field(default_factory=list)
+
+    @property
+    def via_points(self) -> list[policy.ViaPoint]:
+        """Via-points used to build the next reference (empty for the baselines)."""
+        if self.update is None or self.rejected:
+            return []
+        return list(self.update.via_points)
+
+    def summary(self) -> dict[str, Any]:
+        """Mean and SD over episodes of every scalar metric, plus the reference's peak speed."""
+        keys = [k for k, v in self.metrics[0].items() if isinstance(v, int | float)]
+        out: dict[str, Any] = {"index": self.index}
+        for key in keys:
+            values = np.array([m[key] for m in self.metrics], dtype=float)
+            out[f"{key}_mean"] = float(values.mean())
+            out[f"{key}_sd"] = float(values.std(ddof=1)) if values.size > 1 else 0.0
+        out["reference_peak_speed"] = float(np.linalg.norm(self.reference.velocity, axis=1).max())
+        return out
+
+
+class TherapyLoop:
+    """The state of one therapy run between episodes (no I/O, no MuJoCo)."""
+
+    def __init__(self, plan: TherapyPlan, keep_records: bool = False) -> None:
+        self.plan = plan
+        self.spec = task_spec(plan.task)
+        self.keep_records = keep_records
+        self.iteration = 0
+        self.reference = to_control(policy.reference_from_desired(self.spec))
+        self.previous_gmm: policy.GMMParams | None = None
+        self.skill_samples: list[policy.SkillSample] = []
+        self.results: list[IterationResult] = []
+        self._records: list[EpisodeRecord] = []
+        self._metrics: list[dict[str, Any]] = []
+
+    # ------------------------------------------------------------------ progress
+    @property
+    def done(self) -> bool:
+        """True once all iterations are finished."""
+        return self.iteration >= self.plan.iterations
+
+    @property
+    def episode(self) -> int:
+        """Index of the next episode within the current iteration."""
+        return len(self._metrics)
+
+    def next_episode(self) -> EpisodeRequest | None:
+        """The next episode to run, or None when the iteration (or the run) is complete."""
+        if self.done or self.episode >= self.plan.episodes:
+            return None
+        cfg = self.plan.episode_config(self.iteration, self.episode)
+        return EpisodeRequest(self.iteration, self.episode, cfg, self.reference)
+
+    def record_episode(self, record: EpisodeRecord) -> dict[str, Any]:
+        """Add a finished episode of the current iteration; returns its metrics."""
+        if self.episode >= self.plan.episodes:
+            raise RuntimeError("this iteration already has all its episodes; finish it first")
+        metrics = episode_metrics(record, self.spec)
+        self._metrics.append(metrics)
+        self._records.append(record)
+        return metrics
+
+    # ------------------------------------------------------------------ the update
+    def finish_iteration(self) -> IterationResult:
+        """Policy update after the J episodes of this iteration (CPU-bound, ~50 ms)."""
+        if self.episode < self.plan.episodes:
+            raise RuntimeError(f"iteration {self.iteration} has only {self.episode} episodes")
+        demos = [demonstration(r) for r in self._records]
+        update, next_ref, rejected = self._update(demos)
+        result = IterationResult(
+            index=self.iteration,
+            reference=self.reference,
+            metrics=self._metrics,
+            update=update,
+            next_reference=next_ref,
+            rejected=rejected,
+            records=self._records if self.keep_records else [],
+        )
+        if update is not None:
+            self.previous_gmm = update.gmm
+            if self.plan.method == "proposed":
+                self.skill_samples.append(update.skill_sample)
+        self.results.append(result)
+        self.reference = next_ref
+        self.iteration += 1
+        self._records, self._metrics = [], []
+        return result
+
+    def _update(
+        self, demos: list[policy.Demonstration]
+    ) -> tuple[policy.PolicyUpdate | None, PlanarTrajectory, str | None]:
+        method = self.plan.method
+        source = {"proposed": "therapist", "reproduced": "skill"}.get(method, "none")
+        try:
+            update = policy.update_policy(
+                demos,
+                self.spec,
+                to_policy(self.reference),
+                self.plan.policy,
+                previous_gmm=self.previous_gmm,
+                via_source=source,  # type: ignore[arg-type]
+                skill_model=self.plan.skill_model,
+            )
+        except policy.ReferenceRejected as exc:
+            return None, self.reference, str(exc)
+        if method not in REFERENCE_METHODS:
+            return update, self.reference, None
+        return update, to_control(update.reference), None
+
+    # ------------------------------------------------------------------ restart
+    def resume(
+        self,
+        iteration: int,
+        reference: PlanarTrajectory,
+        previous_gmm: policy.GMMParams | None,
+        skill_samples: list[policy.SkillSample],
+    ) -> None:
+        """Continue from the start of ``iteration`` with its reference (after a restart)."""
+        self.iteration = iteration
+        self.reference = reference
+        self.previous_gmm = previous_gmm
+        self.skill_samples = list(skill_samples)
+        self._records, self._metrics = [], []
+
+    def fit_skill_model(self) -> policy.SkillModel:
+        """PLS skill model from this run's skill dataset (the proposed method's rows)."""
+        return policy.fit_skill_model(self.skill_samples, self.spec, self.plan.policy.pls)
