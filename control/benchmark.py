@@ -48,7 +48,7 @@ def _arms_only_scene() -> mujoco.MjModel:
     return spec.compile()
 
 
-def run_sim_benchmark(repeats: int = 7, duration: float = 5.0) -> dict[str, Any]:
+def run_sim_benchmark(repeats: int = 5, duration: float = 10.0) -> dict[str, Any]:
     """Median steps/s of bare and controlled stepping and their ratio, measured in one run."""
     task = DesiredMotion(named_task("triangle").corners, duration=duration, name="triangle")
     cfg = EpisodeConfig(method="proposed", stage=1, seed=0)

@@ -54,11 +54,19 @@ class ControllerConfig:
     nullspace_stiffness: float = 10.0  # k_n [Nm/rad]; damping 2*sqrt(k_n) [Nm s/rad]
     nullspace_refresh: int = 10  # recompute the null-space projector every n steps [-]
     torque_rate_limit: float = 1000.0  # |d tau/dt| per joint [Nm/s] (Franka: 1000)
+    #: "auto": the limiter acts in real-time runs and is verified afterwards in batch runs
+    #: (see control/stepping.py); "active" / "monitor" force one behaviour.
+    rate_limit_mode: str = "auto"
 
     def __post_init__(self) -> None:
         require_range("nullspace_stiffness", self.nullspace_stiffness, 0.0, 200.0, "Nm/rad")
         require_range("nullspace_refresh", self.nullspace_refresh, 1, 100, "steps")
         require_range("torque_rate_limit", self.torque_rate_limit, 1.0, 1e5, "Nm/s")
+        modes = ("auto", "active", "monitor")
+        require(
+            self.rate_limit_mode in modes,
+            f"rate_limit_mode = {self.rate_limit_mode!r}; known: {', '.join(modes)}",
+        )
 
 
 @dataclass(frozen=True)

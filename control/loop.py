@@ -22,7 +22,7 @@ from control.record import EpisodeRecord, PlanarTrajectory
 from control.recorder import Recorder
 from control.scene import set_impedance_gains
 from control.schedules import ForceTransmission, VariableStiffness
-from control.stepping import TorqueRateLimiter
+from control.stepping import TorqueRateLimiter, count_rate_violations
 from control.tasks import DesiredMotion
 
 if TYPE_CHECKING:
@@ -51,11 +51,18 @@ def run_loop(
     set_impedance_gains(m, pa, gains, cfg.safety.corrective_force_max)
     set_impedance_gains(m, ta, cfg.therapist_gains)
     noise = _torque_noise(cfg, n, m.nv, rng) if recording else None
-    obs = MomentumObserver(m, d, cfg.observer, noise)
-    obs.r[:] = getattr(bed, "_restored_residual", obs.r)
+    method = cfg.method if recording else "proposed"
+    live_estimate = realtime or live is not None or method == "baseline2"
+    deferred = n if (recording and not live_estimate) else 0
+    obs = MomentumObserver(m, d, cfg.observer, noise, deferred_steps=deferred)
+    obs.start(getattr(bed, "_restored_residual", np.zeros(m.nv)))
     bed._observer = obs  # type: ignore[attr-defined]
-    limiter = TorqueRateLimiter(m, d, cfg.controller.torque_rate_limit)
+    mode = cfg.controller.rate_limit_mode
+    active = mode == "active" or (mode == "auto" and realtime)
+    limiter = TorqueRateLimiter(m, d, cfg.controller.torque_rate_limit, active=active)
     rec = Recorder(n, bed, task, plan, reference, cfg) if recording else None
+    if rec is not None:
+        rec.configure(deferred_observer=obs.deferred, track_torque=not active and not obs.deferred)
     pacer = DeadlinePacer(bed.dt, realtime)
 
     # ---- cached views and constants
@@ -86,7 +93,6 @@ def run_loop(
     drive, pnoise, target, ff = plan.drive, plan.noise, plan.target, plan.feedforward
     therapist = plan.therapist
     busy = therapist.busy if therapist is not None else None
-    method = cfg.method if recording else "proposed"
     b1 = VariableStiffness(cfg.baseline1, bed.dt) if method == "baseline1" else None
     b2 = ForceTransmission(cfg.baseline2, bed.dt) if method == "baseline2" else None
     b1_ids = list(range(pa.impedance.start, pa.impedance.start + 2))
@@ -196,10 +202,14 @@ def run_loop(
         raise UnstableSimulation(f"non-finite joint state after {k} steps")
     if rec is None:
         return None  # type: ignore[return-value]
+    violations = limiter.engaged
+    if not active:
+        violations = count_rate_violations(rec.applied_torques(k), limiter.max_delta)
     meta = {
         "overruns": pacer.overruns,
         "max_lag": pacer.max_lag,
-        "torque_rate_limited_steps": limiter.engaged,
+        "torque_rate_limited_steps": violations,
+        "torque_rate_limit_active": limiter.active,
         "interventions": therapist.interventions if therapist is not None else 0,
         "transmissions": b2.openings if b2 is not None else 0,
         "estopped": estop_at >= 0,

@@ -30,7 +30,12 @@ FloatArray = NDArray[np.float64]
 
 
 class MomentumObserver:
-    """Residual r (nv,) of all joints; one instance per MjData."""
+    """Residual r (nv,) of all joints; one instance per MjData.
+
+    ``deferred=True`` (batch runs that do not need the estimate inside the loop) stores the
+    per-step inputs of the recursion and evaluates it afterwards in one vectorised filter
+    (:meth:`residuals`); the result is the same recursion, to rounding.
+    """
 
     def __init__(
         self,
@@ -38,6 +43,7 @@ class MomentumObserver:
         data: mujoco.MjData,
         cfg: ObserverConfig,
         noise: FloatArray | None = None,
+        deferred_steps: int = 0,
     ) -> None:
         self.model, self.data = model, data
         nv = model.nv
@@ -47,22 +53,36 @@ class MomentumObserver:
         self.scale = 1.0 + cfg.mass_error
         self.noise = noise  # (T, nv) torque noise [Nm] or None
         self.r = np.zeros(nv)
+        self.r0 = np.zeros(nv)
         self._qvel_prev = data.qvel.copy()
         self._dq = np.zeros(nv)
         self._mdq = np.zeros(nv)
         self._w = np.zeros(nv)
+        self.deferred = deferred_steps > 0
+        if self.deferred:
+            shape = (deferred_steps, nv)
+            self.mdq_log, self.act_log = np.zeros(shape), np.zeros(shape)
+            self.passive_log, self.bias_log = np.zeros(shape), np.zeros(shape)
 
-    def reset(self) -> None:
-        """Restart from the current velocity with a zero residual."""
-        self.r[:] = 0.0
+    def start(self, residual: FloatArray) -> None:
+        """Begin from residual ``residual`` (e.g. the converged value of the approach)."""
+        self.r[:] = residual
+        self.r0[:] = residual
         self._qvel_prev[:] = self.data.qvel
 
     def update(self, k: int = 0) -> None:
         """Advance the residual by one step (call before ``mj_step1``)."""
-        d, w = self.data, self._w
+        d = self.data
         np.subtract(d.qvel, self._qvel_prev, out=self._dq)
         mujoco.mj_mulM(self.model, d, self._mdq, self._dq)
         self._qvel_prev[:] = d.qvel
+        if self.deferred:
+            self.mdq_log[k] = self._mdq
+            self.act_log[k] = d.qfrc_actuator
+            self.passive_log[k] = d.qfrc_passive
+            self.bias_log[k] = d.qfrc_bias
+            return
+        w = self._w
         np.add(d.qfrc_actuator, d.qfrc_passive, out=w)
         if self.scale != 1.0:
             w -= self.scale * d.qfrc_bias
@@ -76,6 +96,18 @@ class MomentumObserver:
         w *= self.gain
         self.r *= self.decay
         self.r += w
+
+    def residuals(self, n: int) -> FloatArray:
+        """r after each of the first ``n`` updates, shape (n, nv) (deferred mode)."""
+        from scipy.signal import lfilter
+
+        torque = self.act_log[:n] + self.passive_log[:n] - self.scale * self.bias_log[:n]
+        if self.noise is not None:
+            torque = torque + self.noise[:n]
+        drive = self.gain * (self.scale * self.mdq_log[:n] - self.h * torque)
+        zi = (self.decay * self.r0)[None, :]
+        out, _ = lfilter([1.0], [1.0, -self.decay], drive, axis=0, zi=zi)
+        return np.asarray(out)
 
 
 class JacobianCache:

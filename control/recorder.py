@@ -37,6 +37,8 @@ class Recorder:
             d.qpos[: 2 * 7],
         )
         self.refresh = cfg.controller.nullspace_refresh
+        self._deferred = False
+        self._torque: np.ndarray | None = None
         self.pos_p = np.zeros((n, 3))
         self.pos_t = np.zeros((n, 3))
         self.vel = np.zeros((n, 12))
@@ -64,21 +66,40 @@ class Recorder:
         self.pos_t[k] = pt
         self.vel[k] = vel
         self.q[k] = q
-        self.residual[k] = self.bed._observer.r  # type: ignore[attr-defined]
+        if not self._deferred:
+            self.residual[k] = self.bed._observer.r  # type: ignore[attr-defined]
         self.humans[k] = (fx, fy, gx, gy, tx, ty)
         self.stiffness[k] = stiffness
         if k % self.refresh == 0:
             j = k // self.refresh
             self.pinv[j] = self.bed.jac.pinv_jt
 
+    def configure(self, deferred_observer: bool, track_torque: bool) -> None:
+        """Deferred observer: residuals come from the observer at the end. ``track_torque``
+        keeps the joint torques so the rate limit can be verified afterwards."""
+        self._deferred = deferred_observer
+        if track_torque:
+            self._torque = np.zeros_like(self.residual)
+
     def store_applied(self, k: int) -> None:
         """Record what step ``k`` applied (call after mj_step2: actuator forces exist then)."""
         self.corrective[k] = self._views[3]
+        if self._torque is not None:
+            self._torque[k] = self.bed.data.qfrc_actuator
+
+    def applied_torques(self, n: int) -> np.ndarray:
+        """Joint torques applied in steps 0..n-2 (or fewer), for the rate-limit check."""
+        obs = self.bed._observer  # type: ignore[attr-defined]
+        if self._torque is not None:
+            return self._torque[:n]
+        return obs.act_log[1:n]  # type: ignore[no-any-return]
 
     def finish(self, n: int, meta: dict[str, Any]) -> EpisodeRecord:
         """The first ``n`` recorded steps as an EpisodeRecord (base-frame positions)."""
         pa, ta = self.bed.arms["patient"], self.bed.arms["therapist"]
         t = np.arange(n, dtype=np.float64) * self.bed.dt
+        if self._deferred:
+            self.residual[:n] = self.bed._observer.residuals(n)  # type: ignore[attr-defined]
         idx = np.arange(n) // self.refresh
         est_p = np.einsum("kij,kj->ki", self.pinv[idx, 0], self.residual[:n, :7])
         est_t = np.einsum("kij,kj->ki", self.pinv[idx, 1], self.residual[:n, 7:])

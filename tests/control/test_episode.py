@@ -94,13 +94,17 @@ def test_record_arrays_are_equally_long_and_finite(bed, rectangle) -> None:  # t
     for name, arr in rec.arrays().items():
         assert arr.shape[0] == rec.n_samples, name
         assert np.all(np.isfinite(arr)), name
-    assert rec.meta["method"] == "baseline2" and rec.meta["task"] == "rectangle"
+    assert rec.meta["method"] == "baseline2"
+    assert rec.meta["task"] == "rectangle"
 
 
-def test_baseline1_stiffens_with_the_error_and_needs_more_force_than_proposed(bed, triangle) -> None:  # type: ignore[no-untyped-def]
+def test_baseline1_stiffens_with_the_error_and_needs_more_force_than_proposed(
+    bed, triangle
+) -> None:  # type: ignore[no-untyped-def]
     prop = bed.run_episode(triangle, EpisodeConfig(method="proposed", seed=0))
     b1 = bed.run_episode(triangle, EpisodeConfig(method="baseline1", seed=0))
-    assert b1.stiffness.min() >= 200.0 - 1e-9 and b1.stiffness.max() <= 1000.0 + 1e-9
+    assert b1.stiffness.min() >= 200.0 - 1e-9
+    assert b1.stiffness.max() <= 1000.0 + 1e-9
     assert b1.stiffness.max() > 400.0
     assert np.abs(np.diff(b1.stiffness)).max() <= 2000.0 * 0.001 + 1e-9  # rate limit
     m1 = lambda r: float(np.linalg.norm(r.corrective_force, axis=1).mean())  # noqa: E731
@@ -168,14 +172,18 @@ def test_estop_zeroes_stiffness_and_ends_the_episode(bed, triangle) -> None:  # 
         calls.append(k)
         return "estop" if k == 2000 else None
 
-    rec = bed.run_episode(triangle, EpisodeConfig(seed=0), live=LiveLink(callback=callback, every=100))
+    rec = bed.run_episode(
+        triangle, EpisodeConfig(seed=0), live=LiveLink(callback=callback, every=100)
+    )
     assert rec.meta["estopped"] is True
     assert rec.n_samples < 10001
     after = rec.t >= 2.0 + 0.01
     speed = np.linalg.norm(rec.patient_vel[after, :2], axis=1)
     assert speed[-100:].max() < 0.08  # held by damping; only the band still pulls
     # no spring, no feed-forward: the corrective force is pure damping -D v
-    np.testing.assert_allclose(rec.corrective_force[after], -200.0 * rec.patient_vel[after, :2], atol=1e-6)
+    np.testing.assert_allclose(
+        rec.corrective_force[after], -200.0 * rec.patient_vel[after, :2], atol=1e-6
+    )
     assert np.abs(rec.patient_force[after]).max() == 0.0  # simulated patient released
 
 
@@ -186,3 +194,27 @@ def test_realtime_pacing_keeps_the_wall_clock(bed, triangle) -> None:  # type: i
     wall = time.perf_counter() - t0
     assert 3.9 <= wall <= 6.0  # generous guard: 4 s of simulated time
     assert rec.meta["overruns"] <= 0.05 * rec.n_samples
+
+
+def test_deferred_observer_equals_the_live_recursion(triangle) -> None:  # type: ignore[no-untyped-def]
+    cfg = EpisodeConfig(method="proposed", seed=5)
+    batch = Testbed(cfg).run_episode(triangle, cfg)  # fast: observer evaluated afterwards
+    live = Testbed(cfg).run_episode(triangle, cfg, live=LiveLink())  # live: inside the loop
+    np.testing.assert_allclose(batch.f_ext_therapist, live.f_ext_therapist, atol=1e-9)
+    np.testing.assert_array_equal(batch.patient_pos, live.patient_pos)
+
+
+def test_monitored_rate_limit_never_acts_so_batch_runs_equal_limited_runs(triangle) -> None:  # type: ignore[no-untyped-def]
+    from dataclasses import replace
+
+    from control.config import ControllerConfig
+
+    for method in ("proposed", "baseline1", "baseline2"):
+        cfg = EpisodeConfig(method=method, seed=1)
+        monitored = Testbed(cfg).run_episode(triangle, cfg)
+        assert monitored.meta["torque_rate_limit_active"] is False
+        assert monitored.meta["torque_rate_limited_steps"] == 0, method
+    active_cfg = replace(cfg, controller=ControllerConfig(rate_limit_mode="active"))
+    active = Testbed(active_cfg).run_episode(triangle, active_cfg)
+    assert active.meta["torque_rate_limited_steps"] == 0
+    np.testing.assert_array_equal(active.patient_pos, monitored.patient_pos)

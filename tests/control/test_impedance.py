@@ -95,13 +95,17 @@ def test_orientation_error_takes_the_shortest_path() -> None:
 
 @settings(max_examples=50, deadline=None)
 @given(st.floats(-3.0, 3.0), st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1))
-def test_orientation_error_recovers_small_and_large_rotations(angle: float, x: float, y: float, z: float) -> None:
+def test_orientation_error_recovers_small_and_large_rotations(
+    angle: float, x: float, y: float, z: float
+) -> None:
     axis = np.array([x, y, z])
     if np.linalg.norm(axis) < 1e-3:
         return
     axis /= np.linalg.norm(axis)
     target = np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
-    np.testing.assert_allclose(orientation_error(target, np.array([1.0, 0, 0, 0])), angle * axis, atol=1e-9)
+    np.testing.assert_allclose(
+        orientation_error(target, np.array([1.0, 0, 0, 0])), angle * axis, atol=1e-9
+    )
 
 
 def test_reference_controller_limits_torque_rate_and_magnitude() -> None:

@@ -42,7 +42,9 @@ def test_home_flange_sits_at_published_position() -> None:
     model, data = _panda()
     data.qpos[:] = HOME_Q
     mujoco.mj_kinematics(model, data)
-    np.testing.assert_allclose(data.site_xpos[model.site("flange").id], (0.30702, 0.0, 0.59027), atol=1e-5)
+    np.testing.assert_allclose(
+        data.site_xpos[model.site("flange").id], (0.30702, 0.0, 0.59027), atol=1e-5
+    )
 
 
 def test_handle_frame_is_world_aligned_at_home_and_5cm_beyond_flange() -> None:
@@ -90,7 +92,8 @@ def test_scene_has_both_arms_with_their_prefixes_and_bases() -> None:
     arms = {side: ArmIndex.from_model(model, side) for side in SIDES}
     np.testing.assert_allclose(arms["patient"].base, (0.0, -0.6, 0.0))
     np.testing.assert_allclose(arms["therapist"].base, (0.0, 0.6, 0.0))
-    assert model.nu == 26 and model.nv == 14
+    assert model.nu == 26
+    assert model.nv == 14
     assert float(model.opt.timestep) == 0.001
 
 
