@@ -92,7 +92,7 @@ class Recorder:
         obs = self.bed._observer  # type: ignore[attr-defined]
         if self._torque is not None:
             return self._torque[:n]
-        return obs.act_log[1:n]  # type: ignore[no-any-return]
+        return obs.act_log[1:n]
 
     def finish(self, n: int, meta: dict[str, Any]) -> EpisodeRecord:
         """The first ``n`` recorded steps as an EpisodeRecord (base-frame positions)."""

@@ -21,7 +21,7 @@ def run(args: argparse.Namespace) -> int:
     if args.target == "sim":
         from control.benchmark import format_sim_benchmark, run_sim_benchmark
 
-        result = run_sim_benchmark(repeats=args.repeats or 7)
+        result = run_sim_benchmark(repeats=args.repeats or 5)
         text = format_sim_benchmark(result)
     else:
         from policy.benchmark import format_policy_benchmark, run_policy_benchmark

@@ -58,7 +58,7 @@ class TherapyPlan:
     episodes: int = 5
     seed: int = 0
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
-    policy: policy.PolicyConfig = field(default_factory=policy.PolicyConfig.study_default)
+    policy_config: policy.PolicyConfig = field(default_factory=policy.PolicyConfig.study_default)
     skill_model: policy.SkillModel | None = None
 
     def __post_init__(self) -> None:
@@ -195,7 +195,7 @@ class TherapyLoop:
                 demos,
                 self.spec,
                 to_policy(self.reference),
-                self.plan.policy,
+                self.plan.policy_config,
                 previous_gmm=self.previous_gmm,
                 via_source=source,  # type: ignore[arg-type]
                 skill_model=self.plan.skill_model,
@@ -223,4 +223,4 @@ class TherapyLoop:
 
     def fit_skill_model(self) -> policy.SkillModel:
         """PLS skill model from this run's skill dataset (the proposed method's rows)."""
-        return policy.fit_skill_model(self.skill_samples, self.spec, self.plan.policy.pls)
+        return policy.fit_skill_model(self.skill_samples, self.spec, self.plan.policy_config.pls)
