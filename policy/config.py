@@ -64,7 +64,10 @@ class GMMConfig:
     max_iter : int
         Maximum number of EM iterations.
     tol : float
-        EM stops when the per-sample lower bound changes by less than this [nats].
+        EM stops when the per-sample lower bound changes by less than this [nats].  1e-2
+        (not sklearn's 1e-3): on noisy triangles tol 1e-4 ... 1e-2 gave the same GMR error
+        to the noise-free patient mean (3.81-3.87 mm RMS over 6 seeds, dominated by the
+        C = 10 smoothing of the corners) at 37 vs 5 EM iterations.
     standardize : bool
         Fit on z-scored columns and map the parameters back exactly.
     warm_start : bool
@@ -270,9 +273,10 @@ class ReferenceBounds:
         Axis-aligned workspace box per axis (x, y, z) in the robot base frame [m]; a
         d-dimensional reference is checked against the first d entries.
     max_speed : float
-        Peak speed of the reference [m/s].
+        Peak speed of the reference [m/s] (task peaks are ~0.17 m/s; feasibility guard 0.6).
     max_acceleration : float
-        Peak acceleration of the reference (finite differences of the velocity) [m/s^2].
+        Peak acceleration of the reference (finite differences of the velocity) [m/s^2]; the
+        study references peak at 1-4 m/s^2, the Panda's Cartesian limit is 13 m/s^2.
     max_deformation : float
         Largest distance from the desired motion x_e at the same time [m].
     """
@@ -280,7 +284,7 @@ class ReferenceBounds:
     workspace_low: tuple[float, ...] = (0.20, -0.45, 0.0)
     workspace_high: tuple[float, ...] = (0.85, 0.45, 1.0)
     max_speed: float = 0.6
-    max_acceleration: float = 20.0
+    max_acceleration: float = 10.0
     max_deformation: float = 0.10
 
     def __post_init__(self) -> None:

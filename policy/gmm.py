@@ -25,6 +25,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
 from policy._arrays import FloatArray, frozen_array, require_shape
+from policy._threads import single_blas_thread
 from policy.config import GMMConfig
 from policy.errors import InsufficientDataError, PolicyError
 
@@ -203,7 +204,7 @@ def _run_em(
     chol = np.linalg.cholesky(covs)
     inv_chol = np.linalg.solve(chol, np.broadcast_to(np.eye(covs.shape[1]), covs.shape))
     precisions = np.swapaxes(inv_chol, 1, 2) @ inv_chol
-    gm = GaussianMixture(
+    model = GaussianMixture(
         n_components=config.n_components,
         covariance_type="full",
         reg_covar=config.reg_covar,
@@ -215,7 +216,7 @@ def _run_em(
         precisions_init=precisions,
         random_state=0,
     )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        gm.fit(zs)
-    return gm
+    with warnings.catch_warnings(), single_blas_thread():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # reported as GMMParams.converged
+        model.fit(zs)
+    return model

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.linalg import cho_solve, lapack, solve_triangular
 
 from policy._arrays import FloatArray, frozen_array, require_shape
+from policy._threads import single_blas_thread
 from policy.config import KMPConfig
 from policy.errors import PolicyError
 
@@ -121,6 +122,10 @@ class KMPModel:
         (K + lambda Sigma)^-1 (mu - offset), reshaped point-major.
     lambda_cov : float
         lambda_c of the covariance.
+    config : KMPConfig
+        Settings it was fitted with (used by :meth:`with_points`).
+    duration : float
+        Episode duration dT it was fitted for [s].
     mean_factor : ndarray, shape (Md, Md)
         Cholesky factor of K + lambda Sigma (lower triangle valid).
     cov_factor : ndarray, shape (Md, Md) or None
@@ -134,6 +139,8 @@ class KMPModel:
     offset: FloatArray
     alpha: FloatArray
     lambda_cov: float
+    config: KMPConfig
+    duration: float
     mean_factor: FloatArray
     cov_factor: FloatArray | None
     jitter: float = 0.0
@@ -150,6 +157,15 @@ class KMPModel:
         """Mean (Q, d) [m] and velocity (Q, d) [m/s] in one pass over the kernel."""
         tq = np.asarray(tq, dtype=float)
         return predict_batch(self.database.t, self.rho, [self.alpha], tq, self.offset)[0]
+
+    def with_points(self, t: FloatArray, mean: FloatArray, cov: FloatArray) -> KMPModel:
+        """A new model with via-points (t (L,), mean (L, d), cov (L, d, d)) inserted and refitted.
+
+        Points closer than ``config.replace_tol`` to a database time replace it; this model is
+        unchanged.
+        """
+        database = self.database.insert(t, mean, cov, self.config.replace_tol)
+        return fit_kmp(database, self.config, self.duration, covariance=self.cov_factor is not None)
 
     def solve_means(self, means: FloatArray) -> FloatArray:
         """Coefficients alpha (M, d) for other database means (M, d) [m], same factorisation.
@@ -195,6 +211,11 @@ def fit_kmp(
     covariance : bool
         Also factor K + lambda_c Sigma for :meth:`KMPModel.covariance`.
     """
+    with single_blas_thread():
+        return _fit(database, config, duration, covariance)
+
+
+def _fit(database: KMPDatabase, config: KMPConfig, duration: float, covariance: bool) -> KMPModel:
     rho = config.rho_for(duration)
     gram_t = kernel(database.t, database.t, rho)
     offset = database.mean.mean(axis=0) if config.center else np.zeros(database.dim)
@@ -211,6 +232,8 @@ def fit_kmp(
         offset=offset,
         alpha=alpha.reshape(database.size, database.dim),
         lambda_cov=config.lambda_cov,
+        config=config,
+        duration=duration,
         mean_factor=factor,
         cov_factor=cov_factor,
         jitter=jitter,

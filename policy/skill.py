@@ -25,6 +25,7 @@ import numpy as np
 from sklearn.cross_decomposition import PLSRegression
 
 from policy._arrays import BoolArray, FloatArray, frozen_array, interp_rows
+from policy._threads import single_blas_thread
 from policy.config import PLSConfig
 from policy.data import Reference, TaskSpec, ViaPoint
 from policy.errors import InsufficientDataError, PolicyError
@@ -206,6 +207,11 @@ def fit_skill_model(
     config : PLSConfig
         Target representation (for metadata), component cap, imputation rounds.
     """
+    with single_blas_thread():
+        return _fit(samples, task, config)
+
+
+def _fit(samples: Sequence[SkillSample], task: TaskSpec, config: PLSConfig) -> SkillModel:
     x, y, mask = _stack(samples, task, config.min_rows)
     observed = np.asarray(mask.any(axis=0), dtype=bool)
     cols = np.repeat(observed, 1 + task.dim)

@@ -285,18 +285,17 @@ def _sample(
     KMP is linear in the database means, so the reference with the via offsets scaled by s is
     base + s (full - base), where base has every via-point at its neutral mean.
     """
+    position, velocity = model.mean_and_velocity(task.t)
     ratio = config.via.accumulation.max_speed_ratio
     if ratio is None or np.array_equal(requests.means, requests.neutral):
-        position, velocity = model.mean_and_velocity(task.t)
+        return position, velocity, 1.0
+    limit = ratio * peak_speed(desired_velocity(task))
+    if peak_speed(velocity) <= limit:  # the governor cannot bind: skip the base reference
         return position, velocity, 1.0
     base_db = cleared.insert(
         requests.times, requests.neutral, requests.covs, config.kmp.replace_tol
     )
     alpha_base = model.solve_means(base_db.mean)
-    (pos_f, vel_f), (pos_b, vel_b) = predict_batch(
-        model.database.t, model.rho, [model.alpha, alpha_base], task.t, model.offset
-    )
-    scale = governor_scale(vel_b, vel_f, ratio * peak_speed(desired_velocity(task)))
-    if scale >= 1.0:
-        return pos_f, vel_f, 1.0
-    return pos_b + scale * (pos_f - pos_b), vel_b + scale * (vel_f - vel_b), scale
+    pos_b, vel_b = predict_batch(model.database.t, model.rho, [alpha_base], task.t, model.offset)[0]
+    scale = governor_scale(vel_b, velocity, limit)
+    return pos_b + scale * (position - pos_b), vel_b + scale * (velocity - vel_b), scale

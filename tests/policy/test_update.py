@@ -148,3 +148,15 @@ def test_update_errors_say_what_would_have_worked(
         _update(triangle, noisy_triangles[:1], dataclasses.replace(cfg, n_waypoints=8))
     with pytest.raises(PolicyError, match=r"Demonstration.f_therapist must have shape \(T, d\)"):
         Demonstration(t=triangle.t, x=triangle.x_e, f_therapist=np.zeros((10, 2)))
+
+
+def test_update_works_for_a_three_dimensional_task_with_z_held() -> None:
+    from policy.synthetic import polygon_task
+
+    task = polygon_task([(0.40, -0.15, 0.45), (0.65, 0.0, 0.45), (0.40, 0.15, 0.45)], rate=200.0)
+    ref = reference_from_desired(task)
+    demos = toy_demonstrations(task, ref, np.random.default_rng(2), 3, therapist=ToyTherapist())
+    up = update_policy(demos, task, ref, PolicyConfig.study_default())
+    assert up.reference.position.shape == (task.t.size, 3)
+    assert np.ptp(up.reference.position[:, 2]) < 0.01  # z stays put (up to the toy noise)
+    assert up.skill_sample.target.shape == (8,)
