@@ -1,0 +1,75 @@
+"""Live state of a running session as plain data (no mujoco): what the views and the live
+WebSocket show. Positions of the task (x_e, x_r, handles, paths) are in the *patient base
+frame* [m] unless the name says world; forces [N]; times [s].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class LiveFrame:
+    """The latest state of one session (copied out of the worker, latest value wins)."""
+
+    time: float  # episode time [s]
+    iteration: int
+    episode: int
+    status: str  # created | running | paused | completed | stopped | faulted | interrupted
+    phase: str  # idle | approach | episode | update
+    x_e: tuple[float, float]  # desired point now
+    x_r: tuple[float, float]  # reference point now
+    patient: tuple[float, float, float]  # patient handle (patient base frame)
+    therapist: tuple[float, float, float]  # therapist handle (therapist base frame)
+    corrective_force: tuple[float, float]  # patient-side robot force
+    patient_force: tuple[float, float]  # the patient's own force (simulated or browser)
+    therapist_force: tuple[float, float]  # the therapist's force on the therapist handle
+    f_ext_therapist: tuple[float, float]  # observer estimate on the therapist arm
+    body_poses: FloatArray = field(default_factory=lambda: np.zeros((0, 7)))  # (B, 7) world
+    overruns: int = 0
+    wall_time: float = 0.0  # time.monotonic() of the sample [s]
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready dict (no body poses: they are for the 3D views)."""
+        return {
+            "time": self.time,
+            "iteration": self.iteration,
+            "episode": self.episode,
+            "status": self.status,
+            "phase": self.phase,
+            "x_e": list(self.x_e),
+            "x_r": list(self.x_r),
+            "patient": list(self.patient),
+            "therapist": list(self.therapist),
+            "corrective_force": list(self.corrective_force),
+            "patient_force": list(self.patient_force),
+            "therapist_force": list(self.therapist_force),
+            "f_ext_therapist": list(self.f_ext_therapist),
+            "overruns": self.overruns,
+        }
+
+
+@dataclass(frozen=True)
+class IterationOverlay:
+    """What the views draw for the current iteration (patient base frame, planar [m]).
+
+    desired (N, 2): x_e; reference (N, 2): x_r^i in use; gmr_mean (N, 2) and gmr_sd (N, 2):
+    the preference model of the *previous* iteration (empty before the first update);
+    via_points (L, 2) with via_times (L,); previous_paths: the last J actual paths, each
+    (M, 2).
+    """
+
+    iteration: int
+    desired: FloatArray
+    reference: FloatArray
+    gmr_mean: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+    gmr_sd: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+    via_points: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+    via_times: FloatArray = field(default_factory=lambda: np.zeros(0))
+    previous_paths: tuple[FloatArray, ...] = ()
