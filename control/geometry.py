@@ -64,8 +64,8 @@ def scene_geometry(model: mujoco.MjModel) -> SceneGeometry:
     bodies: list[BodyShape] = []
     ids: list[int] = []
     for body in range(1, model.nbody):
-        geoms = tuple(_geom(model, g) for g in range(model.ngeom) if model.geom_bodyid[g] == body)
-        geoms = tuple(g for g in geoms if g is not None)
+        found = (_geom(model, g) for g in range(model.ngeom) if model.geom_bodyid[g] == body)
+        geoms = tuple(g for g in found if g is not None)
         if geoms:
             bodies.append(BodyShape(_name(model, body), len(ids), geoms))
             ids.append(body)
