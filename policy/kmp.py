@@ -80,12 +80,18 @@ class KMPDatabase:
         An inserted point replaces every existing point closer than ``replace_tol`` [s].
         """
         tv = np.atleast_1d(np.asarray(t, dtype=float))
+        d, n = self.dim, tv.size
+        if np.size(mean) != n * d or np.size(cov) != n * d * d:
+            raise PolicyError(
+                f"inserting {n} points needs mean (L, d) = ({n}, {d}) and cov (L, d, d) = "
+                f"({n}, {d}, {d}), got {np.shape(mean)} and {np.shape(cov)}"
+            )
         gaps = np.abs(self.t[:, None] - tv[None, :])
         keep = np.all((gaps >= replace_tol) & (gaps > 0.0), axis=1)
         return KMPDatabase(
             t=np.concatenate([self.t[keep], tv]),
-            mean=np.concatenate([self.mean[keep], np.reshape(mean, (tv.size, self.dim))]),
-            cov=np.concatenate([self.cov[keep], np.reshape(cov, (tv.size, self.dim, self.dim))]),
+            mean=np.concatenate([self.mean[keep], np.reshape(mean, (n, d))]),
+            cov=np.concatenate([self.cov[keep], np.reshape(cov, (n, d, d))]),
         )
 
     def remove_within(self, intervals: list[tuple[float, float]]) -> KMPDatabase:
@@ -316,16 +322,33 @@ def predict_batch(
     """
     coef = np.hstack(alphas)  # (M, n d)
     width = coef.shape[1]
-    out = np.empty((tq.size, 2 * width))
     reach = float(np.sqrt(_LOG_CUTOFF / rho))
-    for s in range(0, tq.size, _CHUNK):
-        out[s : s + _CHUNK] = _chunk(tj, rho, coef, tq[s : s + _CHUNK], reach)
+    order = None if np.all(np.diff(tq) >= 0) else np.argsort(tq, kind="stable")
+    sorted_q = tq if order is None else tq[order]
+    out = np.empty((tq.size, 2 * width))
+    for lo, hi in _chunks(sorted_q, reach):
+        out[lo:hi] = _chunk(tj, rho, coef, sorted_q[lo:hi], reach)
+    if order is not None:
+        out[order] = out.copy()
     mean = out[:, :width] + np.tile(offset, len(alphas))
     velocity = -2.0 * rho * out[:, width:]
     d = alphas[0].shape[1]
     return [
         (mean[:, i * d : (i + 1) * d], velocity[:, i * d : (i + 1) * d]) for i in range(len(alphas))
     ]
+
+
+def _chunks(tq: FloatArray, span: float) -> list[tuple[int, int]]:
+    """Index ranges of sorted queries: at most _CHUNK queries spanning at most ``span`` [s].
+
+    The span bound keeps the exponents of the factored kernel below ~1.5 * _LOG_CUTOFF.
+    """
+    ranges, lo = [], 0
+    while lo < tq.size:
+        hi = min(lo + _CHUNK, int(np.searchsorted(tq, tq[lo] + span, side="right")))
+        ranges.append((lo, max(hi, lo + 1)))
+        lo = ranges[-1][1]
+    return ranges
 
 
 def _chunk(

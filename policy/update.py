@@ -14,12 +14,26 @@
 6. the skill-dataset row (s_i, slot targets, mask).
 
 No random numbers are drawn: the same inputs give bit-identical outputs.
+
+How the therapy loop uses it (Algorithm 1, ILC reading, x_r^0 = x_e)::
+
+    reference, previous, dataset = reference_from_desired(task), None, []
+    for i in range(I):
+        demos = ...  # J episodes on `reference` -> Demonstration(t, x, f_therapist)
+        update = update_policy(demos, task, reference, config, previous_gmm=previous)
+        dataset.append(update.skill_sample)
+        reference, previous = update.reference, update.gmm
+    skill = fit_skill_model(dataset, task, config.pls)
+    # reproduced (Stage 2): update_policy(..., via_source="skill", skill_model=skill)
+
+With ``via_source='skill'`` the returned ``skill_sample`` holds the predicted slots; keep only
+therapist rows in the skill dataset.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Literal
 
 import numpy as np
@@ -124,6 +138,27 @@ class PolicyUpdate:
     kmp_cov: FloatArray
     skill_sample: SkillSample
     diagnostics: UpdateDiagnostics
+
+    def to_dict(self, include_reference: bool = False) -> dict[str, object]:
+        """Plain-data form (lists) for storage; the 1 kHz reference only if asked for."""
+        data: dict[str, object] = {
+            "grid": self.grid.tolist(),
+            "mu_w": self.mu_w.tolist(),
+            "sigma_w": self.sigma_w.tolist(),
+            "kmp_cov": self.kmp_cov.tolist(),
+            "gmm": self.gmm.to_dict(),
+            "via_points": [v.to_dict() for v in self.via_points],
+            "skill_sample": self.skill_sample.to_dict(),
+            "diagnostics": asdict(self.diagnostics),
+        }
+        if include_reference:
+            ref = self.reference
+            data["reference"] = {
+                "t": ref.t.tolist(),
+                "position": ref.position.tolist(),
+                "velocity": ref.velocity.tolist(),
+            }
+        return data
 
 
 def update_policy(

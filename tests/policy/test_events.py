@@ -51,3 +51,14 @@ def test_events_of_several_episodes_merge_by_time() -> None:
     assert abs(merged[1].t_v - 6.65) < 1e-12
     np.testing.assert_allclose(merged[0].direction, [1.0, 0.0], atol=1e-12)
     assert abs(np.linalg.norm(merged[1].direction) - 1.0) < 1e-12
+
+
+def test_direction_window_averages_a_turning_push() -> None:
+    t = np.arange(3001) / 1000.0
+    force = np.zeros((t.size, 2))
+    force[1000:2000, 0] = 20.0
+    force[1050:2000, 1] = 20.0  # the push turns 45 degrees 50 ms after its onset
+    onset = detect_force_events(t, force, 10.0, 0.4, None)[0]
+    averaged = detect_force_events(t, force, 10.0, 0.4, None, direction_window=0.1)[0]
+    np.testing.assert_allclose(onset.direction, [1.0, 0.0])
+    assert 0.0 < np.arctan2(averaged.direction[1], averaged.direction[0]) < np.pi / 4

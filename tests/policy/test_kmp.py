@@ -138,3 +138,10 @@ def test_with_points_returns_a_new_model_and_leaves_the_old_one(fitted: Fitted) 
     assert moved.database.size == model.database.size + 1
     assert np.linalg.norm(moved.mean(np.array([3.5]))[0] - target[0]) < 1e-3
     assert np.linalg.norm(model.mean(np.array([3.5]))[0] - target[0]) > 0.01
+
+
+def test_batch_prediction_handles_unsorted_and_sparse_queries(fitted: Fitted) -> None:
+    model = fit_kmp(_prior(fitted), KMPConfig(), 10.0, covariance=False)
+    tq = np.array([9.7, 0.0, 5.2, 5.2, 2.5, 10.0, 0.3])
+    k = kernel(tq, model.database.t, model.rho)
+    np.testing.assert_allclose(model.mean(tq), k @ model.alpha + model.offset, rtol=0, atol=1e-12)

@@ -160,3 +160,28 @@ def test_update_works_for_a_three_dimensional_task_with_z_held() -> None:
     assert up.reference.position.shape == (task.t.size, 3)
     assert np.ptp(up.reference.position[:, 2]) < 0.01  # z stays put (up to the toy noise)
     assert up.skill_sample.target.shape == (8,)
+
+
+def test_update_serializes_to_plain_data(
+    triangle: TaskSpec, noisy_triangles: list[Demonstration]
+) -> None:
+    import json
+
+    up = _update(triangle, noisy_triangles, PolicyConfig.study_default())
+    data = json.loads(json.dumps(up.to_dict()))
+    assert len(data["via_points"]) == 4
+    assert data["diagnostics"]["reference_check"]["peak_speed"] > 0
+    assert "reference" not in data
+
+
+def test_paper_kmp_covariance_mode_uses_the_prior_kmp_covariance(
+    triangle: TaskSpec, noisy_triangles: list[Demonstration]
+) -> None:
+    from policy import KMPDatabase, fit_kmp
+
+    base = PolicyConfig.study_default()
+    cfg = dataclasses.replace(base, via=dataclasses.replace(base.via, cov_mode="paper_kmp"))
+    up = _update(triangle, noisy_triangles, cfg)
+    prior = fit_kmp(KMPDatabase(up.grid, up.mu_w, up.sigma_w), cfg.kmp, triangle.duration)
+    via = _interior(up)[0]
+    np.testing.assert_allclose(via.cov, prior.covariance(np.array([via.t]))[0], rtol=1e-12)
