@@ -36,6 +36,15 @@ Decisions on the paper's ambiguities (``policy_spec.md`` section 9), and why:
 9. KMP subtracts the mean of the database means before solving (``KMPConfig.center``) so that
    cleared gaps relax toward the workspace centre instead of the base-frame origin; the paper
    does not say, ``paper_literal`` turns it off.
+10. Algorithm 1's "initialise B^0" cannot be a fit (no data at i = 0): there are no predicted
+    via-points until the skill model is fitted on >= 3 iterations (``PLSConfig.min_rows``).
+11. At reproduction a predicted slot is inserted only if it lies more than
+    ``insert_threshold`` (5 mm) from the patient's own mean mu_w(t'); thresholding the
+    increment x_v - x_r(t') instead would drop converged corrections and let the reference
+    relax back to the patient's path.
+12. EM tolerance 1e-2 per sample (see :class:`GMMConfig`), with time-bin initialisation.
+13. Force events are detected on a 15 Hz zero-phase low-pass of the force with a 0.4 s
+    debounce (the paper gives neither); the threshold applies to the norm over the task axes.
 """
 
 from __future__ import annotations

@@ -33,7 +33,9 @@ class Demonstration:
     x : ndarray, shape (T, d)
         Patient-side handle position in the task axes [m].
     f_therapist : ndarray, shape (T, d)
-        Therapist-side external force f_ext,Th in the task axes [N].
+        Therapist-side external force f_ext,Th in the task axes [N]: the force the therapist
+        applies to the therapist-side handle, pointing where the therapist wants the patient
+        to go (its direction is the via-point's f_hat).
     """
 
     t: FloatArray
