@@ -136,11 +136,11 @@ def episode_metrics(
         Patient-side handle position [m].
     task : TaskSpec
         Desired motion and key points.
-    corrective_force : ndarray, shape (T, d)
-        Force for M1 [N].
-    velocity : ndarray, shape (T, d), optional
+    corrective_force : ndarray, shape (T, k)
+        Force for M1 [N] (planar norm over the first two columns).
+    velocity : ndarray, shape (T, k), optional
         Handle velocity [m/s]; finite differences of x if omitted.
-    f_therapist : ndarray, shape (T, d), optional
+    f_therapist : ndarray, shape (T, k), optional
         Therapist-side force [N]; zero effort if omitted.
     force_threshold, min_gap, lowpass_hz
         Intervention counting [N, s, Hz], as for via-points.
@@ -174,15 +174,17 @@ def _check_episode(
     velocity: FloatArray | None,
     f_therapist: FloatArray | None,
 ) -> None:
-    if t.ndim != 1 or t.size < 2 or x.shape[:1] != t.shape or x.ndim != 2:
+    if t.ndim != 1 or t.size < 2 or x.ndim != 2 or x.shape[0] != t.size:
         raise PolicyError(f"t must be (T,) with T >= 2 and x (T, d); got {t.shape} and {x.shape}")
-    for name, arr in (
-        ("corrective_force", force),
-        ("velocity", velocity),
-        ("f_therapist", f_therapist),
-    ):
-        if arr is not None and np.shape(arr) != x.shape:
-            raise PolicyError(f"{name} must have the shape of x {x.shape}, got {np.shape(arr)}")
+    arrays = (("corrective_force", force), ("velocity", velocity), ("f_therapist", f_therapist))
+    for name, arr in arrays:
+        if arr is None:
+            continue
+        shape = np.shape(arr)
+        if len(shape) != 2 or shape[0] != t.size:
+            raise PolicyError(
+                f"{name} must have shape (T, k) with T = len(t) = {t.size}, got {shape}"
+            )
 
 
 def _therapist_effort(

@@ -66,5 +66,7 @@ def test_aggregation_gives_mean_and_sample_sd(triangle: TaskSpec) -> None:
 
 
 def test_metrics_reject_mismatched_arrays(triangle: TaskSpec) -> None:
-    with pytest.raises(PolicyError, match="corrective_force must have the shape of x"):
+    with pytest.raises(
+        PolicyError, match=r"corrective_force must have shape \(T, k\) with T = len\(t\) = 10001"
+    ):
         episode_metrics(triangle.t, triangle.x_e, triangle, np.zeros((5, 2)))
