@@ -6,7 +6,8 @@ jitter, and a therapist who pushes toward the interior corners the patient misse
 
 Toy patient (the closed-loop model of ``policy_spec.md`` 3.3, with lag):
 ``x = pref + gain * (lowpass_tau(x_r) - pref) + noise``, where ``pref`` is x_e lagged by
-``lag`` seconds and shrunk by ``shrink`` about the centroid of the task's vertices.
+``lag`` seconds, shrunk by ``shrink`` about the centroid of the task's vertices and low-passed
+with ``pref_tau`` (the feasibility run's patient intent, ``research/feasibility.md`` section 1).
 """
 
 from __future__ import annotations
@@ -77,6 +78,8 @@ class ToyPatient:
         Delay of the preference behind x_e [s].
     shrink : float
         Scale of the preference about the vertex centroid [-] (< 1 cuts corners).
+    pref_tau : float
+        Time constant of the low-pass rounding the preference [s] (0 = off).
     follow_tau : float
         Time constant of the low-pass through which the reference acts [s].
     noise_sd : float
@@ -90,6 +93,7 @@ class ToyPatient:
     gain: float = 0.4
     lag: float = 0.15
     shrink: float = 0.8
+    pref_tau: float = 0.25
     follow_tau: float = 0.25
     noise_sd: float = 0.004
     noise_tau: float = 0.3
@@ -97,10 +101,13 @@ class ToyPatient:
 
 
 def preferred_motion(task: TaskSpec, patient: ToyPatient, time_scale: float = 1.0) -> FloatArray:
-    """The patient's own motion: x_e lagged and shrunk about the vertex centroid, (T, d) [m]."""
+    """The patient's own motion: x_e lagged, shrunk and rounded, (T, d) [m]."""
     centroid = np.vstack([task.x_e[:1], task.key_points]).mean(axis=0)
     warped = np.clip(task.t * time_scale - patient.lag, 0.0, task.duration)
-    return centroid + patient.shrink * (task.desired_at(warped) - centroid)
+    pref = centroid + patient.shrink * (task.desired_at(warped) - centroid)
+    if patient.pref_tau <= 0:
+        return pref
+    return lowpass(pref, float(task.t[1] - task.t[0]), patient.pref_tau)
 
 
 def lowpass(signal: FloatArray, dt: float, tau: float) -> FloatArray:

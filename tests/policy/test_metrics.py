@@ -31,7 +31,7 @@ def test_sparc_rejects_bad_input_and_is_nan_for_no_motion() -> None:
 
 
 def test_keypoint_error_is_spatial_within_the_window_and_at_time(triangle: TaskSpec) -> None:
-    lagged = preferred_motion(triangle, ToyPatient(lag=0.4, shrink=1.0))
+    lagged = preferred_motion(triangle, ToyPatient(lag=0.4, shrink=1.0, pref_tau=0.0))
     spatial, at_time = keypoint_errors(triangle.t, lagged, triangle, window=0.5)
     assert np.all(spatial < 1e-6)  # a pure lag still passes through the corners
     assert np.all(at_time > 0.003)  # but is ~4 mm short at the corner times (min-jerk slows there)
