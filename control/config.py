@@ -52,7 +52,7 @@ class ControllerConfig:
     """Joint-level parts of the impedance controller shared by both arms."""
 
     nullspace_stiffness: float = 10.0  # k_n [Nm/rad]; damping 2*sqrt(k_n) [Nm s/rad]
-    nullspace_refresh: int = 10  # recompute the null-space projector every n steps [-]
+    nullspace_refresh: int = 20  # recompute the null-space projector every n steps [-]
     torque_rate_limit: float = 1000.0  # |d tau/dt| per joint [Nm/s] (Franka: 1000)
     #: "auto": the limiter acts in real-time runs and is verified afterwards in batch runs
     #: (see control/stepping.py); "active" / "monitor" force one behaviour.

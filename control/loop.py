@@ -63,7 +63,7 @@ def run_loop(
     rec = Recorder(n, bed, task, plan, reference, cfg) if recording else None
     if rec is not None:
         rec.configure(deferred_observer=obs.deferred, track_torque=not active and not obs.deferred)
-    pacer = DeadlinePacer(bed.dt, realtime)
+    pacer = DeadlinePacer(bed.dt, True)
 
     # ---- cached views and constants
     mocap_p = d.mocap_pos[pa.mocap]
@@ -193,7 +193,8 @@ def run_loop(
         if estop_at >= 0 and (k - estop_at) * bed.dt >= ESTOP_HOLD:
             k += 1
             break
-        pacer.wait()
+        if realtime:
+            pacer.wait()
         k += 1
     bed.status.update(phase="idle", step=k)
     if not np.all(np.isfinite(d.qpos)):

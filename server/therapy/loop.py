@@ -91,6 +91,7 @@ class IterationResult:
     """One finished iteration: its episodes' metrics and the policy update that followed."""
 
     index: int
+    method: str
     reference: PlanarTrajectory  # x_r^i the episodes ran on
     metrics: list[dict[str, Any]]
     update: policy.PolicyUpdate | None  # None for iterations without an update
@@ -101,9 +102,14 @@ class IterationResult:
     @property
     def via_points(self) -> list[policy.ViaPoint]:
         """Via-points used to build the next reference (empty for the baselines)."""
-        if self.update is None or self.rejected:
+        if self.update is None or self.rejected or not self.learned:
             return []
         return list(self.update.via_points)
+
+    @property
+    def learned(self) -> bool:
+        """Whether this run's reference is learned (proposed, reproduced)."""
+        return self.method in REFERENCE_METHODS
 
     def summary(self) -> dict[str, Any]:
         """Mean and SD over episodes of every scalar metric, plus the reference's peak speed."""
@@ -131,6 +137,7 @@ class TherapyLoop:
         self.results: list[IterationResult] = []
         self._records: list[EpisodeRecord] = []
         self._metrics: list[dict[str, Any]] = []
+        self._demos: list[policy.Demonstration] = []
 
     # ------------------------------------------------------------------ progress
     @property
@@ -150,30 +157,52 @@ class TherapyLoop:
         cfg = self.plan.episode_config(self.iteration, self.episode)
         return EpisodeRequest(self.iteration, self.episode, cfg, self.reference)
 
+    def iteration_requests(self) -> list[EpisodeRequest]:
+        """All episodes of the current iteration not yet recorded (they may run in parallel)."""
+        if self.done:
+            return []
+        return [
+            EpisodeRequest(
+                self.iteration, j, self.plan.episode_config(self.iteration, j), self.reference
+            )
+            for j in range(self.episode, self.plan.episodes)
+        ]
+
     def record_episode(self, record: EpisodeRecord) -> dict[str, Any]:
         """Add a finished episode of the current iteration; returns its metrics."""
+        metrics = episode_metrics(record, self.spec)
+        self.record_outcome(demonstration(record), metrics, record)
+        return metrics
+
+    def record_outcome(
+        self,
+        demo: policy.Demonstration,
+        metrics: dict[str, Any],
+        record: EpisodeRecord | None = None,
+    ) -> None:
+        """Add an episode that was measured elsewhere (e.g. in a worker process)."""
         if self.episode >= self.plan.episodes:
             raise RuntimeError("this iteration already has all its episodes; finish it first")
-        metrics = episode_metrics(record, self.spec)
         self._metrics.append(metrics)
-        self._records.append(record)
-        return metrics
+        self._demos.append(demo)
+        if record is not None and self.keep_records:
+            self._records.append(record)
 
     # ------------------------------------------------------------------ the update
     def finish_iteration(self) -> IterationResult:
         """Policy update after the J episodes of this iteration (CPU-bound, ~50 ms)."""
         if self.episode < self.plan.episodes:
             raise RuntimeError(f"iteration {self.iteration} has only {self.episode} episodes")
-        demos = [demonstration(r) for r in self._records]
-        update, next_ref, rejected = self._update(demos)
+        update, next_ref, rejected = self._update(self._demos)
         result = IterationResult(
             index=self.iteration,
+            method=self.plan.method,
             reference=self.reference,
             metrics=self._metrics,
             update=update,
             next_reference=next_ref,
             rejected=rejected,
-            records=self._records if self.keep_records else [],
+            records=self._records,
         )
         if update is not None:
             self.previous_gmm = update.gmm
@@ -182,7 +211,7 @@ class TherapyLoop:
         self.results.append(result)
         self.reference = next_ref
         self.iteration += 1
-        self._records, self._metrics = [], []
+        self._records, self._metrics, self._demos = [], [], []
         return result
 
     def _update(
@@ -219,7 +248,7 @@ class TherapyLoop:
         self.reference = reference
         self.previous_gmm = previous_gmm
         self.skill_samples = list(skill_samples)
-        self._records, self._metrics = [], []
+        self._records, self._metrics, self._demos = [], [], []
 
     def fit_skill_model(self) -> policy.SkillModel:
         """PLS skill model from this run's skill dataset (the proposed method's rows)."""

@@ -1,0 +1,1 @@
+"""The paper's experiment, headless: protocol, scheduling on all cores, results, figures, claims."""

@@ -1,0 +1,137 @@
+"""The paper's figures regenerated from results.json alone (matplotlib, Agg).
+
+* ``overlay_<task>_<method>_s<stage>[_<variant>].png`` (paper Fig. 3/4, and Fig. 7/8 for the
+  Stage-2 ``reproduced`` run): for each plotted iteration, the X-Y overlay of the desired
+  motion, the J actual paths, the GMR mean with a +-2 sigma band, the via-points and the next
+  reference, above the therapist force profile;
+* ``metrics_<task>.png`` (paper Fig. 6): M1 and M2 (mean +- SD over episodes) of the methods
+  over the iterations, Stage 1 and Stage 2.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+STYLE = {
+    "proposed": ("tab:blue", "o"),
+    "baseline1": ("tab:orange", "s"),
+    "baseline2": ("tab:purple", "^"),
+    "reproduced": ("tab:green", "D"),
+}
+
+
+def render_all(results: dict[str, Any], out: Path) -> list[Path]:
+    """Write every figure into ``out``; returns their paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [p for run in results["runs"] if (p := overlay_figure(run, out)) is not None]
+    for task in results["config"]["study"]["tasks"]:
+        paths.append(metrics_figure(results, task, out))
+    return paths
+
+
+def overlay_figure(run: dict[str, Any], out: Path) -> Path | None:
+    """Overlays of the plotted iterations of one run; None if the run has no traces."""
+    traced = [it for it in run["iterations"] if "trace" in it]
+    if not traced:
+        return None
+    fig, axes = plt.subplots(
+        2, len(traced), figsize=(4.2 * len(traced), 6.4), height_ratios=[3, 1.1], squeeze=False
+    )
+    for col, it in enumerate(traced):
+        _overlay(axes[0, col], it)
+        _force_profile(axes[1, col], it)
+    variant = "" if run["variant"] == "default" else f"_{run['variant']}"
+    title = f"{run['task']} - {run['method']} - stage {run['stage']}{variant.replace('_', ' ')}"
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = out / f"overlay_{run['task']}_{run['method']}_s{run['stage']}{variant}.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _overlay(ax: Any, it: dict[str, Any]) -> None:
+    tr = it["trace"]
+    ax.plot(*np.array(tr["desired"]).T, color="black", lw=1.6, label="desired x_e")
+    for k, ep in enumerate(tr["episodes"]):
+        ax.plot(*np.array(ep["x"]).T, color="0.6", lw=0.9, label="actual" if k == 0 else None)
+    if "mu_w" in tr:
+        mu, cov = np.array(tr["mu_w"]), np.array(tr["sigma_w"])
+        _band(ax, mu, cov)
+        ax.plot(*mu.T, color="tab:green", lw=1.4, label="GMR mean")
+    ax.plot(*np.array(tr["next_reference"]).T, color="tab:blue", ls="--", lw=1.3, label="next x_r")
+    vias = [v for v in it["via_points"] if v["source"] in ("therapist", "skill")]
+    if vias:
+        ax.scatter(
+            *np.array([v["x"] for v in vias]).T, color="tab:red", zorder=6, s=28, label="via-points"
+        )
+    ax.scatter(*np.array(tr["key_points"]).T, marker="x", color="black", zorder=5, s=30)
+    ax.set_aspect("equal")
+    ax.set_title(f"iteration {it['index'] + 1}", fontsize=10)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(fontsize=6, loc="upper right")
+
+
+def _band(ax: Any, mu: np.ndarray, cov: np.ndarray) -> None:
+    """+-2 sigma band: 2-sigma ellipse axes along the normal of the mean path."""
+    tangent = np.gradient(mu, axis=0)
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    sd = np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", normal, cov, normal), 0.0))
+    upper, lower = mu + 2 * sd[:, None] * normal, mu - 2 * sd[:, None] * normal
+    poly = np.vstack([upper, lower[::-1]])
+    ax.fill(*poly.T, color="tab:green", alpha=0.18, lw=0, label="+-2 sigma")
+
+
+def _force_profile(ax: Any, it: dict[str, Any]) -> None:
+    for k, ep in enumerate(it["trace"]["episodes"]):
+        ax.plot(
+            ep["t"],
+            ep["therapist_force"],
+            color="tab:red",
+            lw=0.8,
+            alpha=0.7,
+            label="|f_ext,Th|" if k == 0 else None,
+        )
+    ax.axhline(10.0, color="black", ls=":", lw=0.8, label="10 N")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("force [N]")
+    ax.legend(fontsize=6, loc="upper right")
+
+
+def metrics_figure(results: dict[str, Any], task: str, out: Path) -> Path:
+    """M1 and M2 over iterations (mean +- SD) of the task's default-variant runs."""
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    for run in results["runs"]:
+        if run["task"] != task or run["variant"] != "default":
+            continue
+        color, marker = STYLE.get(run["method"], ("gray", "."))
+        ls = "-" if run["stage"] == 1 else "--"
+        label = f"{run['method']} (stage {run['stage']})"
+        idx = [it["index"] + 1 for it in run["iterations"]]
+        for ax, key in ((a1, "M1"), (a2, "M2")):
+            mean = [it["summary"][f"{key}_mean"] for it in run["iterations"]]
+            sd = [it["summary"][f"{key}_sd"] for it in run["iterations"]]
+            ax.errorbar(
+                idx, mean, yerr=sd, color=color, marker=marker, ls=ls, capsize=3, ms=4, label=label
+            )
+    a1.set_ylabel("M1 mean corrective force [N]")
+    a2.set_ylabel("M2 smoothness SPARC [-] (higher is smoother)")
+    for ax in (a1, a2):
+        ax.set_xlabel("therapy iteration")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{task}: corrective force and smoothness")
+    fig.tight_layout()
+    path = out / f"metrics_{task}.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

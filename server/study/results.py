@@ -1,0 +1,138 @@
+"""results.json, episodes.csv and the printed summary table of a study."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from control.config import EpisodeConfig
+from server.study.protocol import StudyConfig, policy_config
+from server.study.scheduler import StudyOutcome
+
+CSV_COLUMNS = (
+    "task",
+    "method",
+    "stage",
+    "variant",
+    "iteration",
+    "episode",
+    "M1",
+    "M2",
+    "rms_error",
+    "keypoint_error",
+    "keypoint_error_at_time",
+    "therapist_force_mean",
+    "interventions",
+    "path_length_ratio",
+)
+
+
+def build_results(config: StudyConfig, outcome: StudyOutcome) -> dict[str, Any]:
+    """The results.json document (schema in the study issue, plus timing and variants)."""
+    variants = sorted({run["variant"] for run in outcome.runs})
+    return {
+        "config": {
+            "study": config.to_dict(),
+            "episode": _plain(dataclasses.asdict(EpisodeConfig())),
+            "policy": {v: _plain(dataclasses.asdict(policy_config(v))) for v in variants},
+            "seeds": {
+                "study_seed": config.seed,
+                "episode_seed": "SeedSequence(seed, (stage, i, j))",
+            },
+        },
+        "runs": outcome.runs,
+        "summary": [summary_row(run) for run in outcome.runs],
+        "skill_models": outcome.skill_models,
+        "timing": {
+            "wall_time_s": round(outcome.wall_time, 3),
+            "simulated_s": round(outcome.sim_seconds, 3),
+            "sim_s_per_wall_s": round(outcome.sim_seconds / max(outcome.wall_time, 1e-9), 3),
+            "workers": config.workers,
+        },
+    }
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, float | int | str | bool) or value is None:
+        return value
+    return str(value)
+
+
+def summary_row(run: dict[str, Any]) -> dict[str, Any]:
+    """Per-run summary: means over all episodes, first/last iteration values, peak speed."""
+    its = run["iterations"]
+    m1 = [it["summary"]["M1_mean"] for it in its]
+    ke = [it["summary"]["keypoint_error_mean"] for it in its]
+    return {
+        "task": run["task"],
+        "method": run["method"],
+        "stage": run["stage"],
+        "variant": run["variant"],
+        "M1_mean": float(np.mean(m1)),
+        "M2_mean": float(np.mean([it["summary"]["M2_mean"] for it in its])),
+        "keypoint_error_mean": float(np.mean(ke)),
+        "keypoint_error_first": ke[0],
+        "keypoint_error_last": ke[-1],
+        "keypoint_error_at_time_mean": float(
+            np.mean([it["summary"]["keypoint_error_at_time_mean"] for it in its])
+        ),
+        "M1_first": m1[0],
+        "M1_last": m1[-1],
+        "reference_peak_speed_max": max(it["reference_peak_speed"] for it in its),
+        "therapist_force_mean": float(
+            np.mean([it["summary"]["therapist_force_mean_mean"] for it in its])
+        ),
+    }
+
+
+def write_outputs(results: dict[str, Any], out: Path) -> None:
+    """results.json and episodes.csv in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(results, indent=1))
+    with (out / "episodes.csv").open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(CSV_COLUMNS)
+        for run in results["runs"]:
+            for it in run["iterations"]:
+                for j, ep in enumerate(it["episodes"]):
+                    head = [
+                        run["task"],
+                        run["method"],
+                        run["stage"],
+                        run["variant"],
+                        it["index"],
+                        j,
+                    ]
+                    writer.writerow(head + [ep[k] for k in CSV_COLUMNS[6:]])
+
+
+def summary_table(results: dict[str, Any]) -> str:
+    """A fixed-width table of the summary rows."""
+    head = (
+        f"{'task':10} {'method':11} {'st':>2} {'variant':13} {'M1 first':>8} {'M1 last':>8} "
+        f"{'M1 mean':>8} {'SPARC':>7} {'kp err':>7} {'kp last':>7} {'kp@t':>6} {'v_ref':>6}"
+    )
+    units = (
+        f"{'':10} {'':11} {'':>2} {'':13} {'[N]':>8} {'[N]':>8} {'[N]':>8} {'[-]':>7} "
+        f"{'[cm]':>7} {'[cm]':>7} {'[cm]':>6} {'[m/s]':>6}"
+    )
+    lines = [head, units, "-" * len(head)]
+    for row in results["summary"]:
+        lines.append(
+            f"{row['task']:10} {row['method']:11} {row['stage']:>2} {row['variant']:13} "
+            f"{row['M1_first']:8.2f} {row['M1_last']:8.2f} {row['M1_mean']:8.2f} "
+            f"{row['M2_mean']:7.3f} {100 * row['keypoint_error_mean']:7.2f} "
+            f"{100 * row['keypoint_error_last']:7.2f} "
+            f"{100 * row['keypoint_error_at_time_mean']:6.2f} "
+            f"{row['reference_peak_speed_max']:6.3f}"
+        )
+    return "\n".join(lines)

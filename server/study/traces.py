@@ -1,0 +1,73 @@
+"""One iteration of a run as plain JSON data: metrics, via-points and (for plotted
+iterations) everything the paper-style figures need, so figures regenerate from results.json.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from server.study.worker import TRACE_STEP
+from server.therapy.loop import IterationResult, TherapyLoop
+
+METRIC_KEYS = (
+    "M1",
+    "M2",
+    "rms_error",
+    "keypoint_error",
+    "keypoint_error_at_time",
+    "therapist_force_mean",
+    "interventions",
+    "path_length_ratio",
+)
+
+
+def iteration_record(
+    result: IterationResult, loop: TherapyLoop, traces: list[dict[str, Any]]
+) -> dict[str, Any]:
+    """The JSON record of one finished iteration."""
+    record: dict[str, Any] = {
+        "index": result.index,
+        "via_points": [
+            {"t": round(v.t, 4), "x": np.round(v.x, 5).tolist(), "source": v.source}
+            for v in result.via_points
+        ],
+        "rejected": result.rejected,
+        "reference_peak_speed": _peak_speed(result.reference.velocity),
+        "next_reference_peak_speed": _peak_speed(result.next_reference.velocity),
+        "episodes": [_episode(m) for m in result.metrics],
+        "summary": result.summary(),
+    }
+    if traces:
+        record["trace"] = _figure_data(result, loop, traces)
+    return record
+
+
+def _peak_speed(velocity: np.ndarray) -> float:
+    return round(float(np.linalg.norm(velocity, axis=1).max()), 5)
+
+
+def _episode(metrics: dict[str, Any]) -> dict[str, Any]:
+    out = {k: metrics[k] for k in METRIC_KEYS}
+    out["keypoint_errors"] = metrics["keypoint_errors"]
+    return out
+
+
+def _figure_data(
+    result: IterationResult, loop: TherapyLoop, traces: list[dict[str, Any]]
+) -> dict[str, Any]:
+    s = slice(None, None, TRACE_STEP)
+    data: dict[str, Any] = {
+        "desired": np.round(loop.spec.x_e[s], 5).tolist(),
+        "reference": np.round(result.reference.position[s], 5).tolist(),
+        "next_reference": np.round(result.next_reference.position[s], 5).tolist(),
+        "episodes": traces,
+        "key_points": loop.spec.key_points.tolist(),
+    }
+    update = result.update
+    if update is not None:
+        data["grid"] = np.round(update.grid, 4).tolist()
+        data["mu_w"] = np.round(update.mu_w, 5).tolist()
+        data["sigma_w"] = np.round(update.sigma_w, 9).tolist()
+    return data

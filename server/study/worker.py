@@ -1,0 +1,101 @@
+"""What a study worker process does: run one episode and reduce it to what the parent needs.
+
+The parent keeps the therapy loops (policy updates are cheap); workers run the 1 kHz
+episodes. A worker returns the patient path and the estimated therapist force (for the
+policy), the episode's metrics and, for plotted iterations, a decimated trace. One Testbed
+per process is reused; every episode restores the same start snapshot, so the result of an
+episode does not depend on which process ran it or what it ran before.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from control.config import EpisodeConfig, PlantConfig
+from control.record import PlanarTrajectory
+from control.tasks import DesiredMotion
+
+FloatArray = NDArray[np.float64]
+TRACE_STEP = 20  # decimation of plotted traces: 1 kHz -> 50 Hz
+_BEDS: dict[PlantConfig, Any] = {}
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode to run (picklable)."""
+
+    run: str
+    iteration: int
+    episode: int
+    task: DesiredMotion
+    config: EpisodeConfig
+    reference: PlanarTrajectory
+    trace: bool
+
+
+@dataclass(frozen=True)
+class EpisodeOutcome:
+    """The reduced result of an episode."""
+
+    run: str
+    iteration: int
+    episode: int
+    t: FloatArray  # (T,) [s]
+    x: FloatArray  # (T, 2) patient handle [m]
+    f_therapist: FloatArray  # (T, 2) estimated therapist-side force [N]
+    metrics: dict[str, Any]
+    trace: dict[str, list[Any]] | None
+    sim_seconds: float
+
+
+def init_worker() -> None:
+    """Process initializer: one BLAS thread (small matrices, shared cores)."""
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
+def run_job(job: EpisodeJob) -> EpisodeOutcome:
+    """Run ``job`` on this process's Testbed and reduce the record."""
+    from control.episode import Testbed
+    from server.therapy.bridge import episode_metrics, task_spec
+
+    bed = _BEDS.get(job.config.plant)
+    if bed is None:
+        bed = _BEDS[job.config.plant] = Testbed(job.config)
+    record = bed.run_episode(job.task, job.config, job.reference)
+    metrics = episode_metrics(record, task_spec(job.task))
+    trace = _trace(record) if job.trace else None
+    t, x, f = record.to_policy()
+    return EpisodeOutcome(
+        job.run,
+        job.iteration,
+        job.episode,
+        t,
+        x.copy(),
+        f.copy(),
+        metrics,
+        trace,
+        float(record.t[-1]),
+    )
+
+
+def _trace(record: Any) -> dict[str, list[Any]]:
+    s = slice(None, None, TRACE_STEP)
+    return {
+        "t": np.round(record.t[s], 4).tolist(),
+        "x": np.round(record.patient_pos[s, :2], 5).tolist(),
+        "therapist_force": np.round(
+            np.linalg.norm(record.f_ext_therapist[s, :2], axis=1), 3
+        ).tolist(),
+        "corrective_force": np.round(
+            np.linalg.norm(record.corrective_force[s], axis=1), 3
+        ).tolist(),
+    }

@@ -1,0 +1,153 @@
+"""The paper's experiment: the quick protocol supports the paper's claims, writes every
+output, and its results do not depend on how runs are spread over processes."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from server.study.claims import check_claims
+from server.study.figures import render_all
+from server.study.protocol import RunSpec, StudyConfig, study_runs
+from server.study.results import build_results, write_outputs
+from server.study.scheduler import StudyScheduler
+
+
+def _study(config: StudyConfig, out: Path) -> dict[str, Any]:
+    outcome = StudyScheduler(config).run()
+    results = build_results(config, outcome)
+    write_outputs(results, out)
+    return results
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
+    out = tmp_path_factory.mktemp("quick_study")
+    return _study(StudyConfig.quick(workers=2), out), out
+
+
+def test_quick_protocol_runs_every_method_and_stage(quick) -> None:  # type: ignore[no-untyped-def]
+    results, _ = quick
+    keys = {run["key"] for run in results["runs"]}
+    for task in ("triangle", "rectangle"):
+        for method, stage in (
+            ("proposed", 1),
+            ("baseline1", 1),
+            ("baseline2", 1),
+            ("reproduced", 2),
+            ("baseline1", 2),
+        ):
+            assert RunSpec(task, method, stage).key in keys
+        assert RunSpec(task, "proposed", 1, "paper_literal").key in keys
+    assert all(len(run["iterations"]) == 3 for run in results["runs"])
+
+
+@pytest.mark.parametrize("task", ["triangle", "rectangle"])
+def test_quick_protocol_supports_the_papers_claims(quick, task: str) -> None:  # type: ignore[no-untyped-def]
+    results, _ = quick
+    claims = [c for c in check_claims(results) if c.task == task]
+    assert len(claims) == 8
+    failed = [f"{c.name}: {c.detail}" for c in claims if not c.passed]
+    assert not failed, failed
+
+
+def test_results_json_follows_the_schema_and_csv_has_every_episode(quick) -> None:  # type: ignore[no-untyped-def]
+    _results, out = quick
+    data = json.loads((out / "results.json").read_text())
+    assert set(data) >= {"config", "runs", "summary"}
+    assert data["config"]["study"]["seed"] == 0
+    run = data["runs"][0]
+    assert set(run) >= {"task", "method", "stage", "iterations"}
+    it = run["iterations"][0]
+    assert set(it) >= {"index", "via_points", "episodes"}
+    assert set(it["episodes"][0]) >= {
+        "M1",
+        "M2",
+        "rms_error",
+        "keypoint_error",
+        "therapist_force_mean",
+        "interventions",
+    }
+    row = data["summary"][0]
+    assert set(row) >= {
+        "task",
+        "method",
+        "stage",
+        "M1_mean",
+        "M2_mean",
+        "keypoint_error_mean",
+        "keypoint_error_first",
+        "keypoint_error_last",
+        "M1_first",
+        "M1_last",
+        "reference_peak_speed_max",
+    }
+    proposed = next(r for r in data["runs"] if r["method"] == "proposed")
+    therapist_vias = [
+        v for v in proposed["iterations"][0]["via_points"] if v["source"] == "therapist"
+    ]
+    assert therapist_vias
+    assert set(therapist_vias[0]) >= {"t", "x"}
+    with (out / "episodes.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == len(data["runs"]) * 3 * 2
+    assert {
+        "task",
+        "method",
+        "stage",
+        "iteration",
+        "episode",
+        "M1",
+        "M2",
+        "rms_error",
+        "keypoint_error",
+        "therapist_force_mean",
+    } <= set(rows[0])
+
+
+def test_figures_regenerate_from_results_json_alone(quick, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    _, out = quick
+    results = json.loads((out / "results.json").read_text())
+    paths = render_all(results, tmp_path)
+    names = {p.name for p in paths}
+    assert "metrics_triangle.png" in names
+    assert "overlay_triangle_proposed_s1.png" in names
+    assert "overlay_rectangle_reproduced_s2.png" in names
+    assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_results_do_not_depend_on_parallelism(tmp_path: Path) -> None:
+    base = {
+        "tasks": ("triangle",),
+        "methods": ("proposed", "baseline2", "reproduced"),
+        "iterations": 3,
+        "episodes": 2,
+        "ablation": False,
+    }
+    serial = _study(StudyConfig(**base, workers=1), tmp_path / "serial")  # type: ignore[arg-type]
+    parallel = _study(StudyConfig(**base, workers=2), tmp_path / "parallel")  # type: ignore[arg-type]
+    assert serial["runs"] == parallel["runs"]
+    assert serial["summary"] == parallel["summary"]
+
+
+def test_reproduced_without_the_stage1_proposed_run_is_refused() -> None:
+    with pytest.raises(ValueError, match="needs the Stage-1 'proposed' run"):
+        StudyConfig(methods=("reproduced",))
+    assert study_runs(StudyConfig(methods=("baseline1",), stages=(2,))) == [
+        RunSpec("triangle", "baseline1", 2),
+        RunSpec("rectangle", "baseline1", 2),
+    ]
+
+
+@pytest.mark.slow
+def test_full_protocol_supports_the_papers_claims(tmp_path: Path) -> None:
+    """Opt-in (``-m slow``): the whole protocol, 10 iterations x 5 episodes."""
+    results = _study(StudyConfig(), tmp_path)
+    failed = [f"{c.task}: {c.name}: {c.detail}" for c in check_claims(results) if not c.passed]
+    print(json.dumps(results["timing"]))
+    assert not failed, failed
+    assert results["timing"]["wall_time_s"] < 600  # generous guard; the goal (120 s) is reported
