@@ -80,15 +80,16 @@ def _overlay(ax: Any, it: dict[str, Any]) -> None:
     ax.legend(fontsize=6, loc="upper right")
 
 
-def _band(ax: Any, mu: np.ndarray, cov: np.ndarray) -> None:
-    """+-2 sigma band: 2-sigma ellipse axes along the normal of the mean path."""
-    tangent = np.gradient(mu, axis=0)
-    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
-    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
-    sd = np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", normal, cov, normal), 0.0))
-    upper, lower = mu + 2 * sd[:, None] * normal, mu - 2 * sd[:, None] * normal
-    poly = np.vstack([upper, lower[::-1]])
-    ax.fill(*poly.T, color="tab:green", alpha=0.18, lw=0, label="+-2 sigma")
+def _band(ax: Any, mu: np.ndarray, cov: np.ndarray, every: int = 4) -> None:
+    """+-2 sigma band as the GMR covariance ellipses (2 sigma) along the mean path."""
+    from matplotlib.patches import Ellipse
+
+    for n in range(0, len(mu), every):
+        vals, vecs = np.linalg.eigh(cov[n])
+        width, height = 4.0 * np.sqrt(np.maximum(vals[::-1], 0.0))
+        angle = float(np.degrees(np.arctan2(vecs[1, -1], vecs[0, -1])))
+        ax.add_patch(Ellipse(tuple(mu[n]), width, height, angle=angle, color="tab:green",
+                             alpha=0.12, lw=0, label="+-2 sigma" if n == 0 else None))
 
 
 def _force_profile(ax: Any, it: dict[str, Any]) -> None:
