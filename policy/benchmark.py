@@ -1,27 +1,32 @@
 """Policy-update benchmark: the full update against a 400 x 400 Cholesky, one BLAS thread.
 
 Data: the triangle task (10 s at 1 kHz); the toy patient of ``policy.synthetic`` (lagged,
-shrunk, noisy, time-jittered) and the toy therapist pushing at the two interior corners.
-Iteration 0 runs on x_e; the timed update is iteration 1's, as the therapy loop runs it: 5 new
-episodes on the reference built after iteration 0, ``PolicyConfig.study_default()``, warm start
-from iteration 0's GMM.  A cold-start update (no previous GMM) is timed too.  Each repeat times
-one Cholesky (``np.linalg.cholesky`` of an SPD 400 x 400 matrix), one warm and one cold update,
-interleaved, so all three see the same machine load.  Goal: update <= 20 x Cholesky.
+shrunk, noisy, time-jittered) and the toy therapist pushing at the two interior corners.  A
+short therapy loop with ``PolicyConfig.study_default()`` (iteration 0 on x_e) provides the
+inputs of the updates after iterations 1, 2 and 3: 5 new episodes each, the reference they ran
+on and the previous iteration's GMM.  Repeat r times, interleaved so that all see the same
+machine load, one Cholesky (``np.linalg.cholesky`` of an SPD 400 x 400 matrix), the update of
+iteration 1 + (r mod 3) as the loop calls it (``previous_gmm`` given; ``fit_gmm`` warm-starts
+unless the motion changed too much) and the same update without a previous GMM (cold start).
+Goal: update <= 20 x Cholesky.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import numpy as np
 
 from policy._threads import single_blas_thread
 from policy.config import PolicyConfig
+from policy.data import Demonstration, Reference, TaskSpec
+from policy.gmm import GMMParams
 from policy.reference import reference_from_desired
 from policy.synthetic import ToyTherapist, toy_demonstrations, triangle_task
-from policy.update import update_policy
+from policy.update import PolicyUpdate, update_policy
 
 GOAL_RATIO = 20.0
 _CHOLESKY_SIZE = 400
@@ -53,35 +58,34 @@ def run_policy_benchmark(
     Returns
     -------
     dict
-        ``update_median_s``, ``update_cold_median_s``, ``cholesky_median_s`` [s], ``ratio`` and
+        ``update_median_s`` (previous GMM given, as the loop calls it),
+        ``update_cold_median_s`` (no previous GMM), ``cholesky_median_s`` [s], ``ratio`` and
         ``ratio_cold`` (update / Cholesky), ``goal_ratio``, ``meets_goal``, ``repeats``,
         ``n_episodes``, ``episode_duration_s``, ``rate_hz``, ``n_via_points``.
     """
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
     gen = np.random.default_rng(0) if rng is None else rng
-    task, config, therapist = triangle_task(), PolicyConfig.study_default(), ToyTherapist()
-    x_e = reference_from_desired(task)
-    first = update_policy(
-        toy_demonstrations(task, x_e, gen, 5, therapist=therapist), task, x_e, config
-    )
-    demos = toy_demonstrations(task, first.reference, gen, 5, therapist=therapist)
+    task, config = triangle_task(), PolicyConfig.study_default()
+    inputs = _loop_inputs(task, config, gen, 3)
     spd = _spd_matrix(gen, _CHOLESKY_SIZE)
 
-    def warm() -> object:
-        return update_policy(demos, task, first.reference, config, previous_gmm=first.gmm)
-
-    def cold() -> object:
-        return update_policy(demos, task, first.reference, config)
+    def update(k: int, warm: bool) -> PolicyUpdate:
+        demos, reference, previous = inputs[k % len(inputs)]
+        gmm = previous if warm else None
+        return update_policy(demos, task, reference, config, previous_gmm=gmm)
 
     with single_blas_thread():
-        warm(), cold(), np.linalg.cholesky(spd)  # warm-up: caches, first-call overheads
-        times = np.array(
-            [
-                (_timed(lambda: np.linalg.cholesky(spd)), _timed(warm), _timed(cold))
-                for _ in range(repeats)
-            ]
-        )
+        update(0, True), update(0, False), np.linalg.cholesky(spd)  # warm-up: first-call costs
+        rows = [
+            (
+                _timed(lambda: np.linalg.cholesky(spd)),
+                _timed(partial(update, r, True)),
+                _timed(partial(update, r, False)),
+            )
+            for r in range(repeats)
+        ]
+    times = np.array(rows)
     chol, upd, upd_cold = np.median(times, axis=0)
     return {
         "update_median_s": float(upd),
@@ -95,8 +99,28 @@ def run_policy_benchmark(
         "n_episodes": 5,
         "episode_duration_s": task.duration,
         "rate_hz": 1.0 / float(task.t[1] - task.t[0]),
-        "n_via_points": len(warm().via_points),  # type: ignore[attr-defined]
+        "n_via_points": len(update(0, True).via_points),
     }
+
+
+Inputs = tuple[list[Demonstration], Reference, GMMParams]
+
+
+def _loop_inputs(
+    task: TaskSpec, config: PolicyConfig, rng: np.random.Generator, count: int
+) -> list[Inputs]:
+    """(episodes, reference, previous GMM) of the updates after iterations 1..count."""
+    therapist = ToyTherapist()
+    reference = reference_from_desired(task)
+    update = update_policy(
+        toy_demonstrations(task, reference, rng, 5, therapist=therapist), task, reference, config
+    )
+    inputs = []
+    for _ in range(count):
+        demos = toy_demonstrations(task, update.reference, rng, 5, therapist=therapist)
+        inputs.append((demos, update.reference, update.gmm))
+        update = update_policy(demos, task, update.reference, config, previous_gmm=update.gmm)
+    return inputs
 
 
 def format_policy_benchmark(result: dict[str, Any]) -> str:
@@ -108,10 +132,10 @@ def format_policy_benchmark(result: dict[str, Any]) -> str:
             f"{result['n_episodes']} episodes of {result['episode_duration_s']:g} s at "
             f"{result['rate_hz']:g} Hz, {result['n_via_points']} via-points)",
             f"  cholesky 400x400      {result['cholesky_median_s'] * 1e3:8.2f} ms",
-            f"  update (warm start)   {result['update_median_s'] * 1e3:8.2f} ms   "
+            f"  update (as the loop)  {result['update_median_s'] * 1e3:8.2f} ms   "
             f"ratio {result['ratio']:6.1f}x",
             f"  update (cold start)   {result['update_cold_median_s'] * 1e3:8.2f} ms   "
             f"ratio {result['ratio_cold']:6.1f}x",
-            f"  goal: update <= {result['goal_ratio']:g} x cholesky -> {verdict} (warm start)",
+            f"  goal: update <= {result['goal_ratio']:g} x cholesky -> {verdict} (as the loop)",
         ]
     )

@@ -80,7 +80,13 @@ class GMMConfig:
     standardize : bool
         Fit on z-scored columns and map the parameters back exactly.
     warm_start : bool
-        Start EM from the previous iteration's model when one is given.
+        Start EM from the previous iteration's model when one is given ...
+    warm_start_max_drop : float
+        ... and it still explains the new data: its mean log-likelihood per sample may be at
+        most this much below that of the fresh time-bin initialisation [nats].  When the
+        patient's motion changed more (typically right after the first deformed reference),
+        EM from the old model crawls (14 vs 10 iterations measured) and restarts from time
+        bins instead.  Measured drops: 0.1-0.9 when warm starting helped, 4-5 when it hurt.
     """
 
     n_components: int = 10
@@ -89,9 +95,11 @@ class GMMConfig:
     tol: float = 1e-2
     standardize: bool = True
     warm_start: bool = True
+    warm_start_max_drop: float = 2.0
 
     def __post_init__(self) -> None:
         chk.int_at_least("GMMConfig", "n_components", self.n_components, 1)
+        chk.non_negative("GMMConfig", "warm_start_max_drop", self.warm_start_max_drop)
         chk.positive("GMMConfig", "reg_covar", self.reg_covar)
         chk.int_at_least("GMMConfig", "max_iter", self.max_iter, 1)
         chk.positive("GMMConfig", "tol", self.tol)
@@ -287,14 +295,16 @@ class ReferenceBounds:
         Peak acceleration of the reference (finite differences of the velocity) [m/s^2]; the
         study references peak at 1-4 m/s^2, the Panda's Cartesian limit is 13 m/s^2.
     max_deformation : float
-        Largest distance from the desired motion x_e at the same time [m].
+        Largest distance from the desired motion x_e at the same time [m].  It includes the
+        patient's phase lag, which the reference inherits from mu_w (~0.4 s x 0.17 m/s ~ 7 cm
+        on the triangle), plus the via-point deformation (<= 5 cm in the study default).
     """
 
     workspace_low: tuple[float, ...] = (0.20, -0.45, 0.0)
     workspace_high: tuple[float, ...] = (0.85, 0.45, 1.0)
     max_speed: float = 0.6
     max_acceleration: float = 10.0
-    max_deformation: float = 0.10
+    max_deformation: float = 0.15
 
     def __post_init__(self) -> None:
         if len(self.workspace_low) != len(self.workspace_high):

@@ -7,7 +7,8 @@ deterministic initialisation (no random numbers are drawn):
 * cold start: time bins -- [t_min, t_max] split into C equal bins, each component initialised
   with the fraction, mean and covariance (+ a small ridge) of its bin's samples (pbdlib's
   ``init_GMM_timeBased``);
-* warm start: the previous iteration's model, when given and compatible.
+* warm start: the previous iteration's model, when given, compatible and still a good
+  explanation of the new data (``GMMConfig.warm_start_max_drop``).
 
 With ``standardize`` the data are z-scored first and the parameters mapped back exactly
 (mu = s * mu_z + m, Sigma = S Sigma_z S); GMR is affine-equivariant, so this only makes
@@ -120,12 +121,16 @@ def fit_gmm(samples: FloatArray, config: GMMConfig, previous: GMMParams | None =
     z = _check_samples(samples, config.n_components)
     center, scale = _standardizer(z, config.standardize)
     zs = (z - center) / scale
+    init = time_bin_init(zs, config.n_components)
     if config.warm_start and _compatible(previous, config.n_components, z.shape[1]):
         assert previous is not None
-        weights, means, covs = _to_standard(previous, center, scale)
-    else:
-        weights, means, covs = time_bin_init(zs, config.n_components)
-    gm = _run_em(zs, config, weights, means, covs)
+        warm = _to_standard(previous, center, scale)
+        if (
+            mean_log_likelihood(zs, *warm)
+            >= mean_log_likelihood(zs, *init) - config.warm_start_max_drop
+        ):
+            init = warm
+    gm = _run_em(zs, config, *init)
     return GMMParams(
         weights=gm.weights_,
         means=gm.means_ * scale + center,
@@ -167,6 +172,20 @@ def _to_standard(
     means = (params.means - center) / scale
     covs = params.covariances / np.outer(scale, scale)
     return params.weights / params.weights.sum(), means, covs
+
+
+def mean_log_likelihood(
+    z: FloatArray, weights: FloatArray, means: FloatArray, covs: FloatArray
+) -> float:
+    """Mean log-density per sample of z (n, D) under the mixture (C,), (C, D), (C, D, D) [nats]."""
+    chol = np.linalg.cholesky(covs)
+    inv_chol_t = np.swapaxes(np.linalg.inv(chol), 1, 2)  # (C, D, D), D = 1 + d is tiny
+    white = (z[None, :, :] - means[:, None, :]) @ inv_chol_t  # (C, n, D)
+    log_det = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
+    const = np.log(weights) - 0.5 * (log_det + z.shape[1] * np.log(2.0 * np.pi))
+    log_p = const[:, None] - 0.5 * np.sum(white * white, axis=2)  # (C, n)
+    top = log_p.max(axis=0)
+    return float(np.mean(top + np.log(np.sum(np.exp(log_p - top), axis=0))))
 
 
 def time_bin_init(zs: FloatArray, n_components: int) -> tuple[FloatArray, FloatArray, FloatArray]:

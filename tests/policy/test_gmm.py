@@ -67,3 +67,27 @@ def test_config_errors_name_the_field_and_range() -> None:
         GMMConfig(n_components=0)
     with pytest.raises(PolicyError, match=r"GMMConfig.tol must be > 0"):
         GMMConfig(tol=-1.0)
+
+
+def test_warm_start_falls_back_to_time_bins_when_the_motion_changed_too_much(
+    fitted: Fitted,
+) -> None:
+    moved = fitted.samples + np.array([0.0, 0.08, -0.05])  # the patient now moves 9 cm away
+    stale = fit_gmm(moved, GMMConfig())
+    result = fit_gmm(fitted.samples, GMMConfig(), previous=stale)
+    np.testing.assert_array_equal(result.means, fitted.gmm.means)  # = the cold fit
+
+
+def test_mean_log_likelihood_matches_scipy(fitted: Fitted) -> None:
+    from scipy.stats import multivariate_normal
+
+    from policy.gmm import mean_log_likelihood
+
+    p = fitted.gmm
+    dens = sum(
+        w * multivariate_normal(m, c).pdf(fitted.samples)
+        for w, m, c in zip(p.weights, p.means, p.covariances, strict=True)
+    )
+    expected = np.mean(np.log(dens))
+    got = mean_log_likelihood(fitted.samples, p.weights, p.means, p.covariances)
+    assert got == pytest.approx(expected, rel=1e-10)
