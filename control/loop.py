@@ -180,6 +180,7 @@ def run_loop(
             rec.store_applied(k)
         if callback is not None and k % every == 0:
             bed.status["step"] = k
+            bed.status["overruns"] = pacer.overruns
             command = callback(k, bed)
             if command == "resync":
                 pacer.start()

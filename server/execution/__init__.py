@@ -1,0 +1,1 @@
+"""Session execution: the session manager, per-session driver threads, control worker processes."""

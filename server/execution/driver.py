@@ -1,0 +1,234 @@
+"""One running session: a thread in the web process that drives its control worker.
+
+The driver owns the session's :class:`TherapyLoop` (Algorithm 1) and its worker process. It
+sends one episode at a time, commits each finished episode before the next starts, runs the
+policy update between iterations in this thread (never on the event loop), and reports
+completion or a fault. The worker steps physics; this thread never does.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing as mp
+import threading
+from typing import Any
+
+from control.record import EpisodeRecord
+from control.state import IterationOverlay
+from server.db.crud.sessions import get_session, set_session_status, update_progress
+from server.db.models import SkillModel
+from server.execution.persist import plan_for, restore, store_episode, store_iteration
+from server.execution.shared import SharedBlock
+from server.execution.worker import EpisodeOrder, worker_main
+from server.runner import RunnerContext
+from server.sessions.state_machine import Status
+from server.therapy.loop import TherapyLoop
+
+log = logging.getLogger("telerehab.driver")
+SPAWN = mp.get_context("spawn")
+POLL = 0.05  # [s] how often the driver checks the worker while it runs an episode
+
+
+class WorkerDied(Exception):
+    """The control worker process exited unexpectedly."""
+
+
+class SessionDriver(threading.Thread):
+    """Runs one session to its end (completed, stopped or faulted)."""
+
+    def __init__(self, session_id: int, context: RunnerContext, block: SharedBlock) -> None:
+        super().__init__(name=f"session-{session_id}", daemon=True)
+        self.session_id = session_id
+        self.context = context
+        self.block = block
+        self.status = Status.RUNNING.value
+        self.method = ""
+        self.pace = "fast"
+        self.overlay: IterationOverlay | None = None
+        self.via_points: list[dict[str, Any]] = []
+        self.worker: Any = None
+        self.error: str | None = None
+        self._wake = threading.Event()
+        self.overruns_total = 0
+        self.last_overruns = 0
+
+    # ------------------------------------------------------------ commands (any thread)
+    def command(self, name: str) -> None:
+        """pause | resume | stop | estop, forwarded to the worker through the flags."""
+        if name == "resume":
+            self.block.set_flag("pause", False)
+            self.status = Status.RUNNING.value
+        elif name == "pause":
+            self.block.set_flag("pause", True)
+            self.status = Status.PAUSED.value
+        else:
+            self.block.set_flag(name, True)
+            self.status = Status.STOPPED.value
+        self._wake.set()
+
+    @property
+    def ending(self) -> bool:
+        """True once stop or e-stop was requested."""
+        return self.block.flag("stop") or self.block.flag("estop")
+
+    # ------------------------------------------------------------ the thread
+    def run(self) -> None:
+        try:
+            loop, sides = self._setup()
+            self._start_worker()
+            self._drive(loop, sides)
+        except WorkerDied as exc:
+            self._report(Status.FAULTED, f"control worker died: {exc}")
+        except Exception as exc:
+            log.exception("session %s failed", self.session_id)
+            self._report(Status.FAULTED, f"{type(exc).__name__}: {exc}")
+        finally:
+            self._stop_worker()
+
+    def _setup(self) -> tuple[TherapyLoop, dict[str, bool]]:
+        with self.context.session_factory() as db:
+            row = get_session(db, self.session_id)
+            skill = db.get(SkillModel, row.skill_id) if row.skill_id else None
+            plan = plan_for(row, skill)
+            self.method, self.pace = row.method, row.pace
+            sides = {
+                "patient": row.patient_side.get("kind") == "browser",
+                "therapist": row.therapist_side.get("kind") == "browser",
+            }
+            loop = TherapyLoop(plan)
+            restore(db, self.session_id, loop)
+        self._set_overlay(loop, None)
+        return loop, sides
+
+    def _drive(self, loop: TherapyLoop, sides: dict[str, bool]) -> None:
+        while not loop.done:
+            self._hold_while_paused()
+            if self.ending:
+                return
+            request = loop.next_episode()
+            if request is None:
+                self.block.write_phase("update", loop.iteration, loop.episode)
+                result = loop.finish_iteration()
+                with self.context.session_factory() as db:
+                    store_iteration(db, self.session_id, result)
+                self._set_overlay(loop, result)
+                continue
+            self._progress(request.iteration, request.episode)
+            order = EpisodeOrder(
+                request.iteration,
+                request.episode,
+                loop.plan.task,
+                request.config,
+                request.reference,
+                self.pace == "realtime",
+                sides["patient"],
+                sides["therapist"],
+            )
+            record = self._run_episode(order)
+            if record is None:  # stopped or e-stopped mid-episode: nothing to keep
+                return
+            metrics = loop.record_episode(record)
+            with self.context.session_factory() as db:
+                store_episode(
+                    db, self.session_id, request.iteration, request.episode, record, metrics
+                )
+        self._progress(loop.iteration, 0)
+        self._report(Status.COMPLETED, None)
+
+    def _hold_while_paused(self) -> None:
+        while self.block.flag("pause") and not self.ending:
+            self._wake.wait(0.1)
+            self._wake.clear()
+
+    # ------------------------------------------------------------ the worker
+    def _start_worker(self) -> None:
+        parent, child = SPAWN.Pipe()
+        self.worker = SPAWN.Process(
+            target=worker_main,
+            args=(child, self.block),
+            daemon=True,
+            name=f"control-worker-{self.session_id}",
+        )
+        self.worker.start()
+        child.close()
+        self.conn = parent
+        kind, *_ = self._receive()
+        if kind != "ready":
+            raise WorkerDied(f"unexpected first message {kind!r}")
+
+    def _run_episode(self, order: EpisodeOrder) -> EpisodeRecord | None:
+        self.conn.send(("episode", order))
+        kind, *rest = self._receive()
+        if kind == "error":
+            raise RuntimeError(rest[0])
+        _, _, arrays, meta = rest
+        self.last_overruns = int(meta.get("overruns", 0))
+        if meta.get("estopped") or meta.get("stopped"):
+            return None
+        return EpisodeRecord.from_arrays(arrays, meta)
+
+    def _receive(self) -> tuple[Any, ...]:
+        while not self.conn.poll(POLL):
+            if not self.worker.is_alive():
+                raise WorkerDied(f"exit code {self.worker.exitcode}")
+        try:
+            return self.conn.recv()
+        except (EOFError, OSError) as exc:
+            raise WorkerDied(str(exc)) from exc
+
+    def _stop_worker(self) -> None:
+        if self.worker is None:
+            return
+        with contextlib.suppress(OSError, AttributeError):
+            self.conn.send(("quit",))
+        self.worker.join(2.0)
+        if self.worker.is_alive():
+            self.worker.terminate()
+            self.worker.join(2.0)
+
+    # ------------------------------------------------------------ reporting
+    def _progress(self, iteration: int, episode: int) -> None:
+        self.overruns_total += self.last_overruns
+        self.last_overruns = 0
+        with self.context.session_factory() as db:
+            update_progress(
+                db,
+                self.session_id,
+                iteration=iteration,
+                episode=episode,
+                overrun_count=self.overruns_total,
+            )
+
+    def _report(self, status: Status, reason: str | None) -> None:
+        self.error = reason
+        try:
+            with self.context.session_factory() as db:
+                if get_session(db, self.session_id).status in (Status.RUNNING, Status.PAUSED):
+                    set_session_status(db, self.session_id, status, reason=reason)
+                    self.status = status.value
+        except Exception:  # the session may have been stopped meanwhile
+            log.exception("could not report %s for session %s", status, self.session_id)
+
+    def _set_overlay(self, loop: TherapyLoop, result: Any) -> None:
+        import numpy as np
+
+        spec = loop.spec
+        step = max(1, len(spec.t) // 400)
+        ref = loop.reference.position[::step]
+        overlay = IterationOverlay(loop.iteration, spec.x_e[::step].copy(), ref.copy())
+        if result is not None and result.update is not None:
+            u = result.update
+            sd = np.sqrt(np.maximum(np.diagonal(u.sigma_w, axis1=1, axis2=2), 0.0))
+            vias = [v for v in result.via_points if v.source in ("therapist", "skill")]
+            overlay = IterationOverlay(
+                loop.iteration,
+                overlay.desired,
+                overlay.reference,
+                u.mu_w.copy(),
+                sd,
+                np.array([v.x for v in vias]).reshape(-1, 2),
+                np.array([v.t for v in vias]),
+            )
+            self.via_points = [{"t": v.t, "x": v.x.tolist(), "source": v.source} for v in vias]
+        self.overlay = overlay

@@ -1,0 +1,147 @@
+"""Between the therapy loop and the database: plans from session rows, storing episodes and
+iterations, and rebuilding a loop's state after a restart."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+import policy
+from control.config import EpisodeConfig, TherapistConfig
+from control.record import RECORD_UNITS, EpisodeRecord, PlanarTrajectory
+from control.tasks import DesiredMotion, named_task
+from server.db.crud import records as crud
+from server.db.models import SkillModel, TherapySession
+from server.therapy.loop import IterationResult, TherapyLoop, TherapyPlan
+
+
+def desired_motion(task: Any) -> DesiredMotion:
+    """The DesiredMotion of a stored task: a name or {"corners": [[x, y], ...], "duration"}."""
+    if isinstance(task, str):
+        return named_task(task)
+    corners = np.asarray(task["corners"], dtype=float)
+    return DesiredMotion(corners, duration=float(task.get("duration", 10.0)), name="polygon")
+
+
+def plan_for(row: TherapySession, skill: SkillModel | None) -> TherapyPlan:
+    """The TherapyPlan of a stored session."""
+    therapist = TherapistConfig() if row.therapist_side.get("kind") == "simulated" else None
+    seed = int(row.patient_side.get("seed", row.seeds.get("patient", 0)) or 0)
+    variant = str(row.parameters.get("policy_variant", "default"))
+    config = (
+        policy.PolicyConfig.paper_literal()
+        if variant == "paper_literal"
+        else policy.PolicyConfig.study_default()
+    )
+    skill_model = policy.SkillModel.from_dict(skill.model["pls"]) if skill is not None else None
+    return TherapyPlan(
+        task=desired_motion(row.task),
+        method=row.method,
+        stage=row.stage,
+        iterations=row.iterations,
+        episodes=row.episodes,
+        seed=seed,
+        episode=EpisodeConfig(therapist=therapist),
+        policy_config=config,
+        skill_model=skill_model,
+    )
+
+
+def store_episode(
+    db: Session,
+    session_id: int,
+    iteration: int,
+    index: int,
+    record: EpisodeRecord,
+    metrics: dict[str, Any],
+) -> None:
+    """Commit one finished episode (metrics + the 1 kHz record, checksummed)."""
+    meta = {k: v for k, v in record.meta.items() if isinstance(v, int | float | str | bool)}
+    crud.add_episode(
+        db,
+        session_id,
+        iteration,
+        index,
+        {**metrics, "meta": meta},
+        record.arrays(),
+        units=RECORD_UNITS,
+    )
+
+
+def store_iteration(db: Session, session_id: int, result: IterationResult) -> None:
+    """Commit the policy update after one iteration."""
+    update = result.update
+    reference = {
+        "t": result.next_reference.t,
+        "x": result.next_reference.position,
+        "v": result.next_reference.velocity,
+        "x_used": result.reference.position,
+        "v_used": result.reference.velocity,
+    }
+    metrics = {**result.summary(), "rejected": result.rejected}
+    via = [
+        {"t": v.t, "x": v.x.tolist(), "source": v.source, "cov": v.cov.tolist()}
+        for v in result.via_points
+    ]
+    state = None
+    if update is not None:
+        s = update.skill_sample
+        state = {
+            "s": s.state,
+            "target": s.target,
+            "mask": s.mask.astype(float),
+            "gmm_weights": update.gmm.weights,
+            "gmm_means": update.gmm.means,
+            "gmm_covariances": update.gmm.covariances,
+        }
+    crud.add_iteration(
+        db,
+        session_id,
+        result.index,
+        reference=reference,
+        via_points=via,
+        metrics=metrics,
+        gmr_mean=None if update is None else update.mu_w,
+        gmr_cov=None if update is None else update.sigma_w,
+        therapist_state=state,
+    )
+
+
+def skill_samples(db: Session, session_id: int) -> list[policy.SkillSample]:
+    """The skill-dataset rows (s_i, slots) stored with a session's iterations."""
+    rows = crud.list_iterations(db, session_id)
+    samples = []
+    for row in rows:
+        state = crud.iteration_arrays(row).therapist_state
+        if state is not None:
+            samples.append(policy.SkillSample(state["s"], state["target"], state["mask"] > 0.5))
+    return samples
+
+
+def restore(db: Session, session_id: int, loop: TherapyLoop) -> None:
+    """Bring ``loop`` to where the stored data ends: after the last stored iteration, with the
+    stored episodes of the next one already recorded (nothing completed is run twice)."""
+    rows = crud.list_iterations(db, session_id)
+    if rows:
+        last = rows[-1]
+        arrays = crud.iteration_arrays(last)
+        ref = arrays.reference
+        reference = PlanarTrajectory(ref["t"], ref["x"], ref["v"])
+        gmm = _gmm(arrays.therapist_state)
+        samples = skill_samples(db, session_id) if loop.plan.method == "proposed" else []
+        loop.resume(last.index + 1, reference, gmm, samples)
+    for row in crud.list_episodes(db, session_id, iteration=loop.iteration):
+        rec = crud.load_episode_record(db, session_id, row.iteration, row.index)
+        demo = policy.Demonstration(
+            rec["t"], rec["patient_pos"][:, :2], rec["f_ext_therapist"][:, :2]
+        )
+        metrics = {k: v for k, v in row.metrics.items() if k != "meta"}
+        loop.record_outcome(demo, metrics)
+
+
+def _gmm(state: dict[str, np.ndarray] | None) -> policy.GMMParams | None:
+    if state is None or "gmm_weights" not in state:
+        return None
+    return policy.GMMParams(state["gmm_weights"], state["gmm_means"], state["gmm_covariances"])
