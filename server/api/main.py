@@ -9,6 +9,7 @@ from server.api.routes import (
     auth,
     health,
     lifecycle,
+    live,
     patients,
     session_data,
     sessions,
@@ -17,5 +18,16 @@ from server.api.routes import (
 )
 
 api_router = APIRouter()
-for module in (health, auth, users, patients, sessions, lifecycle, session_data, skills, audit):
+for module in (
+    health,
+    auth,
+    users,
+    patients,
+    sessions,
+    lifecycle,
+    session_data,
+    skills,
+    audit,
+    live,
+):
     api_router.include_router(module.router)

@@ -50,8 +50,17 @@ class RequestContextMiddleware:
         try:
             await self.app(scope, receive, send_with_headers)
         except Exception as exc:  # last line of defence: a logged 500, nothing internal
-            log.error("unhandled error", exc_info=exc, extra={"fields": {
-                "request_id": request_id, "method": scope["method"], "path": scope["path"]}})
+            log.error(
+                "unhandled error",
+                exc_info=exc,
+                extra={
+                    "fields": {
+                        "request_id": request_id,
+                        "method": scope["method"],
+                        "path": scope["path"],
+                    }
+                },
+            )
             if status_sent:
                 raise
             await _send_500(send_with_headers, request_id)
@@ -71,8 +80,17 @@ class RequestContextMiddleware:
 
 
 async def _send_500(send: Send, request_id: str) -> None:
-    body = json.dumps({"detail": f"internal server error (request id {request_id}); "
-                                 "the error was logged"}).encode()
-    await send({"type": "http.response.start", "status": 500, "headers": [
-        (b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+    body = json.dumps(
+        {"detail": f"internal server error (request id {request_id}); the error was logged"}
+    ).encode()
+    await send(
+        {
+            "type": "http.response.start",
+            "status": 500,
+            "headers": [
+                (b"content-type", b"application/json"),
+                (b"content-length", str(len(body)).encode()),
+            ],
+        }
+    )
     await send({"type": "http.response.body", "body": body})

@@ -88,8 +88,18 @@ def _band(ax: Any, mu: np.ndarray, cov: np.ndarray, every: int = 4) -> None:
         vals, vecs = np.linalg.eigh(cov[n])
         width, height = 4.0 * np.sqrt(np.maximum(vals[::-1], 0.0))
         angle = float(np.degrees(np.arctan2(vecs[1, -1], vecs[0, -1])))
-        ax.add_patch(Ellipse(tuple(mu[n]), width, height, angle=angle, color="tab:green",
-                             alpha=0.12, lw=0, label="+-2 sigma" if n == 0 else None))
+        ax.add_patch(
+            Ellipse(
+                tuple(mu[n]),
+                width,
+                height,
+                angle=angle,
+                color="tab:green",
+                alpha=0.12,
+                lw=0,
+                label="+-2 sigma" if n == 0 else None,
+            )
+        )
 
 
 def _force_profile(ax: Any, it: dict[str, Any]) -> None:

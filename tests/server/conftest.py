@@ -12,10 +12,14 @@ from server_testkit import POSTGRES_ENV, LiveServer, fresh_database, make_settin
 
 BACKENDS = [
     pytest.param("sqlite", id="sqlite"),
-    pytest.param("postgres", id="postgres", marks=[
-        pytest.mark.postgres,
-        pytest.mark.skipif(not os.environ.get(POSTGRES_ENV), reason=f"{POSTGRES_ENV} not set"),
-    ]),
+    pytest.param(
+        "postgres",
+        id="postgres",
+        marks=[
+            pytest.mark.postgres,
+            pytest.mark.skipif(not os.environ.get(POSTGRES_ENV), reason=f"{POSTGRES_ENV} not set"),
+        ],
+    ),
 ]
 
 
@@ -36,4 +40,12 @@ def database_url(backend: str, tmp_path: Path) -> Iterator[str]:
 def live(database_url: str, tmp_path: Path) -> Iterator[LiveServer]:
     """A real uvicorn server on loopback with a fresh database and a NullRunner."""
     with run_server(make_settings(tmp_path, database_url)) as handle:
+        yield handle
+
+
+@pytest.fixture(scope="module")
+def module_live(backend: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    """One server per test module and backend, for tests that tolerate each other's rows."""
+    tmp = tmp_path_factory.mktemp(f"live-{backend}")
+    with fresh_database(backend, tmp) as url, run_server(make_settings(tmp, url)) as handle:
         yield handle

@@ -39,8 +39,12 @@ CHEAP_ARGON2 = {"argon2_time_cost": 1, "argon2_memory_cost": 1024, "argon2_paral
 def make_settings(data_dir: Path, database_url: str | None, **overrides: Any) -> Settings:
     """Loopback settings with cheap password hashing and quiet logs."""
     values: dict[str, Any] = {
-        "data_dir": data_dir, "database_url": database_url, "port": 0, "log_level": "WARNING",
-        **CHEAP_ARGON2, **overrides,
+        "data_dir": data_dir,
+        "database_url": database_url,
+        "port": 0,
+        "log_level": "WARNING",
+        **CHEAP_ARGON2,
+        **overrides,
     }
     return Settings(**values)
 
@@ -95,8 +99,11 @@ class LiveServer:
             return user
 
     def login(self, username: str, password: str = PASSWORD) -> str:
-        response = httpx.post(f"{self.base_url}/api/auth/token",
-                              data={"username": username, "password": password}, timeout=30)
+        response = httpx.post(
+            f"{self.base_url}/api/auth/token",
+            data={"username": username, "password": password},
+            timeout=30,
+        )
         assert response.status_code == 200, response.text
         token: str = response.json()["access_token"]
         self.tokens[username] = token
@@ -115,8 +122,15 @@ def run_server(
     """Start ``create_app(settings)`` under uvicorn in a thread on a free loopback port."""
     the_runner = runner if runner is not None else NullRunner()
     app = create_app(settings, runner_factory=lambda _ctx: the_runner, skill_fitter=skill_fitter)
-    config = uvicorn.Config(app, host="127.0.0.1", port=0, log_config=None, access_log=False,
-                            lifespan="on", log_level="warning")
+    config = uvicorn.Config(
+        app,
+        host="127.0.0.1",
+        port=0,
+        log_config=None,
+        access_log=False,
+        lifespan="on",
+        log_level="warning",
+    )
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, name="uvicorn-test", daemon=True)
     thread.start()

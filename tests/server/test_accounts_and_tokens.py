@@ -13,20 +13,27 @@ from server.db.types import utcnow
 def test_admin_creates_lists_and_deactivates_accounts(live: LiveServer) -> None:
     live.add_user("admin", "admin")
     admin = live.as_user("admin")
-    created = admin.post("/api/users", json={"username": "therapist-z", "role": "therapist",
-                                             "password": PASSWORD})
+    created = admin.post(
+        "/api/users", json={"username": "therapist-z", "role": "therapist", "password": PASSWORD}
+    )
     assert created.status_code == 201
     user = created.json()
-    assert "password" not in str(user) and user["active"] is True
-    duplicate = admin.post("/api/users", json={"username": "therapist-z", "role": "therapist",
-                                               "password": PASSWORD})
+    assert "password" not in str(user)
+    assert user["active"] is True
+    duplicate = admin.post(
+        "/api/users", json={"username": "therapist-z", "role": "therapist", "password": PASSWORD}
+    )
     assert duplicate.status_code == 409
     token = live.login("therapist-z")
     assert admin.get("/api/users").json()["total"] == 2
     assert admin.post(f"/api/users/{user['id']}/deactivate").json()["active"] is False
     assert live.client(token).get("/api/me").status_code == 401
-    assert live.client().post("/api/auth/token", data={"username": "therapist-z",
-                                                        "password": PASSWORD}).status_code == 401
+    assert (
+        live.client()
+        .post("/api/auth/token", data={"username": "therapist-z", "password": PASSWORD})
+        .status_code
+        == 401
+    )
     assert admin.post(f"/api/users/{user['id']}/activate").json()["active"] is True
     assert live.client(token).get("/api/me").status_code == 200
 
@@ -51,7 +58,8 @@ def test_patient_record_links_only_an_unlinked_patient_account(live: LiveServer)
     a, b = live.as_user("therapist-a"), live.as_user("therapist-b")
     created = a.post("/api/patients", json={"code": "p-0001", "username": "patient-a"})
     assert created.status_code == 201
-    assert created.json()["username"] == "patient-a" and created.json()["code"] == "p-0001"
+    assert created.json()["username"] == "patient-a"
+    assert created.json()["code"] == "p-0001"
     again = b.post("/api/patients", json={"code": "p-0009", "username": "patient-a"})
     unknown = b.post("/api/patients", json={"code": "p-0009", "username": "nobody-here"})
     therapist = b.post("/api/patients", json={"code": "p-0009", "username": "therapist-a"})
@@ -65,10 +73,26 @@ def test_expired_forged_and_garbage_tokens_are_401(live: LiveServer) -> None:
     user = live.add_user("therapist-a", "therapist")
     key = live.app.state.tokens._key
     now = utcnow()
-    expired = jwt.encode({"sub": str(user.id), "role": "therapist", "iss": "telerehab",
-                          "iat": now - timedelta(hours=2), "exp": now - timedelta(hours=1)}, key)
-    forged = jwt.encode({"sub": str(user.id), "role": "admin", "iss": "telerehab", "iat": now,
-                         "exp": now + timedelta(hours=1)}, "a-different-key-of-enough-length!!")
+    expired = jwt.encode(
+        {
+            "sub": str(user.id),
+            "role": "therapist",
+            "iss": "telerehab",
+            "iat": now - timedelta(hours=2),
+            "exp": now - timedelta(hours=1),
+        },
+        key,
+    )
+    forged = jwt.encode(
+        {
+            "sub": str(user.id),
+            "role": "admin",
+            "iss": "telerehab",
+            "iat": now,
+            "exp": now + timedelta(hours=1),
+        },
+        "a-different-key-of-enough-length!!",
+    )
     for token in (expired, forged, "garbage", jwt.encode({"sub": "1"}, key)):
         response = live.client(token).get("/api/me")
         assert response.status_code == 401
@@ -78,17 +102,22 @@ def test_expired_forged_and_garbage_tokens_are_401(live: LiveServer) -> None:
 def test_cookie_login_authenticates_the_browser_and_logout_clears_it(live: LiveServer) -> None:
     live.add_user("therapist-a", "therapist")
     with live.client() as browser:
-        response = browser.post("/api/auth/login",
-                                data={"username": "therapist-a", "password": PASSWORD})
+        response = browser.post(
+            "/api/auth/login", data={"username": "therapist-a", "password": PASSWORD}
+        )
         assert response.status_code == 200
         cookie = response.headers["set-cookie"].lower()
-        assert "httponly" in cookie and "samesite=strict" in cookie
+        assert "httponly" in cookie
+        assert "samesite=strict" in cookie
         assert browser.get("/api/me").json()["username"] == "therapist-a"
-        same_origin = browser.post("/api/patients", json={"code": "p-7"},
-                                   headers={"Origin": live.base_url})
+        same_origin = browser.post(
+            "/api/patients", json={"code": "p-7"}, headers={"Origin": live.base_url}
+        )
         assert same_origin.status_code == 201
-        cross = browser.post("/api/patients", json={"code": "p-8"},
-                             headers={"Origin": "https://evil.example"})
-        assert cross.status_code == 403 and "origin" in cross.json()["detail"]
+        cross = browser.post(
+            "/api/patients", json={"code": "p-8"}, headers={"Origin": "https://evil.example"}
+        )
+        assert cross.status_code == 403
+        assert "origin" in cross.json()["detail"]
         assert browser.post("/api/auth/logout").status_code == 204
         assert browser.get("/api/me").status_code == 401

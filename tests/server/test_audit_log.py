@@ -31,11 +31,20 @@ def test_security_and_clinical_events_are_audited(live: LiveServer, activity: in
     admin = live.as_user("admin")
     entries = admin.get("/api/audit", params={"limit": 200}).json()["items"]
     actions = [e["action"] for e in reversed(entries)]
-    for action in ("auth.login_failed", "auth.login", "patient.create", "session.create",
-                   "session.parameters", "session.start", "session.estop", "session.export"):
+    for action in (
+        "auth.login_failed",
+        "auth.login",
+        "patient.create",
+        "session.create",
+        "session.parameters",
+        "session.start",
+        "session.estop",
+        "session.export",
+    ):
         assert action in actions
     estop = next(e for e in entries if e["action"] == "session.estop")
-    assert estop["actor"] == "therapist-a" and estop["target"] == f"session:{activity}"
+    assert estop["actor"] == "therapist-a"
+    assert estop["target"] == f"session:{activity}"
     assert estop["details"] == {"from": "running", "to": "stopped"}
     change = next(e for e in entries if e["action"] == "session.parameters")
     assert change["details"] == {"old": {}, "new": {"via_point_delay": 0.1}}
@@ -46,7 +55,8 @@ def test_security_and_clinical_events_are_audited(live: LiveServer, activity: in
 
 def test_hash_chain_verifies_intact(live: LiveServer, activity: int) -> None:
     report = live.as_user("admin").get("/api/audit/verify").json()
-    assert report["intact"] is True and report["entries"] >= 8
+    assert report["intact"] is True
+    assert report["entries"] >= 8
 
 
 def test_database_refuses_update_and_delete_of_audit_rows(live: LiveServer, activity: int) -> None:
@@ -85,9 +95,11 @@ def test_tampering_behind_the_triggers_breaks_the_chain(live: LiveServer, activi
 
 def test_wrong_password_and_unknown_user_get_the_same_answer(live: LiveServer) -> None:
     live.add_user("therapist-a", "therapist")
-    wrong = live.client().post("/api/auth/token",
-                               data={"username": "therapist-a", "password": "wrong-pass"})
-    unknown = live.client().post("/api/auth/token",
-                                 data={"username": "nobody-here", "password": PASSWORD})
+    wrong = live.client().post(
+        "/api/auth/token", data={"username": "therapist-a", "password": "wrong-pass"}
+    )
+    unknown = live.client().post(
+        "/api/auth/token", data={"username": "nobody-here", "password": PASSWORD}
+    )
     assert wrong.status_code == unknown.status_code == 401
     assert wrong.json() == unknown.json()

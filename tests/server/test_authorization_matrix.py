@@ -47,7 +47,8 @@ class World:
 
     def fresh_session(self) -> int:
         response = self.live.as_user("therapist-a").post(
-            "/api/sessions", json=session_body(self.ids["pa"]))
+            "/api/sessions", json=session_body(self.ids["pa"])
+        )
         assert response.status_code == 201, response.text
         session_id: int = response.json()["id"]
         return session_id
@@ -57,29 +58,47 @@ class World:
 
 
 def _seed(live: LiveServer) -> dict[str, int]:
-    for name, role in (("admin", "admin"), ("therapist-a", "therapist"),
-                       ("therapist-b", "therapist"), ("patient-a", "patient"),
-                       ("patient-b", "patient")):
+    for name, role in (
+        ("admin", "admin"),
+        ("therapist-a", "therapist"),
+        ("therapist-b", "therapist"),
+        ("patient-a", "patient"),
+        ("patient-b", "patient"),
+    ):
         live.add_user(name, role)
     ids: dict[str, int] = {}
     for side in ("a", "b"):
         therapist = live.as_user(f"therapist-{side}")
-        patient = therapist.post("/api/patients", json={"code": f"p-{side}",
-                                                        "username": f"patient-{side}"})
+        patient = therapist.post(
+            "/api/patients", json={"code": f"p-{side}", "username": f"patient-{side}"}
+        )
         assert patient.status_code == 201, patient.text
         ids[f"p{side}"] = patient.json()["id"]
         session = therapist.post("/api/sessions", json=session_body(ids[f"p{side}"]))
         ids[f"s{side}"] = session.json()["id"]
     with live.db() as db:
         for side in ("a", "b"):
-            add_episode(db, ids[f"s{side}"], 0, 0, sample_metrics(0, 0), sample_record(),
-                        units=RECORD_UNITS)
-            add_iteration(db, ids[f"s{side}"], 0, reference={"t": sample_record()["t"]},
-                          via_points=[], metrics={"M1_mean": 5.0})
+            add_episode(
+                db, ids[f"s{side}"], 0, 0, sample_metrics(0, 0), sample_record(), units=RECORD_UNITS
+            )
+            add_iteration(
+                db,
+                ids[f"s{side}"],
+                0,
+                reference={"t": sample_record()["t"]},
+                via_points=[],
+                metrics={"M1_mean": 5.0},
+            )
             owner = get_user_by_username(db, f"therapist-{side}")
             assert owner is not None
-            skill = create_skill(db, owner, task="triangle", task_key="triangle",
-                                 source_session_ids=[], model={"kind": "test"})
+            skill = create_skill(
+                db,
+                owner,
+                task="triangle",
+                task_key="triangle",
+                source_session_ids=[],
+                model={"kind": "test"},
+            )
             db.commit()
             ids[f"k{side}"] = skill.id
     return ids
@@ -160,21 +179,37 @@ ROUTES = [
     Route("POST", "/api/auth/login", public, form={"username": "admin", "password": PASSWORD}),
     Route("POST", "/api/auth/logout", public),
     Route("GET", "/api/me", authenticated),
-    Route("POST", "/api/users", admin_only, body=lambda w: {
-        "username": f"n-{uuid.uuid4().hex[:8]}", "role": "patient", "password": PASSWORD}),
+    Route(
+        "POST",
+        "/api/users",
+        admin_only,
+        body=lambda w: {
+            "username": f"n-{uuid.uuid4().hex[:8]}",
+            "role": "patient",
+            "password": PASSWORD,
+        },
+    ),
     Route("GET", "/api/users", admin_only),
     Route("GET", "/api/users/{user}", admin_only),
     Route("POST", "/api/users/{user}/deactivate", admin_only),
     Route("POST", "/api/users/{user}/activate", admin_only),
-    Route("POST", "/api/patients", therapist_only,
-          body=lambda w: {"code": f"c-{uuid.uuid4().hex[:8]}"}),
+    Route(
+        "POST",
+        "/api/patients",
+        therapist_only,
+        body=lambda w: {"code": f"c-{uuid.uuid4().hex[:8]}"},
+    ),
     Route("GET", "/api/patients", clinical_list),
     Route("GET", "/api/patients/{pa}", clinical_read),
     Route("POST", "/api/sessions", therapists_own, body=_session_create),
     Route("GET", "/api/sessions", clinical_list),
     Route("GET", "/api/sessions/{sa}", clinical_read),
-    Route("PATCH", "/api/sessions/{fresh}/parameters", therapist_action,
-          body=lambda w: {"via_point_force_threshold": 12.0}),
+    Route(
+        "PATCH",
+        "/api/sessions/{fresh}/parameters",
+        therapist_action,
+        body=lambda w: {"via_point_force_threshold": 12.0},
+    ),
     Route("GET", "/api/sessions/{sa}/state", clinical_read),
     Route("POST", "/api/sessions/{fresh}/start", therapist_action),
     Route("POST", "/api/sessions/{fresh}/pause", patient_may),
@@ -184,10 +219,18 @@ ROUTES = [
     Route("GET", "/api/sessions/{sa}/iterations", clinical_read),
     Route("GET", "/api/sessions/{sa}/iterations/0", clinical_read),
     Route("GET", "/api/sessions/{sa}/metrics", clinical_read),
-    Route("GET", "/api/sessions/{sa}/iterations/0/episodes/0/record", clinical_read,
-          query="?format=csv"),
-    Route("GET", "/api/sessions/{sa}/iterations/0/episodes/0/record", clinical_read,
-          query="?format=npz"),
+    Route(
+        "GET",
+        "/api/sessions/{sa}/iterations/0/episodes/0/record",
+        clinical_read,
+        query="?format=csv",
+    ),
+    Route(
+        "GET",
+        "/api/sessions/{sa}/iterations/0/episodes/0/record",
+        clinical_read,
+        query="?format=npz",
+    ),
     Route("GET", "/api/sessions/{sa}/summary", clinical_read),
     Route("GET", "/api/sessions/{sa}/export", clinical_read, query="?format=fhir"),
     Route("POST", "/api/skills", therapist_only, body=lambda w: {"task": "triangle"}),
@@ -223,11 +266,19 @@ def _call(world: World, route: Route, actor: str, *, missing: bool = False) -> h
 def test_matrix_covers_every_api_route(world: World) -> None:
     schema = world.live.client().get("/openapi.json").json()
     documented = {(m.upper(), p) for p, ops in schema["paths"].items() for m in ops}
-    covered = {(r.method, r.path.replace("{sa}", "{session_id}").replace("{fresh}", "{session_id}")
-                .replace("{pa}", "{patient_id}").replace("{ka}", "{skill_id}")
-                .replace("{user}", "{user_id}").replace("/iterations/0/episodes/0",
-                                                         "/iterations/{index}/episodes/{episode}")
-                .replace("/iterations/0", "/iterations/{index}")) for r in ROUTES}
+    covered = {
+        (
+            r.method,
+            r.path.replace("{sa}", "{session_id}")
+            .replace("{fresh}", "{session_id}")
+            .replace("{pa}", "{patient_id}")
+            .replace("{ka}", "{skill_id}")
+            .replace("{user}", "{user_id}")
+            .replace("/iterations/0/episodes/0", "/iterations/{index}/episodes/{episode}")
+            .replace("/iterations/0", "/iterations/{index}"),
+        )
+        for r in ROUTES
+    }
     assert documented <= covered, f"routes missing from the matrix: {documented - covered}"
 
 
@@ -245,8 +296,9 @@ def test_route_answers_according_to_role(world: World, route: Route, actor: str)
 
 
 @pytest.mark.parametrize("actor", UNENTITLED)
-@pytest.mark.parametrize("route", [r for r in ROUTES if "{" in r.path or r.body is _session_create],
-                         ids=lambda r: r.id)
+@pytest.mark.parametrize(
+    "route", [r for r in ROUTES if "{" in r.path or r.body is _session_create], ids=lambda r: r.id
+)
 def test_foreign_id_answers_exactly_like_missing_id(world: World, route: Route, actor: str) -> None:
     if route.expect(actor) == OK:
         pytest.skip("this caller may use the resource")
@@ -255,12 +307,18 @@ def test_foreign_id_answers_exactly_like_missing_id(world: World, route: Route, 
     assert (foreign.status_code, foreign.content) == (missing.status_code, missing.content)
 
 
-@pytest.mark.parametrize(("actor", "visible"), [
-    ("therapist-a", {"sa"}), ("therapist-b", {"sb"}), ("patient-a", {"sa"}),
-    ("patient-b", {"sb"}),
-])
-def test_session_list_shows_only_the_callers_sessions(world: World, actor: str,
-                                                      visible: set[str]) -> None:
+@pytest.mark.parametrize(
+    ("actor", "visible"),
+    [
+        ("therapist-a", {"sa"}),
+        ("therapist-b", {"sb"}),
+        ("patient-a", {"sa"}),
+        ("patient-b", {"sb"}),
+    ],
+)
+def test_session_list_shows_only_the_callers_sessions(
+    world: World, actor: str, visible: set[str]
+) -> None:
     items = world.client(actor).get("/api/sessions", params={"limit": 200}).json()["items"]
     seeded = {world.ids["sa"]: "sa", world.ids["sb"]: "sb"}
     assert {seeded[i["id"]] for i in items if i["id"] in seeded} == visible
@@ -276,7 +334,6 @@ def test_patient_list_shows_only_own_record(world: World) -> None:
 
 
 def test_patient_cannot_create_sessions_for_themself(world: World) -> None:
-    response = world.client("patient-a").post("/api/sessions",
-                                              json=session_body(world.ids["pa"]))
+    response = world.client("patient-a").post("/api/sessions", json=session_body(world.ids["pa"]))
     assert response.status_code == 403
     assert "therapist" in response.json()["detail"]

@@ -46,7 +46,8 @@ def test_timestamps_come_back_timezone_aware_utc(database_url: str) -> None:
         db.commit()
     with make_session_factory(engine)() as db:
         stored = db.query(User).one().created_at
-    assert stored == datetime(2026, 3, 1, 10, 0, tzinfo=UTC) and stored.tzinfo == UTC
+    assert stored == datetime(2026, 3, 1, 10, 0, tzinfo=UTC)
+    assert stored.tzinfo == UTC
     engine.dispose()
 
 

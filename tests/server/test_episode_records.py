@@ -29,8 +29,9 @@ def session_id(live: LiveServer) -> int:
     return session
 
 
-def test_episode_record_round_trips_exactly_with_its_checksum(live: LiveServer,
-                                                              session_id: int) -> None:
+def test_episode_record_round_trips_exactly_with_its_checksum(
+    live: LiveServer, session_id: int
+) -> None:
     record = sample_record(1234)
     with live.db() as db:
         row = add_episode(db, session_id, 0, 0, sample_metrics(0, 0), record, units=RECORD_UNITS)
@@ -53,28 +54,35 @@ def test_corrupted_record_blob_is_detected(live: LiveServer, session_id: int) ->
     with live.db() as db, pytest.raises(RecordCorruptError, match="SHA-256"):
         load_episode_record(db, session_id, 0, 0)
     response = live.as_user("therapist-a").get(
-        f"/api/sessions/{session_id}/iterations/0/episodes/0/record", params={"format": "npz"})
+        f"/api/sessions/{session_id}/iterations/0/episodes/0/record", params={"format": "npz"}
+    )
     assert response.status_code == 500
     assert "integrity check" in response.json()["detail"]
 
 
-def test_duplicate_episode_is_refused_and_the_first_is_kept(live: LiveServer,
-                                                            session_id: int) -> None:
+def test_duplicate_episode_is_refused_and_the_first_is_kept(
+    live: LiveServer, session_id: int
+) -> None:
     with live.db() as db:
         first = add_episode(db, session_id, 0, 1, {"M1": 1.0}, sample_record())
         with pytest.raises(DuplicateRecordError):
             add_episode(db, session_id, 0, 1, {"M1": 2.0}, sample_record())
     with live.db() as db:
         stored = get_episode(db, session_id, 0, 1)
-        assert stored is not None and stored.id == first.id and stored.metrics == {"M1": 1.0}
+        assert stored is not None
+        assert stored.id == first.id
+        assert stored.metrics == {"M1": 1.0}
 
 
-@pytest.mark.parametrize(("record", "message"), [
-    ({}, "no arrays"),
-    ({"t": np.zeros(5), "x": np.zeros((4, 2))}, "differ in length"),
-    ({"t": np.array(1.0)}, "scalar"),
-    ({"label": np.array(["a", "b"])}, "dtype"),
-])
+@pytest.mark.parametrize(
+    ("record", "message"),
+    [
+        ({}, "no arrays"),
+        ({"t": np.zeros(5), "x": np.zeros((4, 2))}, "differ in length"),
+        ({"t": np.array(1.0)}, "scalar"),
+        ({"label": np.array(["a", "b"])}, "dtype"),
+    ],
+)
 def test_malformed_records_are_refused_before_storing(
     live: LiveServer, session_id: int, record: dict[str, np.ndarray], message: str
 ) -> None:
@@ -86,8 +94,14 @@ def test_malformed_records_are_refused_before_storing(
 
 def test_non_finite_metrics_are_stored_as_null(live: LiveServer, session_id: int) -> None:
     with live.db() as db:
-        add_episode(db, session_id, 0, 0, {"M1": float("nan"), "M2": np.float64(-1.5),
-                                           "interventions": np.int64(3)}, sample_record())
+        add_episode(
+            db,
+            session_id,
+            0,
+            0,
+            {"M1": float("nan"), "M2": np.float64(-1.5), "interventions": np.int64(3)},
+            sample_record(),
+        )
     with live.db() as db:
         stored = get_episode(db, session_id, 0, 0)
         assert stored is not None
@@ -98,14 +112,23 @@ def test_iteration_blobs_round_trip_and_verify(live: LiveServer, session_id: int
     reference = {"t": np.linspace(0, 1, 50), "x": np.ones((50, 2))}
     mean, cov = np.zeros((20, 2)), np.tile(np.eye(2), (20, 1, 1))
     with live.db() as db:
-        add_iteration(db, session_id, 0, reference=reference, gmr_mean=mean, gmr_cov=cov,
-                      via_points=[{"t": 0.5, "x": [0.5, 0.1]}], metrics={"M1_mean": 4.0},
-                      therapist_state={"s": np.ones((20, 2))})
+        add_iteration(
+            db,
+            session_id,
+            0,
+            reference=reference,
+            gmr_mean=mean,
+            gmr_cov=cov,
+            via_points=[{"t": 0.5, "x": [0.5, 0.1]}],
+            metrics={"M1_mean": 4.0},
+            therapist_state={"s": np.ones((20, 2))},
+        )
     with live.db() as db:
         row = get_iteration(db, session_id, 0)
         assert row is not None
         arrays = iteration_arrays(row)
     np.testing.assert_array_equal(arrays.reference["x"], reference["x"])
-    assert arrays.gmr is not None and arrays.gmr["cov"].shape == (20, 2, 2)
+    assert arrays.gmr is not None
+    assert arrays.gmr["cov"].shape == (20, 2, 2)
     assert arrays.therapist_state is not None
     assert set(row.checksums) == {"reference", "gmr", "therapist_state"}

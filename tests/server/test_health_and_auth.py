@@ -20,8 +20,9 @@ def test_ready_reports_current_migration(live: LiveServer) -> None:
 
 def test_token_login_returns_bearer_token_usable_on_me(live: LiveServer) -> None:
     live.add_user("therapist-a", "therapist")
-    response = live.client().post("/api/auth/token",
-                                  data={"username": "therapist-a", "password": PASSWORD})
+    response = live.client().post(
+        "/api/auth/token", data={"username": "therapist-a", "password": PASSWORD}
+    )
     assert response.status_code == 200
     body = response.json()
     assert body["token_type"] == "bearer"

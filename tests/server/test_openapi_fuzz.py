@@ -12,7 +12,6 @@ import re
 from typing import Any
 
 import numpy as np
-import pytest
 import schemathesis
 from hypothesis import HealthCheck, given, settings
 from hypothesis.errors import Unsatisfiable
@@ -32,24 +31,38 @@ def _seed(live: LiveServer) -> dict[str, Any]:
     session_id = client.post("/api/sessions", json=session_body(patient["id"])).json()["id"]
     with live.db() as db:
         add_episode(db, session_id, 0, 0, sample_metrics(0, 0), sample_record(200))
-        add_iteration(db, session_id, 0, reference={"t": np.linspace(0, 1, 50)}, via_points=[],
-                      metrics={})
-    return {"session_id": session_id, "patient_id": patient["id"], "index": 0, "episode": 0,
-            "user_id": 1, "skill_id": 1}
+        add_iteration(
+            db, session_id, 0, reference={"t": np.linspace(0, 1, 50)}, via_points=[], metrics={}
+        )
+    return {
+        "session_id": session_id,
+        "patient_id": patient["id"],
+        "index": 0,
+        "episode": 0,
+        "user_id": 1,
+        "skill_id": 1,
+    }
 
 
-def _fuzz(operation: Any, mode: GenerationMode, base_url: str, headers: dict[str, str],
-          path_parameters: dict[str, Any] | None) -> str | None:
+def _fuzz(
+    operation: Any,
+    mode: GenerationMode,
+    base_url: str,
+    headers: dict[str, str],
+    path_parameters: dict[str, Any] | None,
+) -> str | None:
     strategy = operation.as_strategy(generation_mode=mode, path_parameters=path_parameters)
 
-    @settings(max_examples=EXAMPLES, deadline=None, database=None,
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=EXAMPLES, deadline=None, database=None, suppress_health_check=list(HealthCheck)
+    )
     @given(case=strategy)
     def check(case: Any) -> None:
         response = case.call(base_url=base_url, headers=headers, timeout=30)
         assert response.status_code < 500, (
             f"{case.method} {case.formatted_path} query={case.query} body={case.body!r:.300} "
-            f"-> {response.status_code} {response.text[:300]}")
+            f"-> {response.status_code} {response.text[:300]}"
+        )
 
     try:
         check()
@@ -72,7 +85,7 @@ def test_no_operation_answers_5xx_to_generated_requests(live: LiveServer) -> Non
         names = re.findall(r"{(\w+)}", operation.path)
         fixed = {name: ids[name] for name in names} if names else None
         for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE):
-            for path_parameters in ([None, fixed] if fixed else [None]):
+            for path_parameters in [None, fixed] if fixed else [None]:
                 failure = _fuzz(operation, mode, live.base_url, headers, path_parameters)
                 if failure:
                     failures.append(failure)

@@ -13,12 +13,13 @@ from server_testkit import LiveServer, session_body
 from server.runner import NullRunner
 
 
-@pytest.fixture
-def therapist(live: LiveServer) -> Iterator[tuple[httpx.Client, int]]:
-    live.add_user("therapist-a", "therapist")
-    client = live.as_user("therapist-a")
+@pytest.fixture(scope="module")
+def therapist(module_live: LiveServer) -> Iterator[tuple[httpx.Client, int]]:
+    """Shared by the module: tests compare session counts before and after, never absolute."""
+    module_live.add_user("therapist-a", "therapist")
+    client = module_live.as_user("therapist-a")
     patient = client.post("/api/patients", json={"code": "p-0042"}).json()
-    yield client, patient["id"]
+    return client, patient["id"]
 
 
 def _locs(response: httpx.Response) -> list[str]:
@@ -26,8 +27,7 @@ def _locs(response: httpx.Response) -> list[str]:
 
 
 def _post_raw(client: httpx.Client, body: str) -> httpx.Response:
-    return client.post("/api/sessions", content=body,
-                       headers={"Content-Type": "application/json"})
+    return client.post("/api/sessions", content=body, headers={"Content-Type": "application/json"})
 
 
 def _count_sessions(client: httpx.Client) -> int:
@@ -40,58 +40,72 @@ def test_non_finite_numbers_are_refused_naming_the_field(
     therapist: tuple[httpx.Client, int], literal: str
 ) -> None:
     client, patient_id = therapist
-    body = json.dumps(session_body(patient_id, task={"corners": [[0.4, 0.0], [0.6, 0.0],
-                                                                 [0.5, 0.1]], "duration": 9.0}))
+    before = _count_sessions(client)
+    body = json.dumps(
+        session_body(
+            patient_id, task={"corners": [[0.4, 0.0], [0.6, 0.0], [0.5, 0.1]], "duration": 9.0}
+        )
+    )
     response = _post_raw(client, body.replace("9.0", literal))
     assert response.status_code == 422
     assert any(loc.endswith("duration") for loc in _locs(response)), response.text
-    assert _count_sessions(client) == 0
+    assert _count_sessions(client) == before
 
 
-@pytest.mark.parametrize(("change", "field"), [
-    ({"colour": "blue"}, "colour"),
-    ({"iterations": 0}, "iterations"),
-    ({"iterations": 51}, "iterations"),
-    ({"episodes": 21}, "episodes"),
-    ({"iterations": "5"}, "iterations"),
-    ({"iterations": True}, "iterations"),
-    ({"stage": 3}, "stage"),
-    ({"method": "magic"}, "method"),
-    ({"pace": "slow"}, "pace"),
-    ({"task": "circle"}, "task"),
-    ({"task": {"corners": [[0.4, 0.0], [0.6, 0.0]], "duration": 9}}, "corners"),
-    ({"task": {"corners": [[0.4, 0.0], [0.6, 0.0], [0.9, 0.1]], "duration": 9}}, "corners"),
-    ({"task": {"corners": [[0.4, 0.0], [0.6, 0.0], [0.5, 0.1]], "duration": 2}}, "duration"),
-    ({"patient": {"kind": "robot"}}, "patient"),
-    ({"patient": {"kind": "simulated", "seed": -1}}, "seed"),
-    ({"therapist": {"kind": "simulated", "extra": 1}}, "extra"),
-    ({"parameters": {"max_corrective_force": 80}}, "max_corrective_force"),
-    ({"parameters": {"gain": 3}}, "gain"),
-])
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"colour": "blue"}, "colour"),
+        ({"iterations": 0}, "iterations"),
+        ({"iterations": 51}, "iterations"),
+        ({"episodes": 21}, "episodes"),
+        ({"iterations": "5"}, "iterations"),
+        ({"iterations": True}, "iterations"),
+        ({"stage": 3}, "stage"),
+        ({"method": "magic"}, "method"),
+        ({"pace": "slow"}, "pace"),
+        ({"task": "circle"}, "task"),
+        ({"task": {"corners": [[0.4, 0.0], [0.6, 0.0]], "duration": 9}}, "corners"),
+        ({"task": {"corners": [[0.4, 0.0], [0.6, 0.0], [0.9, 0.1]], "duration": 9}}, "corners"),
+        ({"task": {"corners": [[0.4, 0.0], [0.6, 0.0], [0.5, 0.1]], "duration": 2}}, "duration"),
+        ({"patient": {"kind": "robot"}}, "patient"),
+        ({"patient": {"kind": "simulated", "seed": -1}}, "seed"),
+        ({"therapist": {"kind": "simulated", "extra": 1}}, "extra"),
+        ({"parameters": {"max_corrective_force": 80}}, "max_corrective_force"),
+        ({"parameters": {"gain": 3}}, "gain"),
+    ],
+)
 def test_invalid_session_bodies_answer_422_naming_the_field(
     therapist: tuple[httpx.Client, int], change: dict[str, Any], field: str
 ) -> None:
     client, patient_id = therapist
+    before = _count_sessions(client)
     response = client.post("/api/sessions", json=session_body(patient_id, **change))
     assert response.status_code == 422, response.text
     body = response.json()
     assert set(body) <= {"detail", "errors", "allowed_actions"}
     assert field in body["detail"] or any(field in loc for loc in _locs(response)), body
-    assert _count_sessions(client) == 0
+    assert _count_sessions(client) == before
 
 
-@pytest.mark.parametrize(("change", "words"), [
-    ({"method": "reproduced", "therapist": {"kind": "none"}}, ["skill_id"]),
-    ({"method": "reproduced", "skill_id": 1, "therapist": {"kind": "simulated"}},
-     ["therapist.kind", "'none'"]),
-    ({"method": "proposed", "therapist": {"kind": "none"}}, ["therapist.kind", "simulated"]),
-    ({"method": "baseline1", "skill_id": 3}, ["skill_id", "reproduced"]),
-    ({"pace": "fast", "patient": {"kind": "browser"}}, ["pace", "realtime"]),
-    ({"task": {"corners": [[0.3, 0.0], [0.7, 0.0], [0.5, 0.3]], "duration": 4.0}},
-     ["duration", "needs >="]),
-    ({"task": {"corners": [[0.3, 0.0], [0.4, 0.0], [0.5, 0.0]], "duration": 10.0}},
-     ["line"]),
-])
+@pytest.mark.parametrize(
+    ("change", "words"),
+    [
+        ({"method": "reproduced", "therapist": {"kind": "none"}}, ["skill_id"]),
+        (
+            {"method": "reproduced", "skill_id": 1, "therapist": {"kind": "simulated"}},
+            ["therapist.kind", "'none'"],
+        ),
+        ({"method": "proposed", "therapist": {"kind": "none"}}, ["therapist.kind", "simulated"]),
+        ({"method": "baseline1", "skill_id": 3}, ["skill_id", "reproduced"]),
+        ({"pace": "fast", "patient": {"kind": "browser"}}, ["pace", "realtime"]),
+        (
+            {"task": {"corners": [[0.3, 0.0], [0.7, 0.0], [0.5, 0.3]], "duration": 4.0}},
+            ["duration", "needs >="],
+        ),
+        ({"task": {"corners": [[0.3, 0.0], [0.4, 0.0], [0.5, 0.0]], "duration": 10.0}}, ["line"]),
+    ],
+)
 def test_inconsistent_sessions_explain_what_would_work(
     therapist: tuple[httpx.Client, int], change: dict[str, Any], words: list[str]
 ) -> None:
@@ -109,7 +123,7 @@ def test_baseline1_may_run_without_therapist(therapist: tuple[httpx.Client, int]
 
 
 def test_custom_polygon_inside_the_workspace_is_accepted(
-    therapist: tuple[httpx.Client, int]
+    therapist: tuple[httpx.Client, int],
 ) -> None:
     client, patient_id = therapist
     task = {"corners": [[0.35, -0.1], [0.65, -0.1], [0.65, 0.1], [0.35, 0.1]], "duration": 12.0}
@@ -132,10 +146,18 @@ def test_oversized_body_answers_413(therapist: tuple[httpx.Client, int]) -> None
     assert response.status_code == 413
 
 
-@pytest.mark.parametrize("path", ["/api/sessions/0", "/api/sessions/abc",
-                                  "/api/sessions/99999999999999999999",
-                                  "/api/sessions?limit=0", "/api/sessions?limit=201",
-                                  "/api/sessions?offset=-1", "/api/sessions?status=flying"])
+@pytest.mark.parametrize(
+    "path",
+    [
+        "/api/sessions/0",
+        "/api/sessions/abc",
+        "/api/sessions/99999999999999999999",
+        "/api/sessions?limit=0",
+        "/api/sessions?limit=201",
+        "/api/sessions?offset=-1",
+        "/api/sessions?status=flying",
+    ],
+)
 def test_out_of_range_path_and_query_values_answer_422(
     therapist: tuple[httpx.Client, int], path: str
 ) -> None:
@@ -146,7 +168,7 @@ def test_out_of_range_path_and_query_values_answer_422(
 
 
 def test_unknown_ids_answer_404_with_a_hint(therapist: tuple[httpx.Client, int]) -> None:
-    client, patient_id = therapist
+    client, _patient_id = therapist
     assert client.get("/api/sessions/12345").status_code == 404
     response = client.post("/api/sessions", json=session_body(12345))
     assert response.status_code == 404
@@ -154,7 +176,7 @@ def test_unknown_ids_answer_404_with_a_hint(therapist: tuple[httpx.Client, int])
 
 
 def test_illegal_transition_answers_409_with_allowed_actions(
-    therapist: tuple[httpx.Client, int]
+    therapist: tuple[httpx.Client, int],
 ) -> None:
     client, patient_id = therapist
     session_id = client.post("/api/sessions", json=session_body(patient_id)).json()["id"]
@@ -166,12 +188,12 @@ def test_illegal_transition_answers_409_with_allowed_actions(
 
 
 def test_unexpected_error_is_a_logged_500_without_internals(
-    live: LiveServer, therapist: tuple[httpx.Client, int]
+    module_live: LiveServer, therapist: tuple[httpx.Client, int]
 ) -> None:
     client, patient_id = therapist
     session_id = client.post("/api/sessions", json=session_body(patient_id)).json()["id"]
-    assert isinstance(live.runner, NullRunner)
-    live.runner.states[session_id] = {"bad": object()}  # not JSON-able: the route fails
+    assert isinstance(module_live.runner, NullRunner)
+    module_live.runner.states[session_id] = {"bad": object()}  # not JSON-able: the route fails
     response = client.get(f"/api/sessions/{session_id}/state")
     assert response.status_code == 500
     assert set(response.json()) == {"detail"}

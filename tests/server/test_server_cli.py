@@ -38,26 +38,32 @@ def test_users_add_reads_the_password_from_stdin(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     monkeypatch.setattr("sys.stdin", io.StringIO("a-long-password\n"))
-    code = main(["users", "add", "--username", "dr-who", "--role", "therapist",
-                 "--password-stdin"])
+    code = main(["users", "add", "--username", "dr-who", "--role", "therapist", "--password-stdin"])
     assert code == 0
     assert "created therapist 'dr-who'" in capsys.readouterr().out
     assert _users(tmp_path) == [("dr-who", "therapist")]
 
 
-@pytest.mark.parametrize(("argv", "stdin", "message"), [
-    (["--username", "dr-who", "--role", "therapist"], "short\n", "password"),
-    (["--username", "x", "--role", "therapist"], "a-long-password\n", "username"),
-    (["--username", "dr-who", "--role", "therapist"], "", "no password on standard input"),
-])
+@pytest.mark.parametrize(
+    ("argv", "stdin", "message"),
+    [
+        (["--username", "dr-who", "--role", "therapist"], "short\n", "password"),
+        (["--username", "x", "--role", "therapist"], "a-long-password\n", "username"),
+        (["--username", "dr-who", "--role", "therapist"], "", "no password on standard input"),
+    ],
+)
 def test_users_add_explains_bad_input_without_a_traceback(
-    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
-    argv: list[str], stdin: str, message: str,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    argv: list[str],
+    stdin: str,
+    message: str,
 ) -> None:
     monkeypatch.setattr("sys.stdin", io.StringIO(stdin))
     assert main(["users", "add", *argv, "--password-stdin"]) == 2
     err = capsys.readouterr().err
-    assert message in err and "Traceback" not in err
+    assert message in err
+    assert "Traceback" not in err
 
 
 def test_users_add_twice_says_the_name_is_taken(
@@ -65,9 +71,9 @@ def test_users_add_twice_says_the_name_is_taken(
 ) -> None:
     for _ in range(2):
         monkeypatch.setattr("sys.stdin", io.StringIO("a-long-password\n"))
-        code = main(["users", "add", "--username", "dr-who", "--role", "admin",
-                     "--password-stdin"])
-    assert code == 2 and "is taken" in capsys.readouterr().err
+        code = main(["users", "add", "--username", "dr-who", "--role", "admin", "--password-stdin"])
+    assert code == 2
+    assert "is taken" in capsys.readouterr().err
 
 
 def test_serve_refuses_demo_and_default_key_beyond_loopback(

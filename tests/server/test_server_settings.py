@@ -21,7 +21,8 @@ def _errors(**values: object) -> str:
 
 def test_non_loopback_host_without_secret_key_is_refused(tmp_path: Path) -> None:
     message = _errors(host="0.0.0.0", data_dir=tmp_path)
-    assert "secret_key" in message and "TELEREHAB_SECRET_KEY" in message
+    assert "secret_key" in message
+    assert "TELEREHAB_SECRET_KEY" in message
 
 
 @pytest.mark.parametrize("key", ["short-key", "changeme", "a" * 40])
@@ -39,7 +40,8 @@ def test_loopback_generates_a_key_file_once_and_reuses_it(tmp_path: Path) -> Non
     settings = Settings(data_dir=tmp_path)
     first = load_or_create_secret_key(settings)
     second = load_or_create_secret_key(Settings(data_dir=tmp_path))
-    assert first == second and len(first) >= 32
+    assert first == second
+    assert len(first) >= 32
     key_file = tmp_path / SECRET_KEY_FILE
     assert key_file.stat().st_mode & 0o777 == 0o600
 
@@ -56,13 +58,16 @@ def test_environment_prefix_and_comma_separated_origins(
     assert settings.effective_database_url == f"sqlite:///{tmp_path / 'telerehab.db'}"
 
 
-@pytest.mark.parametrize(("field", "value"), [
-    ("allowed_origins", ["*"]),
-    ("allowed_origins", ["clinic.example"]),
-    ("database_url", "mysql://db/telerehab"),
-    ("port", 70000),
-    ("token_lifetime", 5),
-])
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("allowed_origins", ["*"]),
+        ("allowed_origins", ["clinic.example"]),
+        ("database_url", "mysql://db/telerehab"),
+        ("port", 70000),
+        ("token_lifetime", 5),
+    ],
+)
 def test_invalid_values_name_the_field(field: str, value: object, tmp_path: Path) -> None:
     assert field in _errors(**{field: value, "data_dir": tmp_path})
 

@@ -28,13 +28,25 @@ def stored(live: LiveServer) -> int:
     with live.db() as db:
         for iteration in range(2):
             for episode in range(3):
-                add_episode(db, session_id, iteration, episode,
-                            sample_metrics(iteration, episode),
-                            sample_record(N_SAMPLES, seed=episode), units=RECORD_UNITS)
-        add_iteration(db, session_id, 0, reference={"t": np.linspace(0, 8, 1000),
-                                                    "x": np.zeros((1000, 2))},
-                      gmr_mean=np.zeros((200, 2)), gmr_cov=np.tile(np.eye(2), (200, 1, 1)),
-                      via_points=[{"t": 2.05, "x": [0.5, 0.1]}], metrics={"M1_mean": 5.1})
+                add_episode(
+                    db,
+                    session_id,
+                    iteration,
+                    episode,
+                    sample_metrics(iteration, episode),
+                    sample_record(N_SAMPLES, seed=episode),
+                    units=RECORD_UNITS,
+                )
+        add_iteration(
+            db,
+            session_id,
+            0,
+            reference={"t": np.linspace(0, 8, 1000), "x": np.zeros((1000, 2))},
+            gmr_mean=np.zeros((200, 2)),
+            gmr_cov=np.tile(np.eye(2), (200, 1, 1)),
+            via_points=[{"t": 2.05, "x": [0.5, 0.1]}],
+            metrics={"M1_mean": 5.1},
+        )
     return session_id
 
 
@@ -42,7 +54,8 @@ def test_metrics_aggregate_mean_and_sd_per_iteration(live: LiveServer, stored: i
     body = live.as_user("therapist-a").get(f"/api/sessions/{stored}/metrics").json()
     first, second = body["iterations"]
     expected_m1 = [sample_metrics(0, j)["M1"] for j in range(3)]
-    assert first["index"] == 0 and first["n_episodes"] == 3
+    assert first["index"] == 0
+    assert first["n_episodes"] == 3
     assert first["M1_mean"] == pytest.approx(statistics.fmean(expected_m1))
     assert first["M1_sd"] == pytest.approx(statistics.stdev(expected_m1))
     assert first["keypoint_error_mean"] == pytest.approx(0.02)
@@ -69,12 +82,21 @@ def test_csv_record_has_units_in_the_header_and_one_row_per_sample(
     live: LiveServer, stored: int
 ) -> None:
     response = live.as_user("therapist-a").get(
-        f"/api/sessions/{stored}/iterations/1/episodes/2/record", params={"format": "csv"})
+        f"/api/sessions/{stored}/iterations/1/episodes/2/record", params={"format": "csv"}
+    )
     assert response.status_code == 200
     assert response.headers["content-type"].startswith("text/csv")
     rows = list(csv.reader(io.StringIO(response.text)))
-    assert rows[0] == ["t[s]", "x_x[m]", "x_y[m]", "x_r_x[m]", "x_r_y[m]", "f_corr_x[N]",
-                       "f_corr_y[N]", "overruns[1]"]
+    assert rows[0] == [
+        "t[s]",
+        "x_x[m]",
+        "x_y[m]",
+        "x_r_x[m]",
+        "x_r_y[m]",
+        "f_corr_x[N]",
+        "f_corr_y[N]",
+        "overruns[1]",
+    ]
     assert len(rows) == 1 + N_SAMPLES
     record = sample_record(N_SAMPLES, seed=2)
     assert float(rows[5][5]) == pytest.approx(record["f_corr"][4, 0], rel=1e-8)
@@ -82,7 +104,8 @@ def test_csv_record_has_units_in_the_header_and_one_row_per_sample(
 
 def test_npz_record_is_the_stored_blob_with_its_checksum(live: LiveServer, stored: int) -> None:
     response = live.as_user("therapist-a").get(
-        f"/api/sessions/{stored}/iterations/0/episodes/1/record", params={"format": "npz"})
+        f"/api/sessions/{stored}/iterations/0/episodes/1/record", params={"format": "npz"}
+    )
     assert response.status_code == 200
     assert hashlib.sha256(response.content).hexdigest() == response.headers["x-checksum-sha256"]
     with np.load(io.BytesIO(response.content)) as archive:
@@ -95,14 +118,16 @@ def test_missing_episode_and_bad_format_are_4xx(live: LiveServer, stored: int) -
     assert client.get(f"{base}/9/record").status_code == 404
     bad = client.get(f"{base}/0/record", params={"format": "xlsx"})
     assert bad.status_code == 422
-    assert "csv" in bad.json()["detail"] and "npz" in bad.json()["detail"]
+    assert "csv" in bad.json()["detail"]
+    assert "npz" in bad.json()["detail"]
 
 
 def test_fhir_export_is_a_bundle_of_observations_with_ucum_units(
     live: LiveServer, stored: int
 ) -> None:
-    response = live.as_user("therapist-a").get(f"/api/sessions/{stored}/export",
-                                               params={"format": "fhir"})
+    response = live.as_user("therapist-a").get(
+        f"/api/sessions/{stored}/export", params={"format": "fhir"}
+    )
     assert response.status_code == 200
     assert response.headers["content-type"].startswith("application/fhir+json")
     bundle = response.json()
@@ -110,14 +135,16 @@ def test_fhir_export_is_a_bundle_of_observations_with_ucum_units(
     observations = [e["resource"] for e in bundle["entry"]]
     assert len(observations) == 2 * 3 * 7  # iterations x episodes x metrics
     m1 = next(o for o in observations if o["code"]["coding"][0]["code"] == "M1-corrective-force")
-    assert m1["resourceType"] == "Observation" and m1["status"] == "final"
+    assert m1["resourceType"] == "Observation"
+    assert m1["status"] == "final"
     assert m1["category"][0]["coding"][0]["code"] == "therapy"
     assert m1["subject"] == {"reference": "Patient/p-0042"}
     assert m1["valueQuantity"]["unit"] == "N"
     assert m1["valueQuantity"]["system"] == "http://unitsofmeasure.org"
     assert {o["valueQuantity"]["code"] for o in observations} == {"N", "1", "m"}
     iso_z = re.compile(r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d(\.\d+)?Z$")
-    assert iso_z.match(m1["effectivePeriod"]["start"]) and iso_z.match(m1["effectivePeriod"]["end"])
+    assert iso_z.match(m1["effectivePeriod"]["start"])
+    assert iso_z.match(m1["effectivePeriod"]["end"])
     components = {c["code"]["text"]: c for c in m1["component"]}
     assert components["iteration"]["valueInteger"] == 0
     assert components["episode"]["valueInteger"] == 0
@@ -127,7 +154,8 @@ def test_fhir_export_is_a_bundle_of_observations_with_ucum_units(
 
 def test_summary_reports_progress_and_trends(live: LiveServer, stored: int) -> None:
     body = live.as_user("therapist-a").get(f"/api/sessions/{stored}/summary").json()
-    assert body["episodes_expected"] == 6 and body["episodes_stored"] == 6
+    assert body["episodes_expected"] == 6
+    assert body["episodes_stored"] == 6
     assert body["iterations_stored"] == 1
     assert body["M1"]["slope_per_iteration"] == pytest.approx(1.0)
     assert body["session"]["status"] == "running"

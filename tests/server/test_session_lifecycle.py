@@ -30,12 +30,14 @@ def test_start_pause_resume_stop_walks_the_state_machine_and_calls_the_runner(
     setup: tuple[httpx.Client, int, NullRunner],
 ) -> None:
     client, session_id, runner = setup
-    statuses = [_act(client, session_id, a).json()["status"]
-                for a in ("start", "pause", "resume", "stop")]
+    statuses = [
+        _act(client, session_id, a).json()["status"] for a in ("start", "pause", "resume", "stop")
+    ]
     assert statuses == ["running", "paused", "running", "stopped"]
     assert runner.calls == [(a, session_id) for a in ("start", "pause", "resume", "stop")]
     final = client.get(f"/api/sessions/{session_id}").json()
-    assert final["started_at"].endswith("Z") and final["ended_at"].endswith("Z")
+    assert final["started_at"].endswith("Z")
+    assert final["ended_at"].endswith("Z")
     assert final["allowed_actions"] == []
 
 
@@ -61,7 +63,8 @@ def test_estop_on_an_ended_session_still_reaches_the_runner_but_answers_409(
 
 
 def test_patient_may_pause_and_estop_their_session_but_not_start_it(
-    live: LiveServer, setup: tuple[httpx.Client, int, NullRunner],
+    live: LiveServer,
+    setup: tuple[httpx.Client, int, NullRunner],
 ) -> None:
     client, session_id, _ = setup
     patient = live.as_user("patient-a")
@@ -86,7 +89,8 @@ def test_runner_failure_marks_the_session_faulted_and_answers_503(
 
 
 def test_runner_reports_progress_and_completion_through_crud(
-    live: LiveServer, setup: tuple[httpx.Client, int, NullRunner],
+    live: LiveServer,
+    setup: tuple[httpx.Client, int, NullRunner],
 ) -> None:
     client, session_id, _ = setup
     _act(client, session_id, "start")
@@ -126,8 +130,11 @@ def test_live_state_is_null_until_the_runner_has_a_snapshot(
     assert state == {"t": 1.5, "x_e": [0.5, 0.0], "force": None}
 
 
-def test_seeds_are_stored_so_a_run_can_be_repeated(setup: tuple[httpx.Client, int, NullRunner]) -> None:
+def test_seeds_are_stored_so_a_run_can_be_repeated(
+    setup: tuple[httpx.Client, int, NullRunner],
+) -> None:
     client, session_id, _ = setup
     seeds = client.get(f"/api/sessions/{session_id}").json()["seeds"]
     assert seeds["patient"] == 7
-    assert isinstance(seeds["session"], int) and isinstance(seeds["therapist"], int)
+    assert isinstance(seeds["session"], int)
+    assert isinstance(seeds["therapist"], int)

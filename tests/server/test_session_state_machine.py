@@ -14,6 +14,7 @@ from server.sessions.state_machine import (
     Status,
     Transition,
     allowed_actions,
+    is_allowed,
     next_status,
     transition_to,
 )
@@ -21,9 +22,12 @@ from server.sessions.state_machine import (
 
 def test_happy_path_created_running_paused_running_completed() -> None:
     status = Status.CREATED
-    for move, expected in ((Transition.START, Status.RUNNING), (Transition.PAUSE, Status.PAUSED),
-                           (Transition.RESUME, Status.RUNNING),
-                           (Transition.COMPLETE, Status.COMPLETED)):
+    for move, expected in (
+        (Transition.START, Status.RUNNING),
+        (Transition.PAUSE, Status.PAUSED),
+        (Transition.RESUME, Status.RUNNING),
+        (Transition.COMPLETE, Status.COMPLETED),
+    ):
         status = next_status(status, move)
         assert status == expected
 
@@ -74,13 +78,12 @@ def test_transition_to_finds_the_runner_event() -> None:
 def test_any_sequence_of_moves_stays_in_the_table(moves: list[Transition]) -> None:
     status = Status.CREATED
     for move in moves:
-        try:
-            after = next_status(status, move)
-        except IllegalTransitionError as exc:
-            assert move not in exc.allowed
+        if not is_allowed(status, move):
+            assert move not in allowed_actions(status)
+            with pytest.raises(IllegalTransitionError):
+                next_status(status, move)
             continue
-        assert (status, move) in TRANSITIONS
         assert status not in FINAL
         if move in USER_ACTIONS:
             assert move in allowed_actions(status)
-        status = after
+        status = next_status(status, move)

@@ -15,8 +15,11 @@ from server.db.models import TherapySession
 
 
 def fake_fitter(sessions: Sequence[TherapySession]) -> dict[str, Any]:
-    return {"kind": "fake-pls", "n_sessions": len(sessions),
-            "iterations": [len(s.iteration_rows) for s in sessions]}
+    return {
+        "kind": "fake-pls",
+        "n_sessions": len(sessions),
+        "iterations": [len(s.iteration_rows) for s in sessions],
+    }
 
 
 @pytest.fixture
@@ -28,10 +31,12 @@ def fitted(database_url: str, tmp_path: Path) -> Iterator[tuple[LiveServer, http
         yield live, client, patient_id
 
 
-def _completed_session(live: LiveServer, client: httpx.Client, patient_id: int,
-                       **overrides: Any) -> int:
-    session_id: int = client.post("/api/sessions",
-                                  json=session_body(patient_id, **overrides)).json()["id"]
+def _completed_session(
+    live: LiveServer, client: httpx.Client, patient_id: int, **overrides: Any
+) -> int:
+    session_id: int = client.post(
+        "/api/sessions", json=session_body(patient_id, **overrides)
+    ).json()["id"]
     client.post(f"/api/sessions/{session_id}/start")
     with live.db() as db:
         set_session_status(db, session_id, "completed")
@@ -44,8 +49,9 @@ def test_fit_without_completed_sessions_names_the_task(
     _, client, _ = fitted
     response = client.post("/api/skills", json={"task": "rectangle"})
     assert response.status_code == 422
-    assert response.json()["detail"].endswith("no completed proposed sessions of yours for "
-                                              "task rectangle")
+    assert response.json()["detail"].endswith(
+        "no completed proposed sessions of yours for task rectangle"
+    )
 
 
 def test_fit_stores_the_fitters_model_and_it_can_drive_a_reproduced_session(
@@ -61,12 +67,14 @@ def test_fit_stores_the_fitters_model_and_it_can_drive_a_reproduced_session(
     assert skill["model"] == {"kind": "fake-pls", "n_sessions": 2, "iterations": [0, 0]}
     assert client.get(f"/api/skills/{skill['id']}").json() == skill
     assert client.get("/api/skills").json()["total"] == 1
-    reproduced = session_body(patient_id, method="reproduced", therapist={"kind": "none"},
-                              skill_id=skill["id"])
+    reproduced = session_body(
+        patient_id, method="reproduced", therapist={"kind": "none"}, skill_id=skill["id"]
+    )
     assert client.post("/api/sessions", json=reproduced).status_code == 201
     other_task = {**reproduced, "task": "rectangle"}
     mismatch = client.post("/api/sessions", json=other_task)
-    assert mismatch.status_code == 422 and "fitted for task triangle" in mismatch.json()["detail"]
+    assert mismatch.status_code == 422
+    assert "fitted for task triangle" in mismatch.json()["detail"]
 
 
 def test_fit_with_unusable_session_ids_lists_them(

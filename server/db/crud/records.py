@@ -94,7 +94,9 @@ def _commit_new(db: Session, row: Episode | Iteration, what: str) -> None:
             db.add(row)
     except IntegrityError:
         db.commit()
-        raise DuplicateRecordError(f"{what} is already stored (or the session is unknown)") from None
+        raise DuplicateRecordError(
+            f"{what} is already stored (or the session is unknown)"
+        ) from None
     db.commit()
 
 

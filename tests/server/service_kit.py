@@ -1,0 +1,97 @@
+"""Running the real service (SessionManager + control workers) on loopback for tests."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import httpx
+import uvicorn
+from server_testkit import LiveServer
+
+from server.app import create_app
+from server.execution.manager import SessionManager, session_manager_factory
+from server.settings import Settings
+from server.therapy.skills import fit_skill_from_sessions
+
+SHORT_TRIANGLE = {"corners": [[0.40, -0.15], [0.65, 0.0], [0.40, 0.15]], "duration": 4.0}
+FINAL = ("completed", "stopped", "faulted")
+
+
+@contextmanager
+def run_service(settings: Settings) -> Iterator[LiveServer]:
+    """``create_app`` with the real session manager and skill fitter, under uvicorn."""
+    app = create_app(
+        settings, runner_factory=session_manager_factory, skill_fitter=fit_skill_from_sessions
+    )
+    config = uvicorn.Config(app, host="127.0.0.1", port=0, log_config=None, access_log=False,
+                            lifespan="on", log_level="warning", ws_ping_interval=None)
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, name="uvicorn-service", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 60
+    while not server.started:
+        if not thread.is_alive() or time.monotonic() > deadline:
+            raise RuntimeError("uvicorn did not start")
+        time.sleep(0.02)
+    port = server.servers[0].sockets[0].getsockname()[1]
+    try:
+        yield LiveServer(base_url=f"http://127.0.0.1:{port}", app=app, runner=app.state.runner)
+    finally:
+        server.should_exit = True
+        thread.join(timeout=60)
+
+
+def manager(live: LiveServer) -> SessionManager:
+    runner = live.app.state.runner
+    assert isinstance(runner, SessionManager)
+    return runner
+
+
+def new_patient(client: httpx.Client, code: str, username: str | None = None) -> int:
+    body: dict[str, Any] = {"code": code}
+    if username is not None:
+        body["username"] = username
+    response = client.post("/api/patients", json=body)
+    assert response.status_code == 201, response.text
+    return int(response.json()["id"])
+
+
+def session_body(patient_id: int, **overrides: Any) -> dict[str, Any]:
+    body: dict[str, Any] = {
+        "patient_id": patient_id,
+        "task": SHORT_TRIANGLE,
+        "method": "proposed",
+        "stage": 1,
+        "patient": {"kind": "simulated", "seed": 3},
+        "therapist": {"kind": "simulated"},
+        "iterations": 2,
+        "episodes": 2,
+        "pace": "fast",
+    }
+    body.update(overrides)
+    return body
+
+
+def create_and_start(client: httpx.Client, body: dict[str, Any]) -> int:
+    response = client.post("/api/sessions", json=body)
+    assert response.status_code == 201, response.text
+    session_id = int(response.json()["id"])
+    started = client.post(f"/api/sessions/{session_id}/start")
+    assert started.status_code == 200, started.text
+    return session_id
+
+
+def wait_for(client: httpx.Client, session_id: int, predicate: Any, timeout: float = 180.0) -> dict[str, Any]:
+    """Poll the session until ``predicate(session_json)`` holds; returns the last JSON."""
+    deadline = time.monotonic() + timeout
+    while True:
+        state = client.get(f"/api/sessions/{session_id}").json()
+        if predicate(state):
+            return state  # type: ignore[no-any-return]
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out; last state {state}")
+        time.sleep(0.25)
