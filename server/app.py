@@ -8,8 +8,9 @@ the runner and disposes of the engine. Nothing here runs at import time.
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Sequence
 from contextlib import asynccontextmanager
+from typing import Any
 
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
@@ -22,11 +23,12 @@ from server.api.middleware import RequestContextMiddleware
 from server.db.crud.sessions import mark_running_sessions_interrupted
 from server.db.engine import make_engine, make_session_factory
 from server.db.migrate import upgrade_to_head
+from server.db.models import TherapySession
 from server.logs import configure_logging, get_logger
-from server.runner import RunnerContext, RunnerFactory, null_runner_factory
+from server.runner import RunnerContext, RunnerFactory, SessionRunner
 from server.security import PasswordService, TokenService, load_or_create_secret_key
 from server.settings import Settings
-from server.skill_fit import SkillFitter, unavailable_skill_fitter
+from server.skill_fit import SkillFitter
 
 log = get_logger("app")
 DESCRIPTION = (
@@ -59,7 +61,7 @@ def create_app(
 ) -> FastAPI:
     """Build the app; the runner is created in the lifespan, after migrations."""
     configure_logging(settings.log_level, settings.log_format)
-    factory = runner_factory or null_runner_factory
+    factory = runner_factory or _session_manager_factory
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -84,7 +86,7 @@ def create_app(
     app.state.session_factory = make_session_factory(engine)
     app.state.passwords = PasswordService.from_settings(settings)
     app.state.tokens = TokenService(load_or_create_secret_key(settings), settings.token_lifetime)
-    app.state.skill_fitter = skill_fitter or unavailable_skill_fitter
+    app.state.skill_fitter = skill_fitter or _pls_skill_fitter
     install_error_handlers(app)
     if settings.allowed_origins:
         app.add_middleware(
@@ -97,3 +99,17 @@ def create_app(
     app.add_middleware(RequestContextMiddleware)
     app.include_router(api_router)
     return app
+
+
+def _session_manager_factory(context: RunnerContext) -> SessionRunner:
+    """The production runner: control worker processes driven by the session manager."""
+    from server.execution.manager import SessionManager
+
+    return SessionManager(context)
+
+
+def _pls_skill_fitter(sessions: Sequence[TherapySession]) -> dict[str, Any]:
+    """The production skill fitter: PLS on the sessions' stored skill datasets."""
+    from server.therapy.skills import fit_skill_from_sessions
+
+    return fit_skill_from_sessions(sessions)

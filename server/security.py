@@ -39,17 +39,22 @@ class PasswordService:
         )
 
     def hash(self, password: str) -> str:
-        return self._hasher.hash(password)
+        return self._hasher.hash(_utf8(password))
 
     def verify(self, password_hash: str, password: str) -> bool:
         try:
-            return self._hasher.verify(password_hash, password)
+            return self._hasher.verify(password_hash, _utf8(password))
         except (VerifyMismatchError, VerificationError, InvalidHashError):
             return False
 
     def burn(self, password: str) -> None:
         """Spend the time of one verification (unknown users answer as slowly as known ones)."""
         self.verify(self._dummy_hash, password)
+
+
+def _utf8(password: str) -> bytes:
+    """UTF-8 bytes of any str, lone surrogates included (they must not crash a log-in)."""
+    return password.encode("utf-8", "surrogatepass")
 
 
 @dataclass(frozen=True)

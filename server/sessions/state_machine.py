@@ -3,7 +3,8 @@
 ::
 
     created --start--> running --pause--> paused --resume--> running
-    running --complete--> completed         (runner: last episode of the last iteration stored)
+    running|paused --complete--> completed  (runner: last episode of the last iteration stored;
+                                             from paused when it finished before the pause)
     running|paused --fault--> faulted       (runner: worker died, safety limit, ...)
     running|paused --interrupt--> interrupted   (server restarted under a live session)
     interrupted --resume--> running         (continues from the last completed iteration)
@@ -63,6 +64,7 @@ TRANSITIONS: dict[tuple[Status, Transition], Status] = {
     (_S.PAUSED, _T.RESUME): _S.RUNNING,
     (_S.PAUSED, _T.STOP): _S.STOPPED,
     (_S.PAUSED, _T.ESTOP): _S.STOPPED,
+    (_S.PAUSED, _T.COMPLETE): _S.COMPLETED,
     (_S.PAUSED, _T.FAULT): _S.FAULTED,
     (_S.PAUSED, _T.INTERRUPT): _S.INTERRUPTED,
     (_S.INTERRUPTED, _T.RESUME): _S.RUNNING,

@@ -29,7 +29,7 @@ from server.db.crud.users import create_user
 from server.db.models import User
 from server.runner import NullRunner, SessionRunner
 from server.settings import Settings
-from server.skill_fit import SkillFitter
+from server.skill_fit import SkillFitter, unavailable_skill_fitter
 
 POSTGRES_ENV = "TELEREHAB_TEST_POSTGRES_URL"
 PASSWORD = "correct-horse-battery"
@@ -121,7 +121,8 @@ def run_server(
 ) -> Iterator[LiveServer]:
     """Start ``create_app(settings)`` under uvicorn in a thread on a free loopback port."""
     the_runner = runner if runner is not None else NullRunner()
-    app = create_app(settings, runner_factory=lambda _ctx: the_runner, skill_fitter=skill_fitter)
+    fitter = skill_fitter or unavailable_skill_fitter  # tests opt in to a real fitter
+    app = create_app(settings, runner_factory=lambda _ctx: the_runner, skill_fitter=fitter)
     config = uvicorn.Config(
         app,
         host="127.0.0.1",

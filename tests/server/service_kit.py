@@ -27,8 +27,16 @@ def run_service(settings: Settings) -> Iterator[LiveServer]:
     app = create_app(
         settings, runner_factory=session_manager_factory, skill_fitter=fit_skill_from_sessions
     )
-    config = uvicorn.Config(app, host="127.0.0.1", port=0, log_config=None, access_log=False,
-                            lifespan="on", log_level="warning", ws_ping_interval=None)
+    config = uvicorn.Config(
+        app,
+        host="127.0.0.1",
+        port=0,
+        log_config=None,
+        access_log=False,
+        lifespan="on",
+        log_level="warning",
+        ws_ping_interval=None,
+    )
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, name="uvicorn-service", daemon=True)
     thread.start()
@@ -85,7 +93,9 @@ def create_and_start(client: httpx.Client, body: dict[str, Any]) -> int:
     return session_id
 
 
-def wait_for(client: httpx.Client, session_id: int, predicate: Any, timeout: float = 180.0) -> dict[str, Any]:
+def wait_for(
+    client: httpx.Client, session_id: int, predicate: Any, timeout: float = 180.0
+) -> dict[str, Any]:
     """Poll the session until ``predicate(session_json)`` holds; returns the last JSON."""
     deadline = time.monotonic() + timeout
     while True:

@@ -200,3 +200,23 @@ def test_unexpected_error_is_a_logged_500_without_internals(
     assert "internal server error" in response.json()["detail"]
     assert "object" not in response.json()["detail"]
     assert response.headers["x-request-id"] in response.json()["detail"]
+
+
+def test_lone_surrogates_in_passwords_and_reasons_never_crash(module_live: LiveServer) -> None:
+    module_live.add_user("admin-x", "admin")
+    admin = module_live.as_user("admin-x")
+    body = '{"username": "odd-pw", "role": "patient", "password": "\\ud800-long-enough"}'
+    created = admin.post("/api/users", content=body, headers={"Content-Type": "application/json"})
+    assert created.status_code in (201, 422)
+    login = module_live.client().post(
+        "/api/auth/token",
+        content=b"username=odd-pw&password=%ED%A0%80",
+        headers={"Content-Type": "application/x-www-form-urlencoded"},
+    )
+    assert login.status_code == 401
+    reason = module_live.as_user("admin-x").post(
+        "/api/sessions/1/stop",
+        content='{"reason": "\\ud800"}',
+        headers={"Content-Type": "application/json"},
+    )
+    assert reason.status_code < 500

@@ -17,7 +17,15 @@ import numpy as np
 import pytest
 import websockets
 from server_testkit import LiveServer, make_settings
-from service_kit import FINAL, create_and_start, manager, new_patient, run_service, session_body, wait_for
+from service_kit import (
+    FINAL,
+    create_and_start,
+    manager,
+    new_patient,
+    run_service,
+    session_body,
+    wait_for,
+)
 
 
 @pytest.fixture(scope="module")
@@ -46,12 +54,16 @@ def test_fast_session_runs_two_iterations_and_its_data_is_retrievable(service) -
         assert -10.0 < it["M2_mean"] < 0.0
     it0 = client.get(f"/api/sessions/{sid}/iterations/0").json()
     assert any(v.get("source") == "therapist" for v in it0["via_points"])
-    csv = client.get(f"/api/sessions/{sid}/iterations/1/episodes/1/record", params={"format": "csv"})
+    csv = client.get(
+        f"/api/sessions/{sid}/iterations/1/episodes/1/record", params={"format": "csv"}
+    )
     assert csv.status_code == 200
     header = csv.text.splitlines()[0]
     assert "t [s]" in header or "t_s" in header or header.startswith("t")
     assert len(csv.text.splitlines()) == 4001 + 1  # header + 4 s at 1 kHz
-    npz = client.get(f"/api/sessions/{sid}/iterations/0/episodes/0/record", params={"format": "npz"})
+    npz = client.get(
+        f"/api/sessions/{sid}/iterations/0/episodes/0/record", params={"format": "npz"}
+    )
     import io
 
     arrays = np.load(io.BytesIO(npz.content))
@@ -59,7 +71,9 @@ def test_fast_session_runs_two_iterations_and_its_data_is_retrievable(service) -
     assert np.linalg.norm(arrays["f_ext_therapist"][:, :2], axis=1).max() > 10.0  # the pushes
 
 
-def _collect_frames(url: str, seconds: float, send: list[dict[str, Any]] | None = None) -> list[dict[str, Any]]:
+def _collect_frames(
+    url: str, seconds: float, send: list[dict[str, Any]] | None = None
+) -> list[dict[str, Any]]:
     """Receive live frames for ``seconds`` in a worker thread (own event loop)."""
     frames: list[dict[str, Any]] = []
 
@@ -94,15 +108,28 @@ def test_live_stream_delivers_at_least_30hz_during_a_realtime_episode(service) -
     sid = create_and_start(client, session_body(patient, pace="realtime", iterations=1, episodes=1))
     wait_for(client, sid, lambda s: s["status"] == "running")
     deadline = time.monotonic() + 60
-    while (manager(service).frame(sid) is None or manager(service).frame(sid).phase != "episode"):
+    while manager(service).frame(sid) is None or manager(service).frame(sid).phase != "episode":
         assert time.monotonic() < deadline
         time.sleep(0.05)
     frames = _collect_frames(_ws_url(service, sid, service.tokens["ther-a"]), 2.0)
     episode = [f for f in frames if f.get("phase") == "episode"]
     span = episode[-1]["_received"] - episode[0]["_received"]
     assert len(episode) / span >= 30.0
-    keys = {"time", "iteration", "episode", "x_e", "x_r", "patient", "therapist",
-            "corrective_force", "patient_force", "therapist_force", "via_points", "status", "overruns"}
+    keys = {
+        "time",
+        "iteration",
+        "episode",
+        "x_e",
+        "x_r",
+        "patient",
+        "therapist",
+        "corrective_force",
+        "patient_force",
+        "therapist_force",
+        "via_points",
+        "status",
+        "overruns",
+    }
     assert keys <= set(episode[-1])
     times = [f["time"] for f in episode]
     assert times == sorted(times)
@@ -112,8 +139,9 @@ def test_live_stream_delivers_at_least_30hz_during_a_realtime_episode(service) -
 def test_browser_input_reaches_the_worker_and_expires_after_the_ttl(service) -> None:  # type: ignore[no-untyped-def]
     client = service.as_user("ther-a")
     patient = new_patient(client, "E2E-INPUT", username="pat-a")
-    body = session_body(patient, pace="realtime", iterations=1, episodes=1,
-                        therapist={"kind": "browser"})
+    body = session_body(
+        patient, pace="realtime", iterations=1, episodes=1, therapist={"kind": "browser"}
+    )
     sid = create_and_start(client, body)
     runner = manager(service)
     deadline = time.monotonic() + 60
@@ -129,8 +157,11 @@ def test_browser_input_reaches_the_worker_and_expires_after_the_ttl(service) -> 
     assert later, "no frames after the TTL"
     assert all(f["therapist_force"] == [0.0, 0.0] for f in later)
     # a patient may not drive the therapist side
-    refused = _collect_frames(_ws_url(service, sid, service.login("pat-a")), 0.6,
-                              send=[{"type": "force", "fx": 5.0, "fy": 0.0, "t": 0.0}])
+    refused = _collect_frames(
+        _ws_url(service, sid, service.login("pat-a")),
+        0.6,
+        send=[{"type": "force", "fx": 5.0, "fy": 0.0, "t": 0.0}],
+    )
     assert any(f.get("type") == "error" for f in refused)
     wait_for(client, sid, lambda s: s["status"] in FINAL)
 
@@ -184,7 +215,9 @@ def test_killing_a_worker_faults_only_its_session(service) -> None:  # type: ign
 def test_browser_side_sessions_need_realtime_pace_or_are_rejected_clearly(service) -> None:  # type: ignore[no-untyped-def]
     client = service.as_user("ther-a")
     patient = new_patient(client, "E2E-PACE")
-    response = client.post("/api/sessions", json=session_body(patient, therapist={"kind": "browser"}))
+    response = client.post(
+        "/api/sessions", json=session_body(patient, therapist={"kind": "browser"})
+    )
     if response.status_code == 201:
         pytest.skip("the API accepts fast pace with a browser side; the worker then runs it as is")
     assert response.status_code == 422

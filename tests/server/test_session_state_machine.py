@@ -69,6 +69,7 @@ def test_unknown_names_are_rejected_by_the_enums() -> None:
 
 def test_transition_to_finds_the_runner_event() -> None:
     assert transition_to("running", "completed") == Transition.COMPLETE
+    assert transition_to("paused", "completed") == Transition.COMPLETE  # pause raced the end
     assert transition_to("paused", "faulted") == Transition.FAULT
     with pytest.raises(IllegalTransitionError):
         transition_to("created", "completed")

@@ -17,10 +17,9 @@ from fastapi.responses import JSONResponse
 from server.api.deps import ClinicalUser, DbDep, VisibleSession
 from server.api.errors import ApiError, not_found
 from server.api.views import session_public
-from server.db.arrays import ArrayDict, RecordCorruptError
+from server.db.arrays import ArrayDict, RecordCorruptError, decode_arrays
 from server.db.audit import append_audit
 from server.db.crud.records import (
-    episode_record,
     get_episode,
     get_iteration,
     iteration_arrays,
@@ -179,11 +178,6 @@ def record(
     ep = _stored_episode(db, row.id, index, episode)
     try:
         blob = verify_episode(ep)
-        body = (
-            blob
-            if format == "npz"
-            else record_to_csv(episode_record(ep), ep.record_meta.get("units", {})).encode()
-        )
     except RecordCorruptError:
         raise ApiError(500, CORRUPT) from None
     append_audit(
@@ -193,7 +187,12 @@ def record(
         target=f"session:{row.id}",
         details={"iteration": index, "episode": episode, "format": format},
     )
-    db.commit()
+    db.commit()  # end the transaction before the (possibly slow) CSV conversion
+    body = (
+        blob
+        if format == "npz"
+        else record_to_csv(decode_arrays(blob), ep.record_meta.get("units", {})).encode()
+    )
     name = f"session{row.id}_it{index}_ep{episode}.{format}"
     media = "text/csv; charset=utf-8" if format == "csv" else "application/octet-stream"
     return Response(
