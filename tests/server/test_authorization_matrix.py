@@ -265,7 +265,9 @@ def _call(world: World, route: Route, actor: str, *, missing: bool = False) -> h
 
 def test_matrix_covers_every_api_route(world: World) -> None:
     schema = world.live.client().get("/openapi.json").json()
-    documented = {(m.upper(), p) for p, ops in schema["paths"].items() for m in ops}
+    documented = {
+        (m.upper(), p) for p, ops in schema["paths"].items() if p.startswith("/api/") for m in ops
+    }
     covered = {
         (
             r.method,
