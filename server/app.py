@@ -67,9 +67,14 @@ def create_app(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         await run_in_threadpool(_start, app)
         app.state.runner = factory(RunnerContext(settings, app.state.session_factory))
+        from server.views import attach_views  # live 3D views (issue 6)
+
+        app.state.views = attach_views(app.state.runner, app.state.session_factory)
         try:
             yield
         finally:
+            if app.state.views is not None:  # live 3D views (issue 6)
+                await run_in_threadpool(app.state.views.shutdown)
             await run_in_threadpool(app.state.runner.shutdown)
             app.state.engine.dispose()
 

@@ -10,11 +10,13 @@ from server.api.routes import (
     health,
     lifecycle,
     live,
+    pages,
     patients,
     session_data,
     sessions,
     skills,
     users,
+    viz,
 )
 
 api_router = APIRouter()
@@ -30,4 +32,6 @@ for module in (
     audit,
     live,
 ):
+    api_router.include_router(module.router)
+for module in (viz, pages):  # browser views and pages (issue 6)
     api_router.include_router(module.router)

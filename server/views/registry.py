@@ -1,0 +1,217 @@
+"""The live 3D views of running sessions: created when a session's driver starts, fed at
+30 Hz by one publisher thread per session, torn down when the session ends.
+
+The registry hooks ``SessionManager.on_driver``. Each :class:`LiveViews` thread builds the
+session's :class:`web.SessionViews` (two viser servers on loopback), then loops: read the
+latest :class:`control.state.LiveFrame` from shared memory, publish it, republish the
+iteration overlay only when the driver replaced it. Forces dragged in a view go to
+``submit_human_input``/``clear_human_input`` for the side the view owns; buttons go through
+``lifecycle.perform`` as the viewer's own account (state machine + audit + runner).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import threading
+import time
+from typing import Any
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from control.geometry import SceneGeometry
+from server.db.crud.sessions import get_session
+from server.db.models import TherapySession
+from server.views.actions import session_callbacks
+from web import SessionInfo, SessionViews
+
+log = logging.getLogger("telerehab.views")
+RATE = 30.0  # [Hz] publish rate of the views
+LINGER = 5.0  # [s] the views stay up this long after the session ended (final status)
+READY_TIMEOUT = 10.0  # [s] how long the proxy waits for a just-started session's views
+
+
+def load_geometry() -> SceneGeometry:
+    """The scene's visual geometry (the same model the control workers load)."""
+    from control.geometry import scene_geometry
+    from control.scene import load_scene
+
+    return scene_geometry(load_scene())
+
+
+def session_info(row: TherapySession) -> SessionInfo:
+    """What the views show about a session row."""
+    return SessionInfo(
+        session_id=row.id,
+        method=row.method,
+        iterations=row.iterations,
+        episodes=row.episodes,
+        patient_code=row.patient.code,
+        browser_patient=row.patient_side.get("kind") == "browser",
+        browser_therapist=row.therapist_side.get("kind") == "browser",
+    )
+
+
+class LiveViews(threading.Thread):
+    """One session's views and the thread that publishes to them."""
+
+    def __init__(
+        self,
+        session_id: int,
+        driver: Any,
+        manager: Any,
+        session_factory: sessionmaker[Session],
+        geometry: SceneGeometry,
+        rate: float = RATE,
+        linger: float = LINGER,
+    ) -> None:
+        super().__init__(name=f"views-{session_id}", daemon=True)
+        self.session_id, self.driver, self.manager = session_id, driver, manager
+        self.session_factory, self.geometry = session_factory, geometry
+        self.period, self.linger = 1.0 / rate, linger
+        self.views: SessionViews | None = None
+        self.ready = threading.Event()
+        self.error: str | None = None
+        self.published = 0
+        self.late = 0  # ticks that started more than one period late
+        self._halt = threading.Event()
+
+    def stop(self) -> None:
+        """Ask the thread to tear the views down now."""
+        self._halt.set()
+
+    def run(self) -> None:
+        try:
+            self.views = self._build()
+        except Exception as exc:
+            log.exception("could not start the views of session %s", self.session_id)
+            self.error = f"{type(exc).__name__}: {exc}"
+            self.ready.set()
+            return
+        self.ready.set()
+        try:
+            self._loop(self.views)
+        except Exception:
+            log.exception("views of session %s failed", self.session_id)
+        finally:
+            self._teardown(self.views)
+
+    def _build(self) -> SessionViews:
+        with self.session_factory() as db:
+            info = session_info(get_session(db, self.session_id))
+        callbacks = session_callbacks(self.session_id, self.manager, self.session_factory)
+        with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner per server
+            return SessionViews(self.geometry, info, callbacks)
+
+    def _loop(self, views: SessionViews) -> None:
+        overlay, ended_at, due = None, None, time.monotonic()
+        while not self._halt.is_set():
+            overlay = self._tick(views, overlay)
+            if ended_at is None and not self.driver.is_alive():
+                ended_at = time.monotonic()
+            if ended_at is not None and time.monotonic() - ended_at > self.linger:
+                return
+            due += self.period
+            delay = due - time.monotonic()
+            if delay < -self.period:
+                self.late += 1
+                due = time.monotonic()
+            self._halt.wait(max(0.0, delay))
+
+    def _tick(self, views: SessionViews, overlay: Any) -> Any:
+        frame = self.manager.frame(self.session_id)
+        if frame is not None and frame.wall_time > 0:
+            views.publish(frame)
+            self.published += 1
+        else:
+            views.heartbeat()
+        latest = self.driver.overlay
+        if latest is not None and latest is not overlay:
+            views.show_overlay(latest)
+        return latest if latest is not None else overlay
+
+    def _teardown(self, views: SessionViews) -> None:
+        for side in ("patient", "therapist"):
+            with contextlib.suppress(Exception):
+                self.manager.clear_human_input(self.session_id, side)
+        with contextlib.redirect_stdout(io.StringIO()):
+            views.close()
+        log.info("views of session %s closed", self.session_id)
+
+
+class ViewRegistry:
+    """Every live session's views, keyed by session id."""
+
+    def __init__(
+        self,
+        manager: Any,
+        session_factory: sessionmaker[Session],
+        geometry: SceneGeometry | None = None,
+        rate: float = RATE,
+        linger: float = LINGER,
+    ) -> None:
+        self.manager, self.session_factory = manager, session_factory
+        self.rate, self.linger = rate, linger
+        self._geometry = geometry
+        self._live: dict[int, LiveViews] = {}
+        self._lock = threading.Lock()
+
+    @property
+    def geometry(self) -> SceneGeometry:
+        if self._geometry is None:
+            self._geometry = load_geometry()
+        return self._geometry
+
+    def attach(self) -> ViewRegistry:
+        """Start following the manager's drivers."""
+        self.manager.on_driver.append(self.on_driver)
+        return self
+
+    def on_driver(self, session_id: int, driver: Any) -> None:
+        """Manager hook: a session's driver started (None: it ended)."""
+        if driver is None:
+            self._drop(session_id)
+            return
+        live = LiveViews(
+            session_id,
+            driver,
+            self.manager,
+            self.session_factory,
+            self.geometry,
+            self.rate,
+            self.linger,
+        )
+        with self._lock:
+            old = self._live.get(session_id)
+            self._live[session_id] = live
+        if old is not None:
+            old.stop()
+        live.start()
+
+    def views(self, session_id: int, timeout: float = READY_TIMEOUT) -> SessionViews | None:
+        """The session's views once built (None when the session has none)."""
+        with self._lock:
+            live = self._live.get(session_id)
+        if live is None or not live.ready.wait(timeout) or not live.is_alive():
+            return None
+        return live.views
+
+    def live(self, session_id: int) -> LiveViews | None:
+        with self._lock:
+            return self._live.get(session_id)
+
+    def _drop(self, session_id: int) -> None:
+        with self._lock:
+            live = self._live.pop(session_id, None)
+        if live is not None:
+            live.stop()
+
+    def shutdown(self) -> None:
+        """Tear every session's views down (app shut-down)."""
+        with self._lock:
+            lives, self._live = list(self._live.values()), {}
+        for live in lives:
+            live.stop()
+        for live in lives:
+            live.join(5.0)

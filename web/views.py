@@ -1,0 +1,306 @@
+"""The two 3D views of one live session, each its own :class:`viser.ViserServer`.
+
+viser has one scene per server and passes no URL parameters to it, so the patient view and
+the therapist view are two servers bound to 127.0.0.1 on free ports; browsers reach them only
+through the server's authenticated same-origin proxy (``/viz/{session}/{role}/``).
+
+Everything that acts on the session is injected as plain callables (:class:`ViewCallbacks`);
+this package never imports the server. A drag or a button press counts only when the viser
+client was admitted by the proxy (see :mod:`web.identity`) and the viewer's role may do it:
+the therapist's handle on the therapist view, the patient's handle on the patient view (and
+only when that side is a browser human).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import viser
+
+from control.geometry import SceneGeometry
+from control.state import IterationOverlay, LiveFrame
+from web.forces import DragSpring
+from web.identity import Admissions, Viewer, handshake_ticket
+from web.panels import PatientPanel, SessionInfo, TherapistPanel
+from web.robot import add_robot, body_node, move_bodies
+from web.task_layer import ORANGE, PURPLE, LayerStyle, TaskLayer
+
+Role = Literal["patient", "therapist"]
+ROLES: tuple[Role, Role] = ("patient", "therapist")
+GRAB_NODE = {role: body_node(f"{role}/handle") + "/grab" for role in ("patient", "therapist")}
+PROBE_NODE = "/probe"  # hidden latency probe: position.x = probe_time() at each publish
+PROBE_PERIOD = 100.0  # [s] the probe carries perf_counter() modulo this (see probe_time)
+STYLES = {
+    "patient": LayerStyle(marker_radius=0.022, line=0.006, history=False, model=False),
+    "therapist": LayerStyle(),
+}
+CAMERAS = {  # (position, look_at) [m], world frame, z up
+    "patient": ((1.35, -0.6, 1.15), (0.5, -0.6, 0.35)),
+    "therapist": ((1.7, 0.0, 1.55), (0.45, 0.0, 0.35)),
+}
+
+
+@dataclass(frozen=True)
+class ViewCallbacks:
+    """What the views may ask of the session (provided by the server).
+
+    submit_force(side, (fx, fy) [N], stamp [s, time.time()], viewer): a browser force.
+    clear_force(side): release that side's browser force at once.
+    lifecycle(action, viewer) -> None | error text: pause | resume | stop | estop.
+    """
+
+    submit_force: Callable[[Role, tuple[float, float], float, Viewer], None]
+    clear_force: Callable[[Role], None]
+    lifecycle: Callable[[str, Viewer], str | None]
+
+
+def probe_time() -> float:
+    """``time.perf_counter() % PROBE_PERIOD`` [s].
+
+    viser skips a position that ``np.allclose`` (rtol 1e-5) deems unchanged, so a raw
+    perf_counter() of a machine up for days (~1e5 s) would hide updates 33 ms apart; the
+    modulo keeps the tolerance below 1 ms. A receiver on the same machine gets the latency as
+    ``(time.perf_counter() - x) % PROBE_PERIOD``.
+    """
+    return time.perf_counter() % PROBE_PERIOD
+
+
+def drag_role(view: Role) -> Role:
+    """The role that may drag on a view: the therapist on the therapist view, the patient on
+    the patient view (each pulls their own arm's handle)."""
+    return view
+
+
+class RoleView:
+    """One viser server: robot, task layer, probe, a GUI panel and (maybe) a drag handle."""
+
+    def __init__(
+        self, role: Role, geometry: SceneGeometry, info: SessionInfo, callbacks: ViewCallbacks
+    ) -> None:
+        self.role, self.geometry, self.info, self.callbacks = role, geometry, info, callbacks
+        self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        self.admissions = Admissions()
+        self._last_poses: np.ndarray | None = None
+        self._handle: tuple[float, float, float] = _handle_world(geometry, role, None)
+        self._build_scene()
+        self.panel: TherapistPanel | PatientPanel = (
+            TherapistPanel(self.server.gui, info, self._press)
+            if role == "therapist"
+            else PatientPanel(self.server.gui, info, self._press)
+        )
+        self.spring = DragSpring(self._send_force, self._release_force)
+        self._add_grab_handle()
+        self.server.on_client_connect(self._on_connect)
+        self.server.on_client_disconnect(self._on_disconnect)
+
+    @property
+    def port(self) -> int:
+        return int(self.server.get_port())
+
+    @property
+    def draggable(self) -> bool:
+        """Whether this view's own handle takes browser forces in this session."""
+        return (
+            self.info.browser_therapist if self.role == "therapist" else self.info.browser_patient
+        )
+
+    # ------------------------------------------------------------------ scene
+    def _build_scene(self) -> None:
+        scene = self.server.scene
+        position, look_at = CAMERAS[self.role]
+        self.server.initial_camera.position = position
+        self.server.initial_camera.look_at = look_at
+        self.server.initial_camera.up = (0.0, 0.0, 1.0)
+        scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.1, section_size=0.5)
+        self.frames = add_robot(scene, self.geometry)
+        for side, base in (
+            ("patient", self.geometry.patient_base),
+            ("therapist", self.geometry.therapist_base),
+        ):
+            scene.add_label(f"/labels/{side}", f"{side} arm", position=(base[0], base[1], 1.05))
+        self.layer = TaskLayer(scene, self.geometry, STYLES[self.role])
+        self.probe = scene.add_frame(PROBE_NODE, show_axes=False, visible=False)
+
+    def _add_grab_handle(self) -> None:
+        if not self.draggable:
+            return
+        ball = self.server.scene.add_icosphere(
+            GRAB_NODE[self.role],
+            radius=0.05,
+            color=PURPLE if self.role == "therapist" else ORANGE,
+            opacity=0.55,
+            position=_handle_offset(self.geometry, self.role),
+            cast_shadow=False,
+        )
+        ball.on_drag("left")(self._on_drag)
+        self.grab = ball
+
+    # ------------------------------------------------------------------ publishing
+    def publish(self, frame: LiveFrame) -> None:
+        """Show one live frame (30 Hz, from the server's publisher thread)."""
+        self._handle = _handle_world(self.geometry, self.role, frame)
+        with self.server.atomic():
+            if self._last_poses is None or not np.array_equal(self._last_poses, frame.body_poses):
+                move_bodies(self.frames, frame.body_poses)
+                self._last_poses = frame.body_poses
+            self.layer.update(frame)
+            if isinstance(self.panel, TherapistPanel):
+                self.panel.update(frame, self.spring.last_force)
+            else:
+                self.panel.update(frame)
+            self.probe.position = (probe_time(), 0.0, 0.0)
+        self.spring.tick(self._handle)
+
+    def heartbeat(self) -> None:
+        """Only the latency probe (no live frame yet)."""
+        self.probe.position = (probe_time(), 0.0, 0.0)
+
+    def show_overlay(self, overlay: IterationOverlay) -> None:
+        """Redraw the iteration's paths (when the server's overlay changes)."""
+        with self.server.atomic():
+            self.layer.show_overlay(overlay)
+
+    def close(self) -> None:
+        """Release any force held from this view and stop the server."""
+        self.spring.let_go(None)
+        self.server.stop()
+
+    # ------------------------------------------------------------------ clients
+    async def _on_connect(self, client: Any) -> None:
+        viewer = self.admissions.bind_client(
+            client.client_id, handshake_ticket(self.server, client.client_id)
+        )
+        who = (
+            f"Signed in as **{viewer.username}** ({viewer.role})."
+            if viewer
+            else "**View only**: this connection did not come through the log-in."
+        )
+        client.gui.add_markdown(who, order=-1.0)
+
+    async def _on_disconnect(self, client: Any) -> None:
+        self.spring.let_go(client.client_id)
+        self.admissions.forget(client.client_id)
+
+    def may_act(self, client_id: int | None) -> Viewer | None:
+        """The viewer behind ``client_id`` if it may drag and press buttons here."""
+        viewer = self.admissions.viewer_of(client_id)
+        return viewer if viewer is not None and viewer.role == drag_role(self.role) else None
+
+    # ------------------------------------------------------------------ drag-to-force
+    async def _on_drag(self, event: Any) -> None:
+        client_id = int(event.client_id)
+        if event.phase == "end":
+            self.spring.let_go(client_id)
+            return
+        viewer = self.may_act(client_id)
+        if viewer is None:
+            if event.phase == "start":
+                _notify(event.client, "Dragging is not yours here", self._refusal())
+            return
+        grab, pointer = tuple(event.start_position), tuple(event.end_position)
+        if event.phase == "start":
+            if not self.spring.grab(client_id, viewer, grab, pointer, self._handle):
+                _notify(event.client, "Handle in use", "Another window is dragging this handle.")
+        else:
+            self.spring.move(client_id, grab, pointer, self._handle)
+
+    def _refusal(self) -> str:
+        return f"Only the session's {drag_role(self.role)} can drag this handle."
+
+    def _send_force(self, force: tuple[float, float], owner: object) -> None:
+        assert isinstance(owner, Viewer)
+        self.callbacks.submit_force(self.role, force, time.time(), owner)
+
+    def _release_force(self, _owner: object) -> None:
+        self.callbacks.clear_force(self.role)
+
+    # ------------------------------------------------------------------ buttons
+    def _press(self, action: str, event: Any) -> None:
+        """A GUI button (runs on viser's thread pool: may block on the database)."""
+        viewer = self.may_act(getattr(event, "client_id", None))
+        if action == "clear":
+            self.spring.let_go(None)
+            self.callbacks.clear_force(self.role)
+            return
+        if viewer is None:
+            _notify(event.client, "Not allowed", f"Only the session's {self.role} can do this.")
+            return
+        error = self.callbacks.lifecycle(action, viewer)
+        if error:
+            _notify(event.client, f"Could not {action}", error)
+
+
+class SessionViews:
+    """The patient and therapist views of one session."""
+
+    def __init__(
+        self, geometry: SceneGeometry, info: SessionInfo, callbacks: ViewCallbacks
+    ) -> None:
+        self.info = info
+        self.views: dict[Role, RoleView] = {}
+        try:
+            for role in ROLES:
+                self.views[role] = RoleView(role, geometry, info, callbacks)
+        except Exception:
+            self.close()
+            raise
+
+    def port(self, role: str) -> int:
+        """Loopback port of a view."""
+        return self._view(role).port
+
+    def admit(self, role: str, viewer: Viewer) -> str:
+        """A one-time ticket the proxy sends upstream for ``viewer`` (see web.identity)."""
+        return self._view(role).admissions.admit(viewer)
+
+    def publish(self, frame: LiveFrame) -> None:
+        for view in self.views.values():
+            view.publish(frame)
+
+    def heartbeat(self) -> None:
+        for view in self.views.values():
+            view.heartbeat()
+
+    def show_overlay(self, overlay: IterationOverlay) -> None:
+        for view in self.views.values():
+            view.show_overlay(overlay)
+
+    def close(self) -> None:
+        for view in self.views.values():
+            view.close()
+        self.views = {}
+
+    def _view(self, role: str) -> RoleView:
+        if role not in self.views:
+            raise KeyError(f"unknown view {role!r}; known: {', '.join(ROLES)}")
+        return self.views[role]
+
+
+def _handle_world(
+    geometry: SceneGeometry, role: Role, frame: LiveFrame | None
+) -> tuple[float, float, float]:
+    """World position of the role's own handle [m] (task start before the first frame)."""
+    base = geometry.patient_base if role == "patient" else geometry.therapist_base
+    local = (0.4, 0.0, geometry.task_height)
+    if frame is not None:
+        local = frame.patient if role == "patient" else frame.therapist
+    return (base[0] + local[0], base[1] + local[1], base[2] + local[2])
+
+
+def _handle_offset(geometry: SceneGeometry, role: Role) -> tuple[float, float, float]:
+    """Where the handle's sphere sits in the handle body's frame (the grab ball goes there)."""
+    for body in geometry.bodies:
+        if body.name == f"{role}/handle":
+            spheres = [g for g in body.geoms if g.kind == "sphere"]
+            return spheres[0].pos if spheres else (0.0, 0.0, 0.0)
+    known = ", ".join(b.name for b in geometry.bodies if b.name.endswith("handle"))
+    raise ValueError(f"the scene has no body '{role}/handle' to drag; handle bodies: {known}")
+
+
+def _notify(client: Any, title: str, body: str) -> None:
+    if client is not None:
+        client.add_notification(title, body, auto_close_seconds=4.0, color="red")
