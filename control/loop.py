@@ -108,6 +108,7 @@ def run_loop(
 
     bed.status.update(phase="episode" if recording else "approach", step=0, n_steps=n)
     pacer.start()
+    started = time.monotonic()
     k = 0
     while k < n:
         obs.update(k)
@@ -217,7 +218,8 @@ def run_loop(
         "estopped": estop_at >= 0,
         "stopped": stopped,
         "realtime": realtime,
-        "wall_time": time.perf_counter(),
+        "started_monotonic": started,  # time.monotonic(), comparable across processes [s]
+        "ended_monotonic": time.monotonic(),
     }
     return rec.finish(k, meta)
 

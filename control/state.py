@@ -33,7 +33,7 @@ class LiveFrame:
     f_ext_therapist: tuple[float, float]  # observer estimate on the therapist arm
     body_poses: FloatArray = field(default_factory=lambda: np.zeros((0, 7)))  # (B, 7) world
     overruns: int = 0
-    wall_time: float = 0.0  # time.monotonic() of the sample [s]
+    wall_time: float = 0.0  # time.monotonic() when the worker took the sample [s]
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready dict (no body poses: they are for the 3D views)."""
@@ -52,6 +52,7 @@ class LiveFrame:
             "therapist_force": list(self.therapist_force),
             "f_ext_therapist": list(self.f_ext_therapist),
             "overruns": self.overruns,
+            "sample_time": self.wall_time,
         }
 
 

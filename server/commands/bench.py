@@ -1,32 +1,48 @@
-"""``telerehab bench sim|policy [--json]``: benchmarks that print what they measured."""
+"""``telerehab bench sim|policy|live|sessions [--json]``: benchmarks printing what they measured."""
 
 from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from typing import Any
+
+TARGETS = ("sim", "policy", "live", "sessions")
 
 
 def register(subparsers: Any) -> None:
     """Add the ``bench`` sub-command."""
-    p = subparsers.add_parser("bench", help="measure simulation or policy speed")
-    p.add_argument("target", choices=["sim", "policy"], help="what to measure")
+    p = subparsers.add_parser("bench", help="measure simulation, policy or service speed")
+    p.add_argument("target", choices=TARGETS, help="what to measure")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.add_argument("--repeats", type=int, default=None, help="repetitions (default per target)")
+    p.add_argument("--repeats", type=int, default=None, help="repetitions (sim, policy)")
+    p.add_argument("--clients", type=int, default=4, help="live: WebSocket clients")
+    p.add_argument("--counts", default="4,8,12,16,20", help="sessions: comma list of N")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the chosen benchmark and print its figures."""
+    measure, describe = _target(args)
+    result = measure()
+    print(json.dumps(result, indent=2, default=float) if args.json else describe(result))
+    return 0
+
+
+def _target(args: argparse.Namespace) -> tuple[Callable[[], dict[str, Any]], Callable[[Any], str]]:
     if args.target == "sim":
         from control.benchmark import format_sim_benchmark, run_sim_benchmark
 
-        result = run_sim_benchmark(repeats=args.repeats or 5)
-        text = format_sim_benchmark(result)
-    else:
+        return lambda: run_sim_benchmark(repeats=args.repeats or 5), format_sim_benchmark
+    if args.target == "policy":
         from policy.benchmark import format_policy_benchmark, run_policy_benchmark
 
-        result = run_policy_benchmark(repeats=args.repeats or 15)
-        text = format_policy_benchmark(result)
-    print(json.dumps(result, indent=2, default=float) if args.json else text)
-    return 0
+        return lambda: run_policy_benchmark(repeats=args.repeats or 15), format_policy_benchmark
+    from server import benchmarks
+
+    if args.target == "live":
+        return lambda: benchmarks.run_live_benchmark(
+            clients=args.clients
+        ), benchmarks.format_live_benchmark
+    counts = tuple(int(c) for c in args.counts.split(",") if c.strip())
+    return lambda: benchmarks.run_sessions_benchmark(counts), benchmarks.format_sessions_benchmark

@@ -1,0 +1,218 @@
+"""Service benchmarks (``telerehab bench live|sessions``), measured in one run each.
+
+* ``live``: latency from the worker's state sample (its ``time.monotonic()`` stamp, a
+  system-wide clock) to the WebSocket frame's arrival at each of ``clients`` clients, during a
+  ``realtime`` episode; p50/p95 [ms] and delivered rate [Hz] per client.
+* ``sessions``: N concurrent ``realtime`` sessions with simulated humans; the fraction of
+  1 kHz steps that overran their deadline (from each episode's stored counters), for
+  increasing N; the largest N with <= 1 % overruns.
+The service runs in this process on an embedded SQLite database in a temporary folder.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import statistics
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+PASSWORD = "bench-password-123"
+TASK = {"corners": [[0.40, -0.15], [0.65, 0.0], [0.40, 0.15]], "duration": 10.0}
+
+
+@contextmanager
+def _service(tmp: Path) -> Iterator[tuple[str, Any]]:
+    import uvicorn
+
+    from server.app import create_app
+    from server.db.crud.users import create_user
+    from server.settings import Settings
+
+    settings = Settings(
+        data_dir=tmp,
+        port=0,
+        log_level="WARNING",
+        argon2_time_cost=1,
+        argon2_memory_cost=1024,
+        argon2_parallelism=1,
+    )
+    app = create_app(settings)
+    server = uvicorn.Server(
+        uvicorn.Config(
+            app,
+            host="127.0.0.1",
+            port=0,
+            log_config=None,
+            access_log=False,
+            lifespan="on",
+            log_level="warning",
+        )
+    )
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    while not server.started:
+        time.sleep(0.02)
+    with app.state.session_factory() as db:
+        create_user(db, "bench", "therapist", app.state.passwords.hash(PASSWORD))
+        db.commit()
+    port = server.servers[0].sockets[0].getsockname()[1]
+    try:
+        yield f"http://127.0.0.1:{port}", app
+    finally:
+        server.should_exit = True
+        thread.join(60)
+
+
+def _client(base: str) -> tuple[httpx.Client, str]:
+    token = httpx.post(
+        f"{base}/api/auth/token", data={"username": "bench", "password": PASSWORD}, timeout=30
+    ).json()["access_token"]
+    client = httpx.Client(base_url=base, timeout=30, headers={"Authorization": f"Bearer {token}"})
+    return client, token
+
+
+def _start_session(client: httpx.Client, patient: int, **extra: Any) -> int:
+    body = {
+        "patient_id": patient,
+        "task": TASK,
+        "method": "proposed",
+        "stage": 1,
+        "patient": {"kind": "simulated", "seed": 1},
+        "therapist": {"kind": "simulated"},
+        "iterations": 1,
+        "episodes": 1,
+        "pace": "realtime",
+        **extra,
+    }
+    sid = int(client.post("/api/sessions", json=body).json()["id"])
+    client.post(f"/api/sessions/{sid}/start").raise_for_status()
+    return sid
+
+
+def _wait_episode(app: Any, sid: int, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while True:
+        frame = app.state.runner.frame(sid)
+        if frame is not None and frame.phase == "episode" and frame.time > 0.5:
+            return
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"session {sid} never reached its episode")
+        time.sleep(0.05)
+
+
+# --------------------------------------------------------------------------- live latency
+def run_live_benchmark(clients: int = 4, seconds: float = 5.0) -> dict[str, Any]:
+    """p50/p95 latency [ms] and rate [Hz] of the live stream with ``clients`` viewers."""
+    with tempfile.TemporaryDirectory() as tmp, _service(Path(tmp)) as (base, app):
+        client, token = _client(base)
+        patient = int(client.post("/api/patients", json={"code": "BENCH"}).json()["id"])
+        sid = _start_session(client, patient)
+        _wait_episode(app, sid)
+        url = base.replace("http", "ws") + f"/api/sessions/{sid}/live?token={token}"
+        results = _run_clients(url, clients, seconds)
+    latencies = sorted(x for r in results for x in r["latencies"])
+    return {
+        "clients": clients,
+        "seconds": seconds,
+        "frames": len(latencies),
+        "latency_p50_ms": 1000 * _quantile(latencies, 0.50),
+        "latency_p95_ms": 1000 * _quantile(latencies, 0.95),
+        "rate_hz_per_client": [round(r["rate"], 1) for r in results],
+    }
+
+
+def _quantile(values: list[float], q: float) -> float:
+    if not values:
+        return float("nan")
+    return values[min(len(values) - 1, int(q * len(values)))]
+
+
+def _run_clients(url: str, n: int, seconds: float) -> list[dict[str, Any]]:
+    async def one() -> dict[str, Any]:
+        import websockets
+
+        lat: list[float] = []
+        async with websockets.connect(url) as ws:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                frame = json.loads(await ws.recv())
+                if frame.get("phase") == "episode" and frame.get("sample_time"):
+                    lat.append(time.monotonic() - frame["sample_time"])
+        return {"latencies": lat, "rate": len(lat) / seconds}
+
+    async def main() -> list[dict[str, Any]]:
+        return list(await asyncio.gather(*(one() for _ in range(n))))
+
+    out: list[list[dict[str, Any]]] = []
+    thread = threading.Thread(target=lambda: out.append(asyncio.run(main())))
+    thread.start()
+    thread.join(seconds + 60)
+    return out[0]
+
+
+def format_live_benchmark(r: dict[str, Any]) -> str:
+    return (
+        f"bench live: {r['clients']} clients, {r['frames']} frames in {r['seconds']} s\n"
+        f"  worker sample -> WebSocket frame latency p50 {r['latency_p50_ms']:.1f} ms, "
+        f"p95 {r['latency_p95_ms']:.1f} ms\n  rate per client [Hz]: {r['rate_hz_per_client']}"
+    )
+
+
+# --------------------------------------------------------------------------- concurrency
+def run_sessions_benchmark(counts: tuple[int, ...] = (4, 8, 12, 16, 20)) -> dict[str, Any]:
+    """Overrun fraction of N concurrent realtime sessions for each N in ``counts``."""
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp, _service(Path(tmp)) as (base, app):
+        client, _ = _client(base)
+        patient = int(client.post("/api/patients", json={"code": "LOAD"}).json()["id"])
+        for n in counts:
+            rows.append(_one_load(client, app, patient, n))
+    ok = [r["sessions"] for r in rows if r["overrun_fraction_max"] <= 0.01 and r["completed"]]
+    return {"rows": rows, "max_sessions_within_1pct": max(ok) if ok else 0}
+
+
+def _one_load(client: httpx.Client, app: Any, patient: int, n: int) -> dict[str, Any]:
+    start = time.monotonic()
+    sids = [_start_session(client, patient) for _ in range(n)]
+    while any(client.get(f"/api/sessions/{s}").json()["status"] == "running" for s in sids):
+        time.sleep(0.5)
+    fractions, spans, completed = [], [], True
+    for sid in sids:
+        completed &= client.get(f"/api/sessions/{sid}").json()["status"] == "completed"
+        episodes = client.get(f"/api/sessions/{sid}/metrics").json()["iterations"]
+        for it in episodes:
+            for ep in it["episodes"]:
+                meta = ep["metrics"]["meta"]
+                fractions.append(meta["overruns"] / ep["n_samples"])
+                spans.append((meta["started_monotonic"], meta["ended_monotonic"]))
+    overlap = min(e for _, e in spans) - max(s for s, _ in spans) if spans else 0.0
+    return {
+        "sessions": n,
+        "completed": completed,
+        "overrun_fraction_mean": statistics.fmean(fractions) if fractions else float("nan"),
+        "overrun_fraction_max": max(fractions) if fractions else float("nan"),
+        "wall_s": round(time.monotonic() - start, 1),
+        "all_running_together_s": round(max(overlap, 0.0), 2),
+    }
+
+
+def format_sessions_benchmark(r: dict[str, Any]) -> str:
+    lines = ["bench sessions: concurrent realtime sessions (10 s episodes, simulated humans)"]
+    for row in r["rows"]:
+        lines.append(
+            f"  {row['sessions']:3d} sessions: overruns mean "
+            f"{100 * row['overrun_fraction_mean']:.3f} %,"
+            f" max {100 * row['overrun_fraction_max']:.3f} %, completed {row['completed']},"
+            f" all {row['sessions']} episodes overlapped for {row['all_running_together_s']} s,"
+            f" wall {row['wall_s']} s"
+        )
+    lines.append(f"  largest count with <= 1 % overruns: {r['max_sessions_within_1pct']}")
+    return "\n".join(lines)
