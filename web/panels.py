@@ -75,7 +75,8 @@ class TherapistPanel:
         self._status = ""
         self._tick = 0
         self._samples: deque[tuple[float, ...]] = deque(maxlen=int(PLOT_SECONDS * 30))
-        gui.configure_theme(control_width="large", show_logo=False, show_share_button=False)
+        gui.configure_theme(control_width="medium", show_logo=False, show_share_button=False)
+        gui.main_panel.dock_right()  # the scene keeps the rest of the canvas (drag targets)
         self.status = gui.add_markdown("Waiting for the first state of the session...")
         self.progress = gui.add_progress_bar(0.0, color="blue")
         self.buttons = self._add_buttons(gui, press)
@@ -158,9 +159,8 @@ class PatientPanel:
     def __init__(self, gui: Any, info: SessionInfo, press: Press) -> None:
         self.info = info
         self._text = ""
-        gui.configure_theme(
-            control_width="large", show_logo=False, show_share_button=False, dark_mode=False
-        )
+        gui.configure_theme(control_width="large", show_logo=False, show_share_button=False)
+        gui.main_panel.dock_right()
         self.headline = gui.add_markdown("## Getting ready...")
         self.progress = gui.add_progress_bar(0.0, color="teal")
         self.hint = gui.add_markdown(self._hint())

@@ -72,11 +72,15 @@ def add_geom(scene: Any, name: str, geom: GeomShape, side: str) -> Any:
 
 
 def add_robot(scene: Any, geometry: SceneGeometry) -> list[Any]:
-    """Add every body frame with its geoms; returns the frames in ``body_poses`` row order."""
+    """Add every body frame with its geoms; returns the frames in ``body_poses`` row order.
+
+    The frames start hidden (there is no pose before the first live frame);
+    :func:`move_bodies` shows them.
+    """
     frames = []
     for body in geometry.bodies:
         side = body.name.split("/", 1)[0]
-        frame = scene.add_frame(body_node(body.name), show_axes=False)
+        frame = scene.add_frame(body_node(body.name), show_axes=False, visible=False)
         for k, geom in enumerate(body.geoms):
             add_geom(scene, f"{body_node(body.name)}/g{k}", geom, side)
         frames.append(frame)
@@ -93,3 +97,4 @@ def move_bodies(frames: list[Any], poses: NDArray[np.float64]) -> None:
     for frame, row in zip(frames, poses, strict=True):
         frame.position = row[:3]
         frame.wxyz = row[3:]
+        frame.visible = True  # a no-op message-wise once shown

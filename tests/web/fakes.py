@@ -1,0 +1,135 @@
+"""A stand-in for the SessionManager: real viser views and proxy, no control workers.
+
+``FakeManager`` has the manager's view-facing surface (``on_driver``, ``frame``,
+``drivers``, ``submit_human_input``, ``clear_human_input``) plus the SessionRunner methods,
+and produces a moving synthetic :class:`LiveFrame` (home pose of the real scene).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from control.state import IterationOverlay, LiveFrame
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "server"))
+
+
+def home_poses() -> np.ndarray:
+    """Body poses (B, 7) of the real scene at its home keyframe."""
+    import mujoco
+
+    from control.geometry import body_poses, scene_geometry
+    from control.scene import load_scene
+
+    model = load_scene()
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    mujoco.mj_forward(model, data)
+    return body_poses(data, scene_geometry(model).body_ids)
+
+
+class FakeDriver:
+    """Alive until stopped; carries an overlay like the real driver."""
+
+    def __init__(self) -> None:
+        self.status = "running"
+        self.method = "proposed"
+        t = np.linspace(0, 2 * math.pi, 100)
+        path = np.column_stack([0.5 + 0.1 * np.cos(t), 0.1 * np.sin(t)])
+        self.overlay: IterationOverlay | None = IterationOverlay(0, path, path * 1.01)
+        self._alive = True
+
+    def is_alive(self) -> bool:
+        return self._alive
+
+    def end(self) -> None:
+        self._alive = False
+
+
+@dataclass
+class FakeManager:
+    """The manager's surface the views and the proxy use; records human inputs."""
+
+    poses: np.ndarray
+    on_driver: list[Any] = field(default_factory=list)
+    drivers: dict[int, FakeDriver] = field(default_factory=dict)
+    inputs: list[tuple[int, str, tuple[float, float]]] = field(default_factory=list)
+    clears: list[tuple[int, str]] = field(default_factory=list)
+    calls: list[tuple[str, int]] = field(default_factory=list)
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def start(self, session_id: int) -> None:
+        self.calls.append(("start", session_id))
+        driver = self.drivers[session_id] = FakeDriver()
+        for hook in self.on_driver:
+            hook(session_id, driver)
+
+    def _command(self, name: str, session_id: int, status: str) -> None:
+        self.calls.append((name, session_id))
+        driver = self.drivers.get(session_id)
+        if driver is not None:
+            driver.status = status
+            if status in ("stopped",):
+                driver.end()
+
+    def pause(self, session_id: int) -> None:
+        self._command("pause", session_id, "paused")
+
+    def resume(self, session_id: int) -> None:
+        self._command("resume", session_id, "running")
+
+    def stop(self, session_id: int) -> None:
+        self._command("stop", session_id, "stopped")
+
+    def estop(self, session_id: int) -> None:
+        self._command("estop", session_id, "stopped")
+
+    def submit_human_input(
+        self, session_id: int, side: str, force_xy: tuple[float, float], client_time: float
+    ) -> None:
+        with self._lock:
+            self.inputs.append((session_id, side, (float(force_xy[0]), float(force_xy[1]))))
+
+    def clear_human_input(self, session_id: int, side: str) -> None:
+        with self._lock:
+            self.clears.append((session_id, side))
+
+    def frame(self, session_id: int) -> LiveFrame | None:
+        driver = self.drivers.get(session_id)
+        if driver is None:
+            return None
+        t = time.monotonic()
+        x_r = (0.5 + 0.1 * math.cos(t), 0.1 * math.sin(t))
+        return LiveFrame(
+            time=t % 10,
+            iteration=0,
+            episode=0,
+            status=driver.status,
+            phase="episode",
+            x_e=x_r,
+            x_r=x_r,
+            patient=(x_r[0], x_r[1], 0.4),
+            therapist=(x_r[0], x_r[1], 0.4),
+            corrective_force=(1.0, 0.0),
+            patient_force=(0.0, 0.0),
+            therapist_force=(0.0, 0.0),
+            f_ext_therapist=(0.0, 0.0),
+            body_poses=self.poses,
+            wall_time=t,
+        )
+
+    def latest_state(self, session_id: int) -> dict[str, Any] | None:
+        frame = self.frame(session_id)
+        return None if frame is None else {**frame.to_json(), "session_id": session_id}
+
+    def shutdown(self) -> None:
+        for driver in self.drivers.values():
+            driver.end()

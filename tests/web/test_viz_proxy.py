@@ -1,0 +1,134 @@
+"""The /viz proxy: Origin, credential and role checks before accept(), the viser client page,
+the subprotocol echo, and that a drag counts only for a viewer the proxy admitted."""
+
+from __future__ import annotations
+
+import time
+
+import httpx
+import pytest
+
+from server.api.routes.viz import REFUSED
+from server.views.wire import decode_window
+from tests.web.conftest import World
+from tests.web.rawclient import connect, drag_session, in_thread, refusal
+from web import SUBPROTOCOL
+from web.views import GRAB_NODE
+
+pytestmark = pytest.mark.timeout(120)
+GRAB = (0.5, 0.6, 0.4)  # somewhere on the therapist handle [m]
+PULL = (0.6, 0.65, 0.4)  # 10 cm in x, 5 cm in y away
+
+
+def test_socket_without_credentials_is_refused_before_accept(world: World) -> None:
+    assert refusal(world.ws_url("therapist")) == (403, REFUSED)
+
+
+def test_socket_with_an_invalid_token_is_refused(world: World) -> None:
+    assert refusal(world.ws_url("therapist", token="not-a-token")) == (403, REFUSED)
+
+
+def test_socket_from_a_foreign_origin_is_refused_even_with_a_valid_token(world: World) -> None:
+    url = world.ws_url("therapist", token=world.token("ther"))
+    status, detail = refusal(url, origin="http://evil.example")
+    assert status == 403
+    assert "evil.example" in detail and "TELEREHAB_ALLOWED_ORIGINS" in detail
+
+
+def test_unknown_foreign_and_wrong_role_sessions_get_the_same_refusal(world: World) -> None:
+    answers = {
+        "patient on the therapist view": refusal(
+            world.ws_url("therapist", token=world.token("pat"))
+        ),
+        "another therapist": refusal(world.ws_url("therapist", token=world.token("ther2"))),
+        "another patient on the patient view": refusal(
+            world.ws_url("patient", token=world.token("pat2"))
+        ),
+        "unknown session": refusal(world.ws_url("therapist", 999_999, world.token("ther"))),
+        "unknown role": refusal(world.ws_url("admin", token=world.token("ther"))),
+    }
+    assert set(answers.values()) == {(403, REFUSED)}, answers
+
+
+def test_own_origin_is_accepted_and_the_subprotocol_echoed(world: World) -> None:
+    url = world.ws_url("therapist", token=world.token("ther"))
+
+    async def first_window() -> tuple[str | None, int]:
+        async with connect(url, origin=f"http://127.0.0.1:{world.port}") as ws:
+            raw = await ws.recv()
+            return ws.subprotocol, len(decode_window(raw).messages)
+
+    subprotocol, n_messages = in_thread(first_window)
+    assert subprotocol == SUBPROTOCOL
+    assert n_messages > 0
+
+
+def test_patient_view_admits_the_patient_and_the_therapist(world: World) -> None:
+    for user in ("pat", "ther"):
+        status, _ = refusal(world.ws_url("patient", token=world.token(user)))
+        assert status == 101, user
+
+
+def test_a_session_that_is_not_running_has_no_live_view(world: World) -> None:
+    status, detail = refusal(world.ws_url("therapist", world.other_session_id, world.token("ther")))
+    assert status == 404
+    assert "no live view" in detail and "created" in detail
+
+
+def test_view_page_serves_the_viser_client_to_authorised_viewers_only(world: World) -> None:
+    base = world.live.base_url
+    ok = httpx.get(f"{base}/viz/{world.session_id}/therapist/", headers=_bearer(world, "ther"))
+    assert ok.status_code == 200 and "<html" in ok.text.lower() and len(ok.content) > 100_000
+    assert httpx.get(f"{base}/viz/{world.session_id}/therapist/").status_code == 403
+    other = httpx.get(f"{base}/viz/{world.session_id}/patient/", headers=_bearer(world, "pat2"))
+    assert other.status_code == 403
+    slashless = httpx.get(f"{base}/viz/{world.session_id}/therapist")
+    assert slashless.status_code == 307
+    assert slashless.headers["location"] == f"/viz/{world.session_id}/therapist/"
+
+
+def test_a_therapist_drag_through_the_proxy_becomes_a_therapist_force(world: World) -> None:
+    world.manager.inputs.clear()
+    url = world.ws_url("therapist", token=world.token("ther"))
+    windows = in_thread(lambda: drag_session(url, GRAB_NODE["therapist"], GRAB, PULL))
+    forces = [f for sid, side, f in _inputs(world) if side == "therapist"]
+    assert windows > 5, "the stream stopped during the drag"
+    assert forces, "no therapist force reached the manager"
+    fx, fy = forces[0]
+    assert fx == pytest.approx(100.0 * 0.1, rel=0.3) and fy > 0  # gain 100 N/m x 0.1 m
+    assert (world.session_id, "therapist") in world.manager.clears  # released on 'end'
+
+
+def test_a_client_that_bypasses_the_proxy_can_watch_but_not_push(world: World) -> None:
+    world.manager.inputs.clear()
+    views = world.live.app.state.views.views(world.session_id)
+    direct = f"ws://127.0.0.1:{views.port('therapist')}"
+    windows = in_thread(lambda: drag_session(direct, GRAB_NODE["therapist"], GRAB, PULL))
+    assert windows > 5
+    assert _inputs(world) == []
+
+
+def test_a_therapist_cannot_push_the_patient_handle_on_the_patient_view(world: World) -> None:
+    world.manager.inputs.clear()
+    grab = (0.5, -0.6, 0.4)
+    url = world.ws_url("patient", token=world.token("ther"))
+    in_thread(lambda: drag_session(url, GRAB_NODE["patient"], grab, (0.6, -0.6, 0.4)))
+    assert _inputs(world) == []
+
+
+def test_the_patient_pushes_their_own_handle_on_the_patient_view(world: World) -> None:
+    world.manager.inputs.clear()
+    grab = (0.5, -0.6, 0.4)
+    url = world.ws_url("patient", token=world.token("pat"))
+    in_thread(lambda: drag_session(url, GRAB_NODE["patient"], grab, (0.5, -0.7, 0.4)))
+    sides = {side for _, side, _ in _inputs(world)}
+    assert sides == {"patient"}
+
+
+def _bearer(world: World, user: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {world.token(user)}"}
+
+
+def _inputs(world: World) -> list[tuple[int, str, tuple[float, float]]]:
+    time.sleep(0.1)  # the publisher may re-send once more; we only read what arrived
+    return list(world.manager.inputs)

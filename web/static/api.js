@@ -1,0 +1,167 @@
+// REST access with the session cookie, connection status, and small DOM helpers.
+// Shared by the dashboard and the patient page (ES module, no dependencies).
+
+export class ApiError extends Error {
+  constructor(status, detail, body) {
+    super(detail);
+    this.status = status;
+    this.detail = detail;
+    this.body = body;
+  }
+}
+
+const link = { state: "ok", failures: 0, listeners: [] };
+
+/** Report the link state: "ok" | "retrying" | "offline". */
+export function onLink(listener) {
+  link.listeners.push(listener);
+  listener(link.state);
+}
+
+function setLink(state) {
+  if (state === link.state) return;
+  link.state = state;
+  for (const listener of link.listeners) listener(state);
+}
+
+/** Call the API; JSON in, JSON out. Throws ApiError with the server's detail text. */
+export async function api(path, { method = "GET", json, form } = {}) {
+  const init = { method, credentials: "same-origin", headers: {} };
+  if (json !== undefined) {
+    init.headers["Content-Type"] = "application/json";
+    init.body = JSON.stringify(json);
+  } else if (form !== undefined) {
+    init.body = new URLSearchParams(form);
+  }
+  let response;
+  try {
+    response = await fetch(path, init);
+  } catch (err) {
+    link.failures += 1;
+    setLink(link.failures > 3 ? "offline" : "retrying");
+    throw new ApiError(0, "the server cannot be reached; retrying", null);
+  }
+  link.failures = 0;
+  setLink("ok");
+  const text = await response.text();
+  let body = null;
+  try {
+    body = text ? JSON.parse(text) : null;
+  } catch {
+    body = text;
+  }
+  if (!response.ok) {
+    const detail = body && body.detail ? body.detail : `HTTP ${response.status}`;
+    throw new ApiError(response.status, detail, body);
+  }
+  return body;
+}
+
+/** The logged-in account, or null. */
+export async function me() {
+  try {
+    return await api("/api/me");
+  } catch (err) {
+    if (err.status === 401) return null;
+    throw err;
+  }
+}
+
+export async function login(username, password) {
+  return api("/api/auth/login", { method: "POST", form: { username, password } });
+}
+
+export async function logout() {
+  await api("/api/auth/logout", { method: "POST" });
+}
+
+/** Create an element: h("button", {class: "primary", onclick: f}, "Save"). */
+export function h(tag, attrs = {}, ...children) {
+  const el = document.createElement(tag);
+  for (const [key, value] of Object.entries(attrs || {})) {
+    if (value === undefined || value === null || value === false) continue;
+    if (key.startsWith("on") && typeof value === "function") el.addEventListener(key.slice(2), value);
+    else if (key === "class") el.className = value;
+    else if (value === true) el.setAttribute(key, "");
+    else el.setAttribute(key, String(value));
+  }
+  for (const child of children.flat()) {
+    if (child === undefined || child === null || child === false) continue;
+    el.append(child instanceof Node ? child : document.createTextNode(String(child)));
+  }
+  return el;
+}
+
+/** Replace the children of `el`. */
+export function mount(el, ...children) {
+  el.replaceChildren(...children.flat().filter((c) => c !== null && c !== undefined && c !== false));
+  return el;
+}
+
+export function fmt(value, digits = 2) {
+  return value === null || value === undefined || Number.isNaN(value) ? "–" : Number(value).toFixed(digits);
+}
+
+export function statusBadge(status) {
+  return h("span", { class: `badge ${status}`, "data-status": status }, status);
+}
+
+/** "iteration 2/5 · episode 3/5" for a SessionPublic. */
+export function progressText(s) {
+  if (s.status === "completed") return `all ${s.iterations} iteration(s) done`;
+  const it = Math.min(s.iteration + 1, s.iterations);
+  const ep = Math.min(s.episode + 1, s.episodes);
+  return `iteration ${it}/${s.iterations} · episode ${ep}/${s.episodes}`;
+}
+
+export function progressValue(s) {
+  if (s.status === "completed") return 1;
+  return (s.iteration * s.episodes + s.episode) / Math.max(1, s.iterations * s.episodes);
+}
+
+/**
+ * A live-state subscription: WebSocket /api/sessions/{id}/live (cookie auth), falling back
+ * to polling GET .../state when the socket cannot be opened. onState(state|null, how).
+ */
+export function liveState(sessionId, onState, onStatus) {
+  let ws = null;
+  let timer = null;
+  let closed = false;
+  let failures = 0;
+  const poll = async () => {
+    if (closed) return;
+    try {
+      const out = await api(`/api/sessions/${sessionId}/state`);
+      onStatus("polling");
+      onState(out.state, out.status);
+    } catch {
+      onStatus("offline");
+    }
+    timer = setTimeout(poll, 1000);
+  };
+  const open = () => {
+    if (closed) return;
+    const scheme = location.protocol === "https:" ? "wss" : "ws";
+    ws = new WebSocket(`${scheme}://${location.host}/api/sessions/${sessionId}/live?rate=10`);
+    ws.onopen = () => { failures = 0; onStatus("live"); };
+    ws.onmessage = (ev) => {
+      try {
+        const state = JSON.parse(ev.data);
+        if (state && state.status) onState(state, state.status);
+      } catch { /* ignore a malformed frame */ }
+    };
+    ws.onclose = () => {
+      if (closed) return;
+      failures += 1;
+      onStatus(failures > 2 ? "polling" : "reconnecting");
+      if (failures > 2) poll();
+      else setTimeout(open, 1000 * failures);
+    };
+  };
+  open();
+  return () => {
+    closed = true;
+    if (ws) ws.close();
+    if (timer) clearTimeout(timer);
+  };
+}
