@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from control.config import EpisodeConfig
-from control.humans import band_force, spasticity
+from control.humans import spasticity
 from control.observer import MomentumObserver
 from control.pacing import DeadlinePacer
 from control.record import EpisodeRecord, PlanarTrajectory
@@ -89,6 +89,8 @@ def run_loop(
     pc = cfg.patient
     kh, dh, fmax = pc.stiffness, pc.damping, pc.max_force
     band = cfg.band_config
+    ax, ay, l0 = band.anchor[0], band.anchor[1], band.rest_length
+    f100, f200 = band.force_100, band.force_200
     spastic = pc.spasticity_gain > 0.0
     drive, pnoise, target, ff = plan.drive, plan.noise, plan.target, plan.feedforward
     therapist = plan.therapist
@@ -157,7 +159,13 @@ def run_loop(
             fx, fy, _ = p_input.read()
         if estop_at >= 0:
             fx = fy = 0.0
-        gx, gy = band_force(x, y, band)
+        gx = gy = 0.0  # the band: tension only, piecewise linear (control.humans.band_force)
+        dx, dy = ax - x, ay - y
+        length = math.hypot(dx, dy)
+        elong = (length - l0) / l0
+        if elong > 0.0:
+            mag = f100 * elong if elong <= 1.0 else f100 + (f200 - f100) * (elong - 1.0)
+            gx, gy = mag * dx / length, mag * dy / length
         xfrc_p[0] = fx + gx
         xfrc_p[1] = fy + gy
         tx = ty = 0.0
@@ -173,7 +181,15 @@ def run_loop(
         if b2 is not None and estop_at < 0:
             ftx, fty = jac.pinv_jt[1, :2] @ obs.r[ta.dof]
             ctrl_p[0], ctrl_p[1] = b2.step(float(ftx), float(fty))
-        forces[0], forces[1], forces[2], forces[3], forces[4], forces[5] = fx, fy, gx, gy, tx, ty
+        if callback is not None:
+            forces[0], forces[1], forces[2], forces[3], forces[4], forces[5] = (
+                fx,
+                fy,
+                gx,
+                gy,
+                tx,
+                ty,
+            )
         if rec is not None:
             rec.store(k, fx, fy, gx, gy, tx, ty, stiffness_xy)
         limiter.step2()

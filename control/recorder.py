@@ -29,9 +29,10 @@ class Recorder:
         d = bed.data
         self.bed, self.plan, self.task, self.cfg = bed, plan, task, cfg
         pa, ta = bed.arms["patient"], bed.arms["therapist"]
+        self._sites = (pa.handle_site, ta.handle_site)
         self._views = (
-            d.site_xpos[pa.handle_site],
-            d.site_xpos[ta.handle_site],
+            d.site_xpos,
+            d.site_xpos,
             d.actuator_velocity[pa.impedance.start : ta.impedance.stop],
             d.actuator_force[pa.impedance.start : pa.impedance.start + 2],
             d.qpos[: 2 * 7],
@@ -39,8 +40,7 @@ class Recorder:
         self.refresh = cfg.controller.nullspace_refresh
         self._deferred = False
         self._torque: np.ndarray | None = None
-        self.pos_p = np.zeros((n, 3))
-        self.pos_t = np.zeros((n, 3))
+        self.sites = np.zeros((n, *d.site_xpos.shape))  # every site, one copy per step
         self.vel = np.zeros((n, 12))
         self.corrective = np.zeros((n, 2))
         self.q = np.zeros((n, 14))
@@ -61,9 +61,8 @@ class Recorder:
         stiffness: float,
     ) -> None:
         """Record step ``k`` (called after the controllers and humans wrote their outputs)."""
-        pp, pt, vel, _fc, q = self._views
-        self.pos_p[k] = pp
-        self.pos_t[k] = pt
+        sites, _, vel, _fc, q = self._views
+        self.sites[k] = sites
         self.vel[k] = vel
         self.q[k] = q
         if not self._deferred:
@@ -111,9 +110,9 @@ class Recorder:
             x_e=self.plan.x_e[:n].copy(),
             x_r=self.plan.track_pos[:n].copy(),
             xd_r=self.plan.track_vel[:n].copy(),
-            patient_pos=self.pos_p[:n] - pa.base,
+            patient_pos=self.sites[:n, self._sites[0]] - pa.base,
             patient_vel=self.vel[:n, 0:3].copy(),
-            therapist_pos=self.pos_t[:n] - ta.base,
+            therapist_pos=self.sites[:n, self._sites[1]] - ta.base,
             therapist_vel=self.vel[:n, 6:9].copy(),
             corrective_force=self.corrective[:n].copy(),
             patient_force=h[:, 0:2].copy(),

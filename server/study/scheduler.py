@@ -103,7 +103,8 @@ class StudyScheduler:
         if self.config.workers == 1:
             init_worker()
             return _Inline()
-        ctx = get_context("spawn")
+        # fork: workers inherit the imported modules (fast start); nothing here holds locks
+        ctx = get_context("fork")
         return ProcessPoolExecutor(self.config.workers, mp_context=ctx, initializer=init_worker)
 
     def _begin(self, run: _Run, skill: policy.SkillModel | None, pool: Any) -> None:
