@@ -32,7 +32,8 @@ def test_socket_from_a_foreign_origin_is_refused_even_with_a_valid_token(world: 
     url = world.ws_url("therapist", token=world.token("ther"))
     status, detail = refusal(url, origin="http://evil.example")
     assert status == 403
-    assert "evil.example" in detail and "TELEREHAB_ALLOWED_ORIGINS" in detail
+    assert "evil.example" in detail
+    assert "TELEREHAB_ALLOWED_ORIGINS" in detail
 
 
 def test_unknown_foreign_and_wrong_role_sessions_get_the_same_refusal(world: World) -> None:
@@ -72,13 +73,16 @@ def test_patient_view_admits_the_patient_and_the_therapist(world: World) -> None
 def test_a_session_that_is_not_running_has_no_live_view(world: World) -> None:
     status, detail = refusal(world.ws_url("therapist", world.other_session_id, world.token("ther")))
     assert status == 404
-    assert "no live view" in detail and "created" in detail
+    assert "no live view" in detail
+    assert "created" in detail
 
 
 def test_view_page_serves_the_viser_client_to_authorised_viewers_only(world: World) -> None:
     base = world.live.base_url
     ok = httpx.get(f"{base}/viz/{world.session_id}/therapist/", headers=_bearer(world, "ther"))
-    assert ok.status_code == 200 and "<html" in ok.text.lower() and len(ok.content) > 100_000
+    assert ok.status_code == 200
+    assert "<html" in ok.text.lower()
+    assert len(ok.content) > 100_000
     assert httpx.get(f"{base}/viz/{world.session_id}/therapist/").status_code == 403
     other = httpx.get(f"{base}/viz/{world.session_id}/patient/", headers=_bearer(world, "pat2"))
     assert other.status_code == 403
@@ -95,7 +99,8 @@ def test_a_therapist_drag_through_the_proxy_becomes_a_therapist_force(world: Wor
     assert windows > 5, "the stream stopped during the drag"
     assert forces, "no therapist force reached the manager"
     fx, fy = forces[0]
-    assert fx == pytest.approx(100.0 * 0.1, rel=0.3) and fy > 0  # gain 100 N/m x 0.1 m
+    assert fx == pytest.approx(100.0 * 0.1, rel=0.3)
+    assert fy > 0
     assert (world.session_id, "therapist") in world.manager.clears  # released on 'end'
 
 

@@ -1,0 +1,77 @@
+"""A live uvicorn server with the *real* session manager (control worker processes), for the
+streaming and browser tests. Worker processes use the spawn start method: pytest is fine."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import uvicorn
+
+import tests.web.fakes  # noqa: F401  (puts tests/server on sys.path for server_testkit)
+from server.app import create_app
+from server.execution.manager import session_manager_factory
+from server.therapy.skills import fit_skill_from_sessions
+
+SHORT_TASK = {"corners": [[0.4, -0.15], [0.65, 0.0], [0.4, 0.15]], "duration": 4.0}
+
+
+@contextmanager
+def real_server(data_dir: Path) -> Iterator[Any]:
+    """``LiveServer`` (see tests/server/server_testkit.py) over the real SessionManager."""
+    from server_testkit import LiveServer, make_settings
+
+    app = create_app(
+        make_settings(data_dir, None),
+        runner_factory=session_manager_factory,
+        skill_fitter=fit_skill_from_sessions,
+    )
+    config = uvicorn.Config(
+        app, host="127.0.0.1", port=0, log_config=None, lifespan="on", log_level="warning"
+    )
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, name="uvicorn-web-test", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 60
+    while not server.started:
+        if not thread.is_alive() or time.monotonic() > deadline:
+            raise RuntimeError("uvicorn did not start")
+        time.sleep(0.02)
+    port = server.servers[0].sockets[0].getsockname()[1]
+    try:
+        yield LiveServer(base_url=f"http://127.0.0.1:{port}", app=app, runner=app.state.runner)
+    finally:
+        server.should_exit = True
+        thread.join(timeout=60)
+
+
+def session_body(patient_id: int, **changes: Any) -> dict[str, Any]:
+    """A short real-time session (4 s per episode) with simulated humans."""
+    body: dict[str, Any] = {
+        "patient_id": patient_id,
+        "task": SHORT_TASK,
+        "method": "proposed",
+        "stage": 1,
+        "patient": {"kind": "simulated", "seed": 3},
+        "therapist": {"kind": "simulated"},
+        "iterations": 1,
+        "episodes": 4,
+        "pace": "realtime",
+    }
+    body.update(changes)
+    return body
+
+
+def wait_for_phase(manager: Any, sid: int, phase: str = "episode", timeout: float = 60.0) -> None:
+    """Until the session's worker publishes ``phase`` (spawning a worker takes seconds)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        frame = manager.frame(sid)
+        if frame is not None and frame.phase == phase:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"session {sid} never reached phase {phase!r}")
