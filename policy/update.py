@@ -324,7 +324,8 @@ def _sample(
     ratio = config.via.accumulation.max_speed_ratio
     if ratio is None or np.array_equal(requests.means, requests.neutral):
         return position, velocity, 1.0
-    limit = ratio * peak_speed(desired_velocity(task))
+    # never plan above the validation bound either (fast tasks: ratio x peak can exceed it)
+    limit = min(ratio * peak_speed(desired_velocity(task)), config.bounds.max_speed)
     if peak_speed(velocity) <= limit:  # the governor cannot bind: skip the base reference
         return position, velocity, 1.0
     base_db = cleared.insert(

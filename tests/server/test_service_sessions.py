@@ -226,3 +226,36 @@ def test_browser_side_sessions_need_realtime_pace_or_are_rejected_clearly(servic
 
 def _unused(path: Path) -> None:
     del path
+
+
+def test_a_fitted_skill_model_treats_a_new_patient_without_the_therapist(service) -> None:  # type: ignore[no-untyped-def]
+    client = service.as_user("ther-a")
+    first = new_patient(client, "E2E-SKILL-1")
+    source = create_and_start(
+        client, session_body(first, task="triangle", iterations=3, episodes=1)
+    )
+    assert wait_for(client, source, lambda s: s["status"] in FINAL)["status"] == "completed"
+    fitted = client.post("/api/skills", json={"task": "triangle", "name": "tri"})
+    assert fitted.status_code == 201, fitted.text
+    skill = fitted.json()
+    assert skill["model"]["rows"] == 3
+    assert 1 <= skill["model"]["n_components"] <= 2
+    second = new_patient(client, "E2E-SKILL-2")
+    body = session_body(
+        second,
+        task="triangle",
+        method="reproduced",
+        stage=2,
+        skill_id=skill["id"],
+        therapist={"kind": "none"},
+        iterations=2,
+        episodes=1,
+    )
+    sid = create_and_start(client, body)
+    done = wait_for(client, sid, lambda s: s["status"] in FINAL)
+    assert done["status"] == "completed", done
+    it0 = client.get(f"/api/sessions/{sid}/iterations/0").json()
+    assert all(v.get("source") != "therapist" for v in it0["via_points"])
+    episodes = client.get(f"/api/sessions/{sid}/metrics").json()["iterations"][0]["episodes"]
+    assert episodes[0]["metrics"]["therapist_force_mean"] < 0.5  # nobody on the therapist side
+    assert episodes[0]["metrics"]["interventions"] == 0
