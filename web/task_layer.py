@@ -75,9 +75,9 @@ class TaskLayer:
                 f"/forces/{side}",
                 np.zeros((1, 2, 3), np.float32),
                 ORANGE if side == "patient" else PURPLE,
-                shaft_radius=0.006,
-                head_radius=0.014,
-                head_length=0.03,
+                shaft_radius=0.009,
+                head_radius=0.022,
+                head_length=0.04,
                 visible=False,
             )
             for side in style.arrows

@@ -93,6 +93,8 @@ class RoleView:
             else PatientPanel(self.server.gui, info, self._press)
         )
         self.spring = DragSpring(self._send_force, self._release_force)
+        if isinstance(self.panel, TherapistPanel):
+            self.panel.gain.on_update(self._gain_changed)
         self._add_grab_handle()
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
@@ -217,6 +219,15 @@ class RoleView:
 
     def _release_force(self, _owner: object) -> None:
         self.callbacks.clear_force(self.role)
+
+    def _gain_changed(self, event: Any) -> None:
+        """The spring-gain slider: only the admitted therapist (or the server) may change it."""
+        slider = event.target
+        if event.client_id is not None and self.may_act(event.client_id) is None:
+            if slider.value != self.spring.gain:
+                slider.value = self.spring.gain  # undo a change from an anonymous client
+            return
+        self.spring.gain = float(slider.value)
 
     # ------------------------------------------------------------------ buttons
     def _press(self, action: str, event: Any) -> None:

@@ -223,3 +223,18 @@ def test_progress_is_one_based_and_complete_at_the_end(poses: np.ndarray) -> Non
     assert progress_text(f, info) == ("Iteration 2 of 2", "Episode 3 of 3")
     assert progress_percent(f, info) == pytest.approx(100 * 5 / 6)
     assert progress_percent(replace(f, status="completed"), info) == 100.0
+
+
+def test_the_gain_slider_sets_the_spring_for_the_therapist_only(
+    setup: tuple[SessionViews, Calls],
+) -> None:
+    views, _ = setup
+    view = views.views["therapist"]
+    view.admissions.bind_client(30, views.admit("therapist", THER))
+    mine = SimpleNamespace(value=250.0)  # the slider as the therapist's client set it
+    view._gain_changed(SimpleNamespace(client_id=30, target=mine))
+    assert view.spring.gain == 250.0
+    theirs = SimpleNamespace(value=40.0)  # ... and as an anonymous client set it
+    view._gain_changed(SimpleNamespace(client_id=31, target=theirs))
+    assert view.spring.gain == 250.0
+    assert theirs.value == 250.0  # put back

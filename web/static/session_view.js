@@ -70,7 +70,9 @@ function showLive(state) {
   const el = document.getElementById("live-values");
   if (!el || !state || state.live === false || state.time === undefined) return;
   const n = (v) => Math.hypot(v[0], v[1]);
+  const ended = !["running", "paused"].includes(state.status);
   mount(el,
+    ended ? h("p", { class: "muted" }, `The session is ${state.status}; this is its last live sample.`) : null,
     h("div", {}, h("div", { class: "muted" }, "phase · time"), h("div", { class: "big", id: "live-phase" }, `${state.phase} · ${fmt(state.time, 1)} s`)),
     h("div", {}, h("div", { class: "muted" }, "therapist force"), h("div", { class: "big", id: "live-therapist-force" }, `${fmt(n(state.therapist_force), 1)} N`)),
     h("div", {}, h("div", { class: "muted" }, "robot corrective force"), h("div", { class: "big" }, `${fmt(n(state.corrective_force), 1)} N`)));
@@ -154,13 +156,24 @@ export async function sessionView(el, r) {
   const id = Number(r.id);
   const cat = await tasks();
   let last = "";
+  let lastViewer = "";
   let stopLive = null;
+  let drawing = false;
   const draw = async () => {
+    if (drawing) return; // a slow draw (busy CPU) must not overlap the next one
+    drawing = true;
+    try {
+      await drawOnce();
+    } finally {
+      drawing = false;
+    }
+  };
+  const drawOnce = async () => {
     const s = await api(`/api/sessions/${id}`);
     const metrics = await api(`/api/sessions/${id}/metrics`);
-    const key = JSON.stringify([s.status, s.iteration, s.episode, metrics.iterations.map((x) => x.n_episodes), localStorage.getItem(VIEWER_KEY)]);
-    if (key === last) return;
-    const viewerChanged = !last || JSON.parse(last)[0] !== s.status || JSON.parse(last)[4] !== localStorage.getItem(VIEWER_KEY);
+    const key = JSON.stringify([s.status, s.iteration, s.episode, metrics.iterations.map((x) => x.n_episodes), s.allowed_actions]);
+    const viewer = JSON.stringify([["running", "paused"].includes(s.status), localStorage.getItem(VIEWER_KEY)]);
+    if (key === last && viewer === lastViewer) return;
     last = key;
     const act = async (action) => {
       if (action === "stop" && !confirm("End this session now? Stored episodes are kept.")) return;
@@ -176,7 +189,9 @@ export async function sessionView(el, r) {
       header: header(s, act), live: liveCard(), metrics: metricsCard(metrics),
       iterations: await iterationsCard(s, cat), downloads: downloadsCard(s, metrics),
     };
-    if (viewerChanged || !document.getElementById("viewer-slot")) {
+    if (viewer !== lastViewer || !document.getElementById("viewer-slot")) {
+      // only when the view opens, closes or is toggled: pausing must not reload the 3D view
+      lastViewer = viewer;
       mount(el, h("div", { id: "header-slot" }), h("div", { id: "viewer-slot" }, viewerCard(s)), h("div", { id: "live-slot" }), h("div", { id: "data-slot" }));
     }
     mount(document.getElementById("header-slot"), parts.header);
@@ -199,7 +214,7 @@ export async function sessionView(el, r) {
   });
   const refresh = () => draw().then(() => { showLive(lastState); showLink(); }).catch(() => {});
   const timer = setInterval(refresh, 2000);
-  const onToggle = () => { last = ""; refresh(); };
+  const onToggle = () => { lastViewer = ""; refresh(); };
   document.addEventListener("viewer-toggle", onToggle);
   return () => {
     clearInterval(timer);

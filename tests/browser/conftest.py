@@ -1,0 +1,118 @@
+"""Real headless Chromium (Debian ``chromium``, driven by the playwright pip package; never
+``playwright install``) against a live server with the real session manager.
+
+Rules from research/web_spec.md section 6: software WebGL (``--enable-unsafe-swiftshader``),
+one viser page at a time, small viewports, generous timeouts. Screenshots go to
+``test-artifacts/`` (gitignored).
+"""
+
+from __future__ import annotations
+
+import io
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from tests.web.livekit import real_server
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
+PASSWORD = "correct-horse-battery"
+VISER_READY = "() => !!window.__viserMutable && !document.body.innerText.includes('Connecting')"
+
+# Screen position of a scene node: its world origin through the client's camera
+# (three.js column-major matrices), in the page's CSS pixels.
+PROJECT = """(name) => {
+  const m = window.__viserMutable; const o = m && m.nodeRefFromName[name];
+  if (!o || !m.camera) return null;
+  o.updateWorldMatrix(true, false);
+  const e = o.matrixWorld.elements, p = [e[12], e[13], e[14], 1];
+  const cam = m.camera; cam.updateMatrixWorld();
+  const mul = (M, v) => [0, 1, 2, 3].map((r) => M[r] * v[0] + M[4 + r] * v[1] + M[8 + r] * v[2] + M[12 + r] * v[3]);
+  const c = mul(cam.projectionMatrix.elements, mul(cam.matrixWorldInverse.elements, p));
+  const canvas = m.canvas || document.querySelector("canvas");
+  const r = canvas.getBoundingClientRect();
+  return [r.left + (c[0] / c[3] + 1) / 2 * r.width, r.top + (1 - c[1] / c[3]) / 2 * r.height];
+}"""
+RENDERER = """() => {
+  const gl = document.querySelector("canvas").getContext("webgl2");
+  const info = gl && gl.getExtension("WEBGL_debug_renderer_info");
+  return info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : (gl ? gl.getParameter(gl.RENDERER) : "none");
+}"""
+
+
+@pytest.fixture(scope="session")
+def browser() -> Iterator[Any]:
+    if not CHROMIUM.exists():
+        pytest.skip(
+            "Debian chromium is not installed at /usr/bin/chromium "
+            "(as root: apt-get install -y chromium); the browser tests need it"
+        )
+    from playwright.sync_api import sync_playwright
+
+    ARTIFACTS.mkdir(exist_ok=True)
+    with sync_playwright() as p:
+        instance = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=ARGS)
+        yield instance
+        instance.close()
+
+
+@pytest.fixture(scope="module")
+def live(browser: Any, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    """A real server: therapist ``ther``; patients ``pat`` (P-1) and ``pat2`` (P-2)."""
+    with real_server(tmp_path_factory.mktemp("browser")) as server:
+        server.add_user("ther", "therapist", PASSWORD)
+        for name in ("pat", "pat2"):
+            server.add_user(name, "patient", PASSWORD)
+        ther = server.as_user("ther")
+        server.patients = {
+            code: ther.post("/api/patients", json={"code": code, "username": user}).json()["id"]
+            for code, user in (("P-1", "pat"), ("P-2", "pat2"))
+        }
+        yield server
+
+
+def log_in(page: Any, base: str, username: str) -> None:
+    """Use the log-in form of the dashboard (sets the httpOnly session cookie)."""
+    page.goto(f"{base}/app/")
+    page.fill("#username", username)
+    page.fill("#password", PASSWORD)
+    page.click("form.login button[type=submit]")
+
+
+def wait_for_nodes(frame: Any, names: list[str], timeout: float = 90_000) -> None:
+    """Until viser's client is connected and has built the named scene nodes."""
+    frame.wait_for_function(VISER_READY, timeout=timeout)
+    check = "(names) => names.every((n) => !!window.__viserMutable.nodeRefFromName[n])"
+    frame.wait_for_function(check, arg=names, timeout=timeout)
+
+
+def pixel_std(png: bytes) -> float:
+    """Standard deviation of the grey levels of a screenshot (blank pages: ~0)."""
+    from PIL import Image
+
+    return float(np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float).std())
+
+
+def keep(name: str, png: bytes) -> Path:
+    path = ARTIFACTS / name
+    path.write_bytes(png)
+    return path
+
+
+def have_chromium() -> bool:
+    return CHROMIUM.exists() or shutil.which("chromium") is not None

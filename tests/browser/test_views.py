@@ -1,0 +1,187 @@
+"""The 3D views in Chromium (software WebGL), one viser page at a time.
+
+* the therapist view embedded in the dashboard renders, has its trajectory nodes, and a mouse
+  drag on the therapist handle produces a therapist force that the live state and the stored
+  episode then show (zero again after release);
+* the patient view loads for the session's patient and is refused to another patient;
+* the proxy refuses a browser WebSocket without a log-in, and one from a foreign origin.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from typing import Any
+
+import numpy as np
+import pytest
+
+from tests.browser.conftest import (
+    PROJECT,
+    RENDERER,
+    keep,
+    log_in,
+    pixel_std,
+    wait_for_nodes,
+)
+from tests.web.livekit import session_body, wait_for_phase
+from web.views import GRAB_NODE
+
+pytestmark = [pytest.mark.browser, pytest.mark.timeout(400)]
+LONG_TASK = {"corners": [[0.4, -0.15], [0.65, 0.0], [0.4, 0.15]], "duration": 6.0}  # [m], [s]
+TRAJECTORY = ["/task/desired", "/task/reference", "/task/actual", "/task/target"]
+
+
+def _start(live: Any, patient: str, **changes: Any) -> int:
+    ther = live.as_user("ther")
+    body = session_body(live.patients[patient], **changes)
+    sid = int(ther.post("/api/sessions", json=body).json()["id"])
+    assert ther.post(f"/api/sessions/{sid}/start").status_code == 200
+    return sid
+
+
+def _therapist_force(live: Any, sid: int) -> float:
+    frame = live.runner.frame(sid)
+    return 0.0 if frame is None else float(np.hypot(*frame.therapist_force))
+
+
+def test_a_drag_in_the_embedded_therapist_view_pushes_the_therapist_arm(
+    browser: Any, live: Any
+) -> None:
+    sid = _start(live, "P-1", therapist={"kind": "browser"}, task=LONG_TASK, episodes=10)
+    page = browser.new_page(viewport={"width": 1280, "height": 800})
+    try:
+        log_in(page, live.base_url, "ther")
+        page.wait_for_selector("#sessions-title")
+        page.goto(f"{live.base_url}/app/#/session/{sid}")
+        iframe = page.wait_for_selector("#therapist-view", timeout=30_000)
+        view = iframe.content_frame()
+        grab = GRAB_NODE["therapist"]
+        wait_for_nodes(view, [*TRAJECTORY, grab])
+        assert "SwiftShader" in view.evaluate(RENDERER)
+        wait_for_phase(live.runner, sid)
+        time.sleep(1.0)  # a few frames of motion
+        shot = iframe.screenshot()
+        keep("therapist_view.png", shot)
+        assert pixel_std(shot) > 10, "the WebGL canvas looks blank"
+
+        episode = live.runner.frame(sid).episode
+        during, after = _drag(page, iframe, view, grab, live, sid)
+        assert max(during) > 5.0, f"no therapist force during the drag: {during}"
+        assert after == 0.0, f"force still {after} N after release"
+    finally:
+        page.close()
+    peak = _stored_peak_after(live, sid, episode)
+    live.as_user("ther").post(f"/api/sessions/{sid}/stop")
+    assert peak > 5.0, f"the stored episodes show no therapist force (peak {peak} N)"
+
+
+def _drag(page: Any, iframe: Any, view: Any, grab: str, live: Any, sid: int) -> tuple[list[float], float]:
+    """Press on the grab ball inside the iframe, pull it, release; sample the worker's force."""
+    box = iframe.bounding_box()
+    x, y = view.evaluate(PROJECT, grab)
+    x, y = box["x"] + x, box["y"] + y
+    page.mouse.move(x, y)
+    page.mouse.down()
+    during = []
+    for k in range(1, 16):
+        page.mouse.move(x - 5 * k, y - 8 * k, steps=2)
+        time.sleep(0.2)
+        during.append(_therapist_force(live, sid))
+    keep("therapist_view_drag.png", iframe.screenshot())
+    page.mouse.up()
+    time.sleep(0.6)  # the worker's next samples (100 Hz) after the clear
+    return during, _therapist_force(live, sid)
+
+
+def _stored_peak_after(live: Any, sid: int, first: int, timeout: float = 60.0) -> float:
+    """Largest stored |therapist force| [N] of the episodes from ``first`` on, once stored."""
+    ther = live.as_user("ther")
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        iterations = ther.get(f"/api/sessions/{sid}/metrics").json()["iterations"]
+        stored = [e for it in iterations for e in it["episodes"] if e["index"] >= first]
+        if len(stored) >= 2 or (stored and ther.get(f"/api/sessions/{sid}").json()["status"] != "running"):
+            return max(_peak(ther, sid, e) for e in stored)
+        time.sleep(0.5)
+    raise AssertionError(f"episode {first} of session {sid} was not stored in {timeout} s")
+
+
+def _peak(ther: Any, sid: int, ep: dict[str, Any]) -> float:
+    url = f"/api/sessions/{sid}/iterations/{ep['iteration']}/episodes/{ep['index']}/record"
+    data = np.load(io.BytesIO(ther.get(url, params={"format": "npz"}).content))
+    return float(np.hypot(*data["therapist_force"].T).max())
+
+
+def test_the_patient_view_opens_for_its_patient_and_not_for_another(
+    browser: Any, live: Any
+) -> None:
+    sid = _start(live, "P-1", task=LONG_TASK, episodes=10)
+    context = browser.new_context(viewport={"width": 1024, "height": 700})
+    page = context.new_page()
+    try:
+        log_in(page, live.base_url, "pat")
+        page.wait_for_url("**/app/patient", timeout=30_000)
+        iframe = page.wait_for_selector("#patient-view", timeout=30_000)
+        view = iframe.content_frame()
+        wait_for_nodes(view, [*TRAJECTORY, "/task/patient"])
+        wait_for_phase(live.runner, sid)
+        time.sleep(1.0)
+        shot = page.screenshot()
+        keep("patient_page.png", shot)
+        assert pixel_std(iframe.screenshot()) > 10
+        assert "Iteration 1 of 1" in view.inner_text("body")
+    finally:
+        context.close()
+
+    other = browser.new_context(viewport={"width": 800, "height": 500})
+    page = other.new_page()
+    try:
+        log_in(page, live.base_url, "pat2")
+        page.wait_for_url("**/app/patient", timeout=30_000)
+        page.wait_for_selector("text=No session is running right now")
+        response = page.goto(f"{live.base_url}/viz/{sid}/patient/")
+        assert response.status == 403
+        assert "not available to you" in page.inner_text("body")
+        assert _browser_socket(page, f"ws://127.0.0.1:{_port(live)}/viz/{sid}/patient") == "refused"
+    finally:
+        other.close()
+        live.as_user("ther").post(f"/api/sessions/{sid}/stop")
+
+
+def test_the_proxy_refuses_browser_sockets_without_log_in_or_from_a_foreign_origin(
+    browser: Any, live: Any
+) -> None:
+    sid = _start(live, "P-2")
+    token = live.login("ther")
+    url = f"ws://127.0.0.1:{_port(live)}/viz/{sid}/therapist"
+    context = browser.new_context()
+    page = context.new_page()
+    try:
+        page.goto(f"{live.base_url}/app/")  # same origin, not logged in
+        assert _browser_socket(page, url) == "refused"
+        assert _browser_socket(page, f"{url}?token={token}") == "open"  # control: token works
+        page.goto(f"http://localhost:{_port(live)}/app/")  # another origin for the browser
+        assert _browser_socket(page, f"{url}?token={token}") == "refused"
+    finally:
+        context.close()
+        live.as_user("ther").post(f"/api/sessions/{sid}/stop")
+
+
+def _browser_socket(page: Any, url: str) -> str:
+    """'open' or 'refused': what a page's own WebSocket (viser subprotocol) got."""
+    return str(
+        page.evaluate(
+            """(url) => new Promise((done) => {
+                const ws = new WebSocket(url, ["viser-v1.1.1"]);
+                ws.onopen = () => { ws.close(); done("open"); };
+                ws.onerror = () => done("refused");
+                setTimeout(() => done("timeout"), 15000);
+            })""",
+            url,
+        )
+    )
+
+
+def _port(live: Any) -> int:
+    return int(live.base_url.rsplit(":", 1)[1])
