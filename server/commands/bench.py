@@ -1,4 +1,4 @@
-"""``telerehab bench sim|policy|live|sessions [--json]``: benchmarks printing what they measured."""
+"""``telerehab bench sim|policy|live|sessions|viz [--json]``: benchmarks printing their figures."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 from collections.abc import Callable
 from typing import Any
 
-TARGETS = ("sim", "policy", "live", "sessions")
+TARGETS = ("sim", "policy", "live", "sessions", "viz")
 
 
 def register(subparsers: Any) -> None:
@@ -38,6 +38,10 @@ def _target(args: argparse.Namespace) -> tuple[Callable[[], dict[str, Any]], Cal
         from policy.benchmark import format_policy_benchmark, run_policy_benchmark
 
         return lambda: run_policy_benchmark(repeats=args.repeats or 15), format_policy_benchmark
+    if args.target == "viz":  # the 3D views through the proxy, 1 and 4 viewers (issue 6)
+        from server.views.bench import format_viz_benchmark, run_viz_benchmark
+
+        return run_viz_benchmark, format_viz_benchmark
     from server import benchmarks
 
     if args.target == "live":

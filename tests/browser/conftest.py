@@ -42,7 +42,8 @@ PROJECT = """(name) => {
   o.updateWorldMatrix(true, false);
   const e = o.matrixWorld.elements, p = [e[12], e[13], e[14], 1];
   const cam = m.camera; cam.updateMatrixWorld();
-  const mul = (M, v) => [0, 1, 2, 3].map((r) => M[r] * v[0] + M[4 + r] * v[1] + M[8 + r] * v[2] + M[12 + r] * v[3]);
+  const mul = (M, v) => [0, 1, 2, 3].map(
+    (r) => M[r] * v[0] + M[4 + r] * v[1] + M[8 + r] * v[2] + M[12 + r] * v[3]);
   const c = mul(cam.projectionMatrix.elements, mul(cam.matrixWorldInverse.elements, p));
   const canvas = m.canvas || document.querySelector("canvas");
   const r = canvas.getBoundingClientRect();
@@ -51,7 +52,8 @@ PROJECT = """(name) => {
 RENDERER = """() => {
   const gl = document.querySelector("canvas").getContext("webgl2");
   const info = gl && gl.getExtension("WEBGL_debug_renderer_info");
-  return info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : (gl ? gl.getParameter(gl.RENDERER) : "none");
+  if (!gl) return "none";
+  return info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : gl.getParameter(gl.RENDERER);
 }"""
 
 

@@ -29,7 +29,9 @@ def test_therapist_runs_a_fast_session_and_sees_its_progress_and_plots(
     try:
         log_in(page, live.base_url, "ther")
         page.wait_for_selector("#sessions-title")
-        page.evaluate("localStorage.setItem('telerehab.viewer', 'off')")  # one viser page: drag test
+        page.evaluate(
+            "localStorage.setItem('telerehab.viewer', 'off')"
+        )  # one viser page: drag test
 
         page.goto(f"{live.base_url}/app/#/patients")
         page.fill("#patient-code", "D-1")

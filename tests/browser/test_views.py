@@ -76,7 +76,9 @@ def test_a_drag_in_the_embedded_therapist_view_pushes_the_therapist_arm(
     assert peak > 5.0, f"the stored episodes show no therapist force (peak {peak} N)"
 
 
-def _drag(page: Any, iframe: Any, view: Any, grab: str, live: Any, sid: int) -> tuple[list[float], float]:
+def _drag(
+    page: Any, iframe: Any, view: Any, grab: str, live: Any, sid: int
+) -> tuple[list[float], float]:
     """Press on the grab ball inside the iframe, pull it, release; sample the worker's force."""
     box = iframe.bounding_box()
     x, y = view.evaluate(PROJECT, grab)
@@ -101,7 +103,9 @@ def _stored_peak_after(live: Any, sid: int, first: int, timeout: float = 60.0) -
     while time.monotonic() < deadline:
         iterations = ther.get(f"/api/sessions/{sid}/metrics").json()["iterations"]
         stored = [e for it in iterations for e in it["episodes"] if e["index"] >= first]
-        if len(stored) >= 2 or (stored and ther.get(f"/api/sessions/{sid}").json()["status"] != "running"):
+        if len(stored) >= 2 or (
+            stored and ther.get(f"/api/sessions/{sid}").json()["status"] != "running"
+        ):
             return max(_peak(ther, sid, e) for e in stored)
         time.sleep(0.5)
     raise AssertionError(f"episode {first} of session {sid} was not stored in {timeout} s")
