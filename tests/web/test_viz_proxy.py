@@ -137,3 +137,20 @@ def _bearer(world: World, user: str) -> dict[str, str]:
 def _inputs(world: World) -> list[tuple[int, str, tuple[float, float]]]:
     time.sleep(0.1)  # the publisher may re-send once more; we only read what arrived
     return list(world.manager.inputs)
+
+
+def test_view_page_of_a_session_without_live_view_says_so(world: World) -> None:
+    url = f"{world.live.base_url}/viz/{world.other_session_id}/therapist/"
+    response = httpx.get(url, headers=_bearer(world, "ther"))
+    assert response.status_code == 404
+    assert "no live view now (it is created)" in response.text
+
+
+def test_view_page_never_points_the_client_at_another_socket_server(world: World) -> None:
+    page = f"{world.live.base_url}/viz/{world.session_id}/therapist/"
+    own = f"ws://127.0.0.1:{world.port}/viz/{world.session_id}/therapist"
+    headers = _bearer(world, "ther")
+    foreign = httpx.get(page, params={"websocket": "ws://evil.example/x"}, headers=headers)
+    assert foreign.status_code == 307
+    assert foreign.headers["location"] == f"/viz/{world.session_id}/therapist/"
+    assert httpx.get(page, params={"websocket": own}, headers=headers).status_code == 200

@@ -115,10 +115,22 @@ def view_page_redirect(session_id: SessionIdPath, role: ViewRole) -> RedirectRes
 
 @router.get("/viz/{session_id}/{role}/", include_in_schema=False, response_model=None)
 def view_page(session_id: SessionIdPath, role: ViewRole, request: Request) -> Response:
-    """viser's client for a view you may open (403 page otherwise)."""
+    """viser's client for a view you may open (403 page otherwise, 404 page when the session
+    has no live view)."""
     token = bearer_from(request.headers, request.query_params, dict(request.cookies))
     if find_viewer(request.app, token, session_id, role) is None:
-        return HTMLResponse(_refusal_page(), status_code=403)
+        return HTMLResponse(_page(REFUSAL_TITLE, REFUSED), status_code=403)
+    socket = request.query_params.get("websocket")
+    if socket is not None and socket != _own_socket(request, session_id, role):
+        # viser's client would follow ?websocket= to any server: only ever to this one
+        return RedirectResponse(f"/viz/{session_id}/{role}/", status_code=307)
+    registry = getattr(request.app.state, "views", None)
+    if registry is None or registry.live(session_id) is None:
+        status = session_status(request.app, session_id)
+        text = (
+            f"Session {session_id} has no live view now (it is {status}); views exist while it runs"
+        )
+        return HTMLResponse(_page("No live view", text), status_code=404)
     return FileResponse(
         viser_client_index(),
         media_type="text/html; charset=utf-8",
@@ -126,12 +138,20 @@ def view_page(session_id: SessionIdPath, role: ViewRole, request: Request) -> Re
     )
 
 
-def _refusal_page() -> str:
+REFUSAL_TITLE = "This view is not available to you"
+
+
+def _page(title: str, text: str) -> str:
     return (
-        "<!doctype html><html lang=en><meta charset=utf-8><title>Not authorised</title>"
-        "<body style='font:18px system-ui;margin:3em'><h1>This view is not available to you</h1>"
-        f"<p>{REFUSED}.</p><p><a href='/app/' target='_top'>Go to the log-in page</a></p>"
+        f"<!doctype html><html lang=en><meta charset=utf-8><title>{title}</title>"
+        f"<body style='font:18px system-ui;margin:3em'><h1>{title}</h1>"
+        f"<p>{text}.</p><p><a href='/app/' target='_top'>Go to the dashboard</a></p>"
     )
+
+
+def _own_socket(request: Request, session_id: int, role: str) -> str:
+    scheme = "wss" if request.url.scheme == "https" else "ws"
+    return f"{scheme}://{request.headers.get('host', '')}/viz/{session_id}/{role}"
 
 
 # ---------------------------------------------------------------- the socket
