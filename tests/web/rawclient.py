@@ -125,3 +125,15 @@ async def _read(ws: Any, seconds: float) -> int:
             decode_window(raw)
             count += 1
     return count
+
+
+async def drag_and_vanish(
+    url: str, name: str, grab: tuple[float, float, float], pull: tuple[float, float, float]
+) -> None:
+    """Start a drag and drop the connection without ever sending 'end'."""
+    async with connect(url) as ws:
+        await ws.send(encode_client_message(CAMERA))
+        await _read(ws, 0.6)
+        await ws.send(drag("start", name, grab, pull))
+        await ws.send(drag("update", name, grab, pull))
+        await _read(ws, 0.3)

@@ -11,7 +11,7 @@ import pytest
 from server.api.routes.viz import REFUSED
 from server.views.wire import decode_window
 from tests.web.conftest import World
-from tests.web.rawclient import connect, drag_session, in_thread, refusal
+from tests.web.rawclient import connect, drag_and_vanish, drag_session, in_thread, refusal
 from web import SUBPROTOCOL
 from web.views import GRAB_NODE
 
@@ -154,3 +154,18 @@ def test_view_page_never_points_the_client_at_another_socket_server(world: World
     assert foreign.status_code == 307
     assert foreign.headers["location"] == f"/viz/{world.session_id}/therapist/"
     assert httpx.get(page, params={"websocket": own}, headers=headers).status_code == 200
+
+
+def test_a_dropped_connection_releases_the_force_at_once(world: World) -> None:
+    world.manager.inputs.clear()
+    world.manager.clears.clear()
+    url = world.ws_url("therapist", token=world.token("ther"))
+    in_thread(lambda: drag_and_vanish(url, GRAB_NODE["therapist"], GRAB, PULL))
+    assert _inputs(world), "the drag never pushed"
+    deadline = time.monotonic() + 2.0
+    while (world.session_id, "therapist") not in world.manager.clears:
+        assert time.monotonic() < deadline, "no release after the connection dropped"
+        time.sleep(0.02)
+    pushed = len(world.manager.inputs)
+    time.sleep(0.3)  # the publisher's 30 Hz re-send must have stopped too
+    assert len(world.manager.inputs) == pushed
