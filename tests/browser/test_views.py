@@ -79,7 +79,21 @@ def test_a_drag_in_the_embedded_therapist_view_pushes_the_therapist_arm(
 def _drag(
     page: Any, iframe: Any, view: Any, grab: str, live: Any, sid: int
 ) -> tuple[list[float], float]:
-    """Press on the grab ball inside the iframe, pull it, release; sample the worker's force."""
+    """Press on the grab ball inside the iframe, pull it, release; sample the worker's force.
+
+    Software rendering runs at a few frames per second while the ball moves, so a press can
+    miss it: up to three attempts, each re-projecting the ball first.
+    """
+    during: list[float] = []
+    for _attempt in range(3):
+        during = _pull(page, iframe, view, grab, live, sid)
+        if max(during) > 5.0:
+            break
+    time.sleep(0.6)  # the worker's next samples (100 Hz) after the clear
+    return during, _therapist_force(live, sid)
+
+
+def _pull(page: Any, iframe: Any, view: Any, grab: str, live: Any, sid: int) -> list[float]:
     box = iframe.bounding_box()
     x, y = view.evaluate(PROJECT, grab)
     x, y = box["x"] + x, box["y"] + y
@@ -90,10 +104,13 @@ def _drag(
         page.mouse.move(x - 5 * k, y - 8 * k, steps=2)
         time.sleep(0.2)
         during.append(_therapist_force(live, sid))
-    keep("therapist_view_drag.png", iframe.screenshot())
+        if k == 6 and max(during) == 0.0:
+            break  # missed the ball: let go and try again
+    if max(during) > 0.0:
+        keep("therapist_view_drag.png", iframe.screenshot())
     page.mouse.up()
-    time.sleep(0.6)  # the worker's next samples (100 Hz) after the clear
-    return during, _therapist_force(live, sid)
+    time.sleep(0.4)
+    return during
 
 
 def _stored_peak_after(live: Any, sid: int, first: int, timeout: float = 60.0) -> float:
