@@ -39,8 +39,8 @@ STYLES = {
     "therapist": LayerStyle(),
 }
 CAMERAS = {  # (position, look_at) [m], world frame, z up
-    "patient": ((1.35, -0.6, 1.15), (0.5, -0.6, 0.35)),
-    "therapist": ((1.7, 0.0, 1.55), (0.45, 0.0, 0.35)),
+    "patient": ((1.1, -0.6, 1.15), (0.5, -0.6, 0.38)),  # ~50 deg down onto the task plane
+    "therapist": ((1.25, 0.0, 1.65), (0.4, 0.0, 0.3)),  # both arms, ~58 deg down
 }
 
 
