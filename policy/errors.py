@@ -27,9 +27,14 @@ class ReferenceRejected(PolicyError):
         The worst value found, in the bound's unit.
     limit : float
         The configured limit, in the same unit.
+    update : PolicyUpdate or None
+        When raised by ``update_policy``: everything the update computed (preference model,
+        via-points, skill sample) with the rejected reference, so a caller can keep the
+        preference model while falling back to its previous reference.
     """
 
     def __init__(self, bound: str, value: float, limit: float, detail: str = "") -> None:
+        self.update: object | None = None
         self.bound = bound
         self.value = float(value)
         self.limit = float(limit)

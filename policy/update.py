@@ -42,7 +42,7 @@ from policy._arrays import FloatArray
 from policy._threads import single_blas_thread
 from policy.config import PolicyConfig
 from policy.data import Demonstration, Reference, TaskSpec, ViaPoint
-from policy.errors import PolicyError
+from policy.errors import PolicyError, ReferenceRejected
 from policy.gmm import GMMParams, fit_gmm
 from policy.gmr import gmr
 from policy.kmp import KMPDatabase, KMPModel, fit_kmp, predict_batch
@@ -267,7 +267,12 @@ def _finish(
     model = fit_kmp(database, config.kmp, task.duration)
     position, velocity, scale = _sample(model, cleared, task, config, requests)
     new_reference = Reference(t=task.t, position=position, velocity=velocity)
-    check = validate_reference(new_reference, task, config.bounds)
+    rejected: ReferenceRejected | None = None
+    try:
+        check = validate_reference(new_reference, task, config.bounds)
+    except ReferenceRejected as exc:
+        rejected = exc
+        check = ReferenceCheck(peak_speed(velocity), float("nan"), float("nan"))
     vias = requests.scaled(scale).via_points()
     diagnostics = UpdateDiagnostics(
         n_force_events=requests.n_events,
@@ -279,7 +284,7 @@ def _finish(
         kmp_jitter=model.jitter,
         reference_check=check,
     )
-    return PolicyUpdate(
+    update = PolicyUpdate(
         grid=prior.t,
         mu_w=prior.mean,
         sigma_w=prior.cov,
@@ -290,6 +295,10 @@ def _finish(
         skill_sample=skill_sample(vias, task, prior.t, prior.mean, reference, config.pls),
         diagnostics=diagnostics,
     )
+    if rejected is not None:
+        rejected.update = update  # the caller keeps its reference; the rest is still valid
+        raise rejected
+    return update
 
 
 def _clear_intervals(

@@ -101,7 +101,8 @@ class IterationResult:
 
     @property
     def via_points(self) -> list[policy.ViaPoint]:
-        """Via-points used to build the next reference (empty for the baselines)."""
+        """Via-points used to build the next reference (empty for the baselines and when the
+        new reference was rejected)."""
         if self.update is None or self.rejected or not self.learned:
             return []
         return list(self.update.via_points)
@@ -230,7 +231,9 @@ class TherapyLoop:
                 skill_model=self.plan.skill_model,
             )
         except policy.ReferenceRejected as exc:
-            return None, self.reference, str(exc)
+            # keep the last valid reference; the preference model and skill row stay usable
+            partial = exc.update if isinstance(exc.update, policy.PolicyUpdate) else None
+            return partial, self.reference, str(exc)
         if method not in REFERENCE_METHODS:
             return update, self.reference, None
         return update, to_control(update.reference), None

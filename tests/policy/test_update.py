@@ -185,3 +185,21 @@ def test_paper_kmp_covariance_mode_uses_the_prior_kmp_covariance(
     prior = fit_kmp(KMPDatabase(up.grid, up.mu_w, up.sigma_w), cfg.kmp, triangle.duration)
     via = _interior(up)[0]
     np.testing.assert_allclose(via.cov, prior.covariance(np.array([via.t]))[0], rtol=1e-12)
+
+
+def test_a_rejected_reference_still_carries_the_preference_model_and_skill_row(
+    triangle: TaskSpec, noisy_triangles: list[Demonstration]
+) -> None:
+    """The caller falls back to its previous reference but keeps what the update learned."""
+    from policy import ReferenceRejected
+    from policy.config import ReferenceBounds
+
+    config = PolicyConfig.study_default()
+    strict = dataclasses.replace(config, bounds=ReferenceBounds(max_speed=0.05))
+    with pytest.raises(ReferenceRejected, match="max_speed") as info:
+        _update(triangle, noisy_triangles, strict)
+    partial = info.value.update
+    assert isinstance(partial, PolicyUpdate)
+    full = _update(triangle, noisy_triangles, config)
+    np.testing.assert_array_equal(partial.mu_w, full.mu_w)
+    np.testing.assert_array_equal(partial.skill_sample.state, full.skill_sample.state)
