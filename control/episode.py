@@ -55,6 +55,7 @@ class LiveLink:
     every: int = 10  # [steps]
     patient_input: ExternalInput | None = None  # browser patient (replaces the simulated one)
     therapist_input: ExternalInput | None = None  # browser therapist (adds to the simulated one)
+    live_observer: bool = False  # run the observer recursion every step (else deferred/caught up)
 
 
 @dataclass
@@ -114,6 +115,11 @@ class Testbed:
         rng = np.random.default_rng(cfg.seed)
         plan = self._episode_plan(task, cfg, reference, t, rng)
         return self._simulate(plan, cfg, task, reference, realtime, live, rng)
+
+    def prepare(self, task: DesiredMotion, cfg: EpisodeConfig) -> None:
+        """Compute (and cache) the start snapshot of ``task`` under ``cfg`` ahead of time, so
+        the first real-time episode does not begin with a burst of unpaced simulation."""
+        self._snapshot(task, cfg)
 
     # ---------------------------------------------------------------- set-up
     def _snapshot(self, task: DesiredMotion, cfg: EpisodeConfig) -> tuple[FloatArray, ...]:

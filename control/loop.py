@@ -28,6 +28,7 @@ from control.tasks import DesiredMotion
 if TYPE_CHECKING:
     from control.episode import LiveLink, Testbed, _Plan
 
+PACE_BATCH = 20  # real-time runs sleep every 20 steps (20 ms bursts), never behind the clock
 ESTOP_HOLD = 0.5  # damping-only hold after an e-stop before the episode ends [s]
 ESTOP_DAMPING = (200.0, 200.0, 200.0, 13.0, 13.0, 13.0)  # Cartesian damping hold [N s/m, Nm s/rad]
 
@@ -52,7 +53,8 @@ def run_loop(
     set_impedance_gains(m, ta, cfg.therapist_gains)
     noise = _torque_noise(cfg, n, m.nv, rng) if recording else None
     method = cfg.method if recording else "proposed"
-    live_estimate = realtime or live is not None or method == "baseline2"
+    # baseline 2 transmits the estimate inside the loop; everyone else can catch up later
+    live_estimate = method == "baseline2" or (live is not None and live.live_observer)
     deferred = n if (recording and not live_estimate) else 0
     obs = MomentumObserver(m, d, cfg.observer, noise, deferred_steps=deferred)
     obs.start(getattr(bed, "_restored_residual", np.zeros(m.nv)))
@@ -63,7 +65,7 @@ def run_loop(
     rec = Recorder(n, bed, task, plan, reference, cfg) if recording else None
     if rec is not None:
         rec.configure(deferred_observer=obs.deferred, track_torque=not active and not obs.deferred)
-    pacer = DeadlinePacer(bed.dt, True)
+    pacer = DeadlinePacer(bed.dt, True, batch=PACE_BATCH)
 
     # ---- cached views and constants
     mocap_p = d.mocap_pos[pa.mocap]
@@ -227,6 +229,11 @@ def run_loop(
     meta = {
         "overruns": pacer.overruns,
         "max_lag": pacer.max_lag,
+        "overrun_histogram_s": np.bincount(
+            np.asarray(pacer.overrun_steps, dtype=int) // 1000, minlength=11
+        ).tolist()
+        if pacer.overrun_steps
+        else [],
         "torque_rate_limited_steps": violations,
         "torque_rate_limit_active": limiter.active,
         "interventions": therapist.interventions if therapist is not None else 0,
@@ -266,3 +273,10 @@ def _torque_noise(cfg: EpisodeConfig, n: int, nv: int, rng: np.random.Generator 
     if cfg.observer.torque_noise == 0.0 or rng is None:
         return None
     return rng.standard_normal((n, nv)) * cfg.observer.torque_noise
+
+
+def _per_second(steps: list[int], dt: float = 0.001) -> list[int]:
+    """Overruns per second of episode (diagnostics of where the deadline was missed)."""
+    if not steps:
+        return []
+    return np.bincount(np.asarray(steps, dtype=int) // int(round(1.0 / dt))).tolist()

@@ -59,6 +59,7 @@ class MomentumObserver:
         self._mdq = np.zeros(nv)
         self._w = np.zeros(nv)
         self.deferred = deferred_steps > 0
+        self._caught_up = 0  # deferred mode: updates already folded into ``r``
         if self.deferred:
             shape = (deferred_steps, nv)
             self.mdq_log, self.act_log = np.zeros(shape), np.zeros(shape)
@@ -96,6 +97,24 @@ class MomentumObserver:
         w *= self.gain
         self.r *= self.decay
         self.r += w
+
+    def catch_up(self, k: int) -> FloatArray:
+        """Deferred mode: fold updates up to ``k`` into ``r`` (for live views); returns r."""
+        if not self.deferred or k < self._caught_up:
+            return self.r
+        from scipy.signal import lfilter
+
+        lo, hi = self._caught_up, k + 1
+        torque = self.act_log[lo:hi] + self.passive_log[lo:hi] - self.scale * self.bias_log[lo:hi]
+        if self.noise is not None:
+            torque = torque + self.noise[lo:hi]
+        drive = self.gain * (self.scale * self.mdq_log[lo:hi] - self.h * torque)
+        out, _ = lfilter(
+            [1.0], [1.0, -self.decay], drive, axis=0, zi=(self.decay * self.r)[None, :]
+        )
+        self.r[:] = out[-1]
+        self._caught_up = hi
+        return self.r
 
     def residuals(self, n: int) -> FloatArray:
         """r after each of the first ``n`` updates, shape (n, nv) (deferred mode)."""

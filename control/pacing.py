@@ -1,8 +1,11 @@
 """Deadline pacing of the 1 kHz loop (never ``sleep(dt)``, which drifts).
 
-``due += dt`` each step; sleep until ``due`` (coarse ``time.sleep`` then a short spin for the
-last ``spin`` seconds); a step that starts more than one period after its deadline counts
-as an overrun. ``fast`` pacing does nothing (as fast as possible). The clock and the sleep
+``due += dt`` each step; sleep until ``due`` (coarse ``time.sleep`` then an optional short
+spin for the last ``spin`` seconds); a step that starts more than one period after its
+deadline counts as an overrun. ``batch`` > 1 sleeps only every ``batch`` steps (the steps in
+between run up to ``batch - 1`` periods early, never late): many concurrent sessions then
+wake the scheduler ``batch`` times less often, at the cost of up to ``batch`` ms of extra
+input latency. ``fast`` pacing does nothing (as fast as possible). The clock and the sleep
 function are injectable, so tests run 10 s of "real time" instantly.
 """
 
@@ -22,8 +25,10 @@ class DeadlinePacer:
         spin: float = 0.0,
         clock: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
+        batch: int = 1,
     ) -> None:
         self.dt = dt
+        self.batch = max(1, int(batch))
         self.realtime = realtime
         self.spin = spin
         self.clock = clock
@@ -31,6 +36,7 @@ class DeadlinePacer:
         self.overruns = 0
         self.steps = 0
         self.max_lag = 0.0  # [s]
+        self.overrun_steps: list[int] = []  # first 2000 overrun step indices (diagnostics)
         self._due = 0.0
 
     def start(self) -> None:
@@ -47,10 +53,14 @@ class DeadlinePacer:
         lag = now - self._due
         if lag > self.dt:
             self.overruns += 1
+            if len(self.overrun_steps) < 2000:
+                self.overrun_steps.append(self.steps)
             self.max_lag = max(self.max_lag, lag)
             if lag > 0.1:  # far behind (paused process, debugger): re-anchor, don't sprint
                 self._due = now
             return
+        if self.steps % self.batch:
+            return  # ahead of the clock by less than one batch: keep going
         remaining = self._due - now
         if remaining > self.spin:
             self.sleep(remaining - self.spin)

@@ -175,16 +175,31 @@ def run_sessions_benchmark(counts: tuple[int, ...] = (4, 8, 12, 16, 20)) -> dict
         patient = int(client.post("/api/patients", json={"code": "LOAD"}).json()["id"])
         for n in counts:
             rows.append(_one_load(client, app, patient, n))
-    ok = [r["sessions"] for r in rows if r["overrun_fraction_max"] <= 0.01 and r["completed"]]
-    return {"rows": rows, "max_sessions_within_1pct": max(ok) if ok else 0}
+    strict = [r["sessions"] for r in rows if r["overrun_fraction_max"] <= 0.01 and r["completed"]]
+    overall = [r["sessions"] for r in rows if r["overrun_fraction_mean"] <= 0.01 and r["completed"]]
+    return {
+        "rows": rows,
+        "max_sessions_every_episode_within_1pct": max(strict) if strict else 0,
+        "max_sessions_overall_within_1pct": max(overall) if overall else 0,
+    }
 
 
 def _one_load(client: httpx.Client, app: Any, patient: int, n: int) -> dict[str, Any]:
+    """Start N sessions held paused until every worker is up, then release them together
+    (so worker start-up, ~1.5 s of CPU each, does not overlap the measured episodes)."""
     start = time.monotonic()
-    sids = [_start_session(client, patient) for _ in range(n)]
+    sids = []
+    for _ in range(n):
+        sid = _start_session(client, patient)
+        client.post(f"/api/sessions/{sid}/pause").raise_for_status()
+        sids.append(sid)
+    _wait_workers(app, sids)
+    for sid in sids:
+        client.post(f"/api/sessions/{sid}/resume").raise_for_status()
     while any(client.get(f"/api/sessions/{s}").json()["status"] == "running" for s in sids):
         time.sleep(0.5)
     fractions, spans, completed = [], [], True
+    histograms: list[Any] = []
     for sid in sids:
         completed &= client.get(f"/api/sessions/{sid}").json()["status"] == "completed"
         episodes = client.get(f"/api/sessions/{sid}/metrics").json()["iterations"]
@@ -192,6 +207,9 @@ def _one_load(client: httpx.Client, app: Any, patient: int, n: int) -> dict[str,
             for ep in it["episodes"]:
                 meta = ep["metrics"]["meta"]
                 fractions.append(meta["overruns"] / ep["n_samples"])
+                hist = meta.get("overrun_histogram_s")
+                if hist:
+                    histograms.append(hist)
                 spans.append((meta["started_monotonic"], meta["ended_monotonic"]))
     overlap = min(e for _, e in spans) - max(s for s, _ in spans) if spans else 0.0
     return {
@@ -201,7 +219,19 @@ def _one_load(client: httpx.Client, app: Any, patient: int, n: int) -> dict[str,
         "overrun_fraction_max": max(fractions) if fractions else float("nan"),
         "wall_s": round(time.monotonic() - start, 1),
         "all_running_together_s": round(max(overlap, 0.0), 2),
+        "overruns_per_second_of_episode": [
+            int(sum(h[i] for h in histograms if i < len(h))) for i in range(11)
+        ],
     }
+
+
+def _wait_workers(app: Any, sids: list[int], timeout: float = 300.0) -> None:
+    deadline = time.monotonic() + timeout
+    drivers = app.state.runner.drivers
+    while not all(s in drivers and drivers[s].worker_ready.is_set() for s in sids):
+        if time.monotonic() > deadline:
+            raise RuntimeError("control workers did not start in time")
+        time.sleep(0.2)
 
 
 def format_sessions_benchmark(r: dict[str, Any]) -> str:
@@ -214,5 +244,9 @@ def format_sessions_benchmark(r: dict[str, Any]) -> str:
             f" all {row['sessions']} episodes overlapped for {row['all_running_together_s']} s,"
             f" wall {row['wall_s']} s"
         )
-    lines.append(f"  largest count with <= 1 % overruns: {r['max_sessions_within_1pct']}")
+    lines.append(
+        "  largest count with <= 1 % overruns: every episode "
+        f"{r['max_sessions_every_episode_within_1pct']}, over all steps "
+        f"{r['max_sessions_overall_within_1pct']}"
+    )
     return "\n".join(lines)

@@ -50,6 +50,7 @@ class SessionDriver(threading.Thread):
         self.worker: Any = None
         self.error: str | None = None
         self._wake = threading.Event()
+        self.worker_ready = threading.Event()  # set once the control worker has loaded
         self.overruns_total = 0
         self.last_overruns = 0
 
@@ -102,6 +103,7 @@ class SessionDriver(threading.Thread):
         return loop, sides
 
     def _drive(self, loop: TherapyLoop, sides: dict[str, bool]) -> None:
+        self._prepare(loop, sides)
         while not loop.done:
             self._hold_while_paused()
             if self.ending:
@@ -115,17 +117,7 @@ class SessionDriver(threading.Thread):
                 self._set_overlay(loop, result)
                 continue
             self._progress(request.iteration, request.episode)
-            order = EpisodeOrder(
-                request.iteration,
-                request.episode,
-                loop.plan.task,
-                request.config,
-                request.reference,
-                self.pace == "realtime",
-                sides["patient"],
-                sides["therapist"],
-            )
-            record = self._run_episode(order)
+            record = self._run_episode(self._order(loop, request, sides))
             if record is None:  # stopped or e-stopped mid-episode: nothing to keep
                 return
             metrics = loop.record_episode(record)
@@ -136,6 +128,29 @@ class SessionDriver(threading.Thread):
         self._progress(loop.iteration, 0)
         self._report(Status.COMPLETED, None)
 
+    def _order(self, loop: TherapyLoop, request: Any, sides: dict[str, bool]) -> EpisodeOrder:
+        return EpisodeOrder(
+            request.iteration,
+            request.episode,
+            loop.plan.task,
+            request.config,
+            request.reference,
+            self.pace == "realtime",
+            sides["patient"],
+            sides["therapist"],
+        )
+
+    def _prepare(self, loop: TherapyLoop, sides: dict[str, bool]) -> None:
+        """Have the worker compute the start snapshot now, before the first episode."""
+        request = loop.next_episode()
+        if request is None:
+            return
+        self.conn.send(("prepare", self._order(loop, request, sides)))
+        kind, *rest = self._receive()
+        if kind == "error":
+            raise RuntimeError(rest[0])
+        self.worker_ready.set()
+
     def _hold_while_paused(self) -> None:
         while self.block.flag("pause") and not self.ending:
             self._wake.wait(0.1)
@@ -144,13 +159,14 @@ class SessionDriver(threading.Thread):
     # ------------------------------------------------------------ the worker
     def _start_worker(self) -> None:
         parent, child = SPAWN.Pipe()
-        self.worker = SPAWN.Process(
+        worker = SPAWN.Process(
             target=worker_main,
             args=(child, self.block),
             daemon=True,
             name=f"control-worker-{self.session_id}",
         )
-        self.worker.start()
+        worker.start()
+        self.worker = worker  # only a started process: _stop_worker may join it
         child.close()
         self.conn = parent
         kind, *_ = self._receive()

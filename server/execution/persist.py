@@ -58,7 +58,7 @@ def store_episode(
     metrics: dict[str, Any],
 ) -> None:
     """Commit one finished episode (metrics + the 1 kHz record, checksummed)."""
-    meta = {k: v for k, v in record.meta.items() if isinstance(v, int | float | str | bool)}
+    meta = {k: v for k, v in record.meta.items() if isinstance(v, int | float | str | bool | list)}
     crud.add_episode(
         db,
         session_id,

@@ -5,16 +5,22 @@ It is the only place that steps physics. Safety lives here: references are valid
 :class:`control.humans.ExternalInput` (TTL 250 ms, clamp 30 N); e-stop and stop flags are
 checked every 10 ms. Messages on the pipe (tuples, first item the kind):
 
-  web -> worker: ("episode", EpisodeOrder) | ("quit",)
+  web -> worker: ("prepare", EpisodeOrder) | ("episode", EpisodeOrder) | ("quit",)
   worker -> web: ("ready", n_bodies) | ("record", iteration, episode, arrays, meta)
-                 | ("error", message)
+                 | ("prepared",) | ("error", message)
+
+Real-time episodes run at a raised scheduling priority (nice -10) when the process may
+raise it (root / CAP_SYS_NICE), so the 1 kHz loops win over the web process's bursts
+(record persistence, policy updates); fast episodes keep the normal priority.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 import traceback
+from collections.abc import Iterator
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any
@@ -26,7 +32,7 @@ from control.record import PlanarTrajectory
 from control.tasks import DesiredMotion
 from server.execution.shared import PHASES, SharedBlock, offsets
 
-PUBLISH_EVERY = 10  # steps between state samples and flag checks (100 Hz)
+PUBLISH_EVERY = 20  # steps between state samples and flag checks (50 Hz)
 
 
 @dataclass(frozen=True)
@@ -58,12 +64,36 @@ def worker_main(conn: Connection, block: SharedBlock) -> None:
             message = conn.recv()
         except (EOFError, OSError):
             return
-        if message[0] != "episode":
+        if message[0] not in ("episode", "prepare"):
             return
         try:
-            conn.send(_run(bed, message[1], block, body_ids))
+            if message[0] == "prepare":
+                bed.prepare(message[1].task, message[1].config)
+                conn.send(("prepared",))
+                continue
+            with _priority(message[1].realtime):
+                conn.send(_run(bed, message[1], block, body_ids))
         except Exception as exc:  # report, keep serving: the driver decides
             conn.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"))
+
+
+@contextlib.contextmanager
+def _priority(raise_it: bool, nice: int = -10) -> Iterator[None]:
+    """Run at ``nice`` while ``raise_it`` (silently keeps the priority if not permitted)."""
+    before = os.getpriority(os.PRIO_PROCESS, 0)
+    raised = False
+    if raise_it:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
+            raised = True
+        except OSError:
+            pass
+    try:
+        yield
+    finally:
+        if raised:
+            with contextlib.suppress(OSError):
+                os.setpriority(os.PRIO_PROCESS, 0, before)
 
 
 def _run(
@@ -73,20 +103,18 @@ def _run(
     from control.humans import ExternalInput
 
     safety = order.config.safety
-    inputs = {
-        "patient_input": ExternalInput(
-            block.patient_input, safety.human_input_ttl, safety.human_force_max
-        )
-        if order.patient_browser
-        else None,
-        "therapist_input": ExternalInput(
-            block.therapist_input, safety.human_input_ttl, safety.human_force_max
-        )
-        if order.therapist_browser
-        else None,
-    }
+
+    def source(buffer: Any, wanted: bool) -> ExternalInput | None:
+        ttl, cap = safety.human_input_ttl, safety.human_force_max
+        return ExternalInput(buffer, ttl, cap) if wanted else None
+
     publisher = _Publisher(block, order, body_ids)
-    live = LiveLink(callback=publisher, every=PUBLISH_EVERY, **inputs)
+    live = LiveLink(
+        callback=publisher,
+        every=PUBLISH_EVERY,
+        patient_input=source(block.patient_input, order.patient_browser),
+        therapist_input=source(block.therapist_input, order.therapist_browser),
+    )
     record = bed.run_episode(
         order.task, order.config, order.reference, realtime=order.realtime, live=live
     )
@@ -143,7 +171,8 @@ class _Publisher:
         forces = bed.last_forces
         s[slots["patient_force"]] = forces[0:2]
         s[slots["therapist_force"]] = forces[4:6]
-        s[slots["f_ext_therapist"]] = bed.jac.pinv_jt[1, :2] @ bed._observer.r[ta.dof]
+        residual = bed._observer.catch_up(k)  # deferred observer: fold in the last steps
+        s[slots["f_ext_therapist"]] = bed.jac.pinv_jt[1, :2] @ residual[ta.dof]
         s[slots["overruns"]] = bed.status.get("overruns", 0)
         s[slots["wall_time"]] = time.monotonic()
         self.block.poses[:, :3] = d.xpos[self.ids]

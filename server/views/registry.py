@@ -1,7 +1,10 @@
-"""The live 3D views of running sessions: created when a session's driver starts, fed at
+"""The live 3D views of running sessions: built when the first viewer asks for them, fed at
 30 Hz by one publisher thread per session, torn down when the session ends.
 
-The registry hooks ``SessionManager.on_driver``. Each :class:`LiveViews` thread builds the
+The registry hooks ``SessionManager.on_driver`` and remembers each live driver; a session's
+views (two viser servers plus a publisher thread) exist only once someone opens them, so
+unattended sessions (e.g. simulated humans at ``fast`` pace, or many concurrent sessions)
+cost nothing in the web process. Each :class:`LiveViews` thread builds the
 session's :class:`web.SessionViews` (two viser servers on loopback), then loops: read the
 latest :class:`control.state.LiveFrame` from shared memory, publish it, republish the
 iteration overlay only when the driver replaced it. Forces dragged in a view go to
@@ -12,7 +15,6 @@ iteration overlay only when the driver replaced it. Forces dragged in a view go 
 from __future__ import annotations
 
 import contextlib
-import io
 import logging
 import threading
 import time
@@ -101,8 +103,8 @@ class LiveViews(threading.Thread):
         with self.session_factory() as db:
             info = session_info(get_session(db, self.session_id))
         callbacks = session_callbacks(self.session_id, self.manager, self.session_factory)
-        with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner per server
-            return SessionViews(self.geometry, info, callbacks)
+        _quiet_viser()
+        return SessionViews(self.geometry, info, callbacks)
 
     def _loop(self, views: SessionViews) -> None:
         overlay, ended_at, due = None, None, time.monotonic()
@@ -135,8 +137,7 @@ class LiveViews(threading.Thread):
         for side in ("patient", "therapist"):
             with contextlib.suppress(Exception):
                 self.manager.clear_human_input(self.session_id, side)
-        with contextlib.redirect_stdout(io.StringIO()):
-            views.close()
+        views.close()
         log.info("views of session %s closed", self.session_id)
 
 
@@ -155,6 +156,7 @@ class ViewRegistry:
         self.rate, self.linger = rate, linger
         self._geometry = geometry
         self._live: dict[int, LiveViews] = {}
+        self._drivers: dict[int, Any] = {}
         self._lock = threading.Lock()
 
     @property
@@ -173,26 +175,45 @@ class ViewRegistry:
         if driver is None:
             self._drop(session_id)
             return
-        live = LiveViews(
-            session_id,
-            driver,
-            self.manager,
-            self.session_factory,
-            self.geometry,
-            self.rate,
-            self.linger,
-        )
         with self._lock:
-            old = self._live.get(session_id)
-            self._live[session_id] = live
+            self._drivers[session_id] = driver
+            old = self._live.pop(session_id, None)
         if old is not None:
             old.stop()
-        live.start()
 
-    def views(self, session_id: int, timeout: float = READY_TIMEOUT) -> SessionViews | None:
-        """The session's views once built (None when the session has none)."""
+    def available(self, session_id: int) -> bool:
+        """Whether the session has (or can build) live views now."""
+        with self._lock:
+            live, driver = self._live.get(session_id), self._drivers.get(session_id)
+        if live is not None and live.is_alive():
+            return True
+        return driver is not None and driver.is_alive()
+
+    def _ensure(self, session_id: int) -> LiveViews | None:
+        """The session's LiveViews, started on first use while its driver runs."""
         with self._lock:
             live = self._live.get(session_id)
+            if live is not None:
+                return live
+            driver = self._drivers.get(session_id)
+            if driver is None or not driver.is_alive():
+                return None
+            live = LiveViews(
+                session_id,
+                driver,
+                self.manager,
+                self.session_factory,
+                self.geometry,
+                self.rate,
+                self.linger,
+            )
+            self._live[session_id] = live
+        live.start()
+        return live
+
+    def views(self, session_id: int, timeout: float = READY_TIMEOUT) -> SessionViews | None:
+        """The session's views, built on first use (None when the session has none)."""
+        live = self._ensure(session_id)
         if live is None or not live.ready.wait(timeout) or not live.is_alive():
             return None
         return live.views
@@ -203,6 +224,7 @@ class ViewRegistry:
 
     def _drop(self, session_id: int) -> None:
         with self._lock:
+            self._drivers.pop(session_id, None)
             live = self._live.pop(session_id, None)
         if live is not None:
             live.stop()
@@ -215,3 +237,15 @@ class ViewRegistry:
             live.stop()
         for live in lives:
             live.join(5.0)
+
+
+def _quiet_viser() -> None:
+    """viser prints a banner through rich's global console for every server it starts.
+
+    Silence that console (rich output only) instead of swapping ``sys.stdout``, which is
+    process-wide and not thread-safe: two sessions starting at once could leave stdout
+    pointing at a discarded buffer.
+    """
+    import rich
+
+    rich.get_console().quiet = True

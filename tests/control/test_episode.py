@@ -199,9 +199,23 @@ def test_realtime_pacing_keeps_the_wall_clock(bed, triangle) -> None:  # type: i
 def test_deferred_observer_equals_the_live_recursion(triangle) -> None:  # type: ignore[no-untyped-def]
     cfg = EpisodeConfig(method="proposed", seed=5)
     batch = Testbed(cfg).run_episode(triangle, cfg)  # fast: observer evaluated afterwards
-    live = Testbed(cfg).run_episode(triangle, cfg, live=LiveLink())  # live: inside the loop
+    live = Testbed(cfg).run_episode(triangle, cfg, live=LiveLink(live_observer=True))
     np.testing.assert_allclose(batch.f_ext_therapist, live.f_ext_therapist, atol=1e-9)
     np.testing.assert_array_equal(batch.patient_pos, live.patient_pos)
+
+
+def test_caught_up_residual_seen_by_live_views_equals_the_full_recursion(triangle) -> None:  # type: ignore[no-untyped-def]
+    seen: dict[int, np.ndarray] = {}
+
+    def callback(k: int, bed: Testbed) -> None:
+        seen[k] = bed._observer.catch_up(k).copy()  # type: ignore[attr-defined]
+
+    cfg = EpisodeConfig(method="proposed", seed=6)
+    bed = Testbed(cfg)
+    rec = bed.run_episode(triangle, cfg, live=LiveLink(callback=callback, every=100))
+    full = bed._observer.residuals(rec.n_samples)  # type: ignore[attr-defined]
+    for k in (0, 3300, 6800, 10000):
+        np.testing.assert_allclose(seen[k], full[k], atol=1e-9)
 
 
 def test_monitored_rate_limit_never_acts_so_batch_runs_equal_limited_runs(triangle) -> None:  # type: ignore[no-untyped-def]

@@ -125,7 +125,7 @@ def view_page(session_id: SessionIdPath, role: ViewRole, request: Request) -> Re
         # viser's client would follow ?websocket= to any server: only ever to this one
         return RedirectResponse(f"/viz/{session_id}/{role}/", status_code=307)
     registry = getattr(request.app.state, "views", None)
-    if registry is None or registry.live(session_id) is None:
+    if registry is None or not registry.available(session_id):
         status = session_status(request.app, session_id)
         text = (
             f"Session {session_id} has no live view now (it is {status}); views exist while it runs"
