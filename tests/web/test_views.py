@@ -3,7 +3,6 @@ markers, and who may drag or press a button."""
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import io
 from collections.abc import Iterator
@@ -16,6 +15,7 @@ import pytest
 
 from control.geometry import SceneGeometry
 from control.state import IterationOverlay, LiveFrame
+from tests.web.rawclient import in_thread  # own event loop: Playwright may hold the main one
 from web import SessionInfo, SessionViews, ViewCallbacks, Viewer
 from web.panels import progress_percent, progress_text
 from web.robot import body_node, capsule_mesh
@@ -189,14 +189,14 @@ def test_drags_count_only_for_the_admitted_therapist(setup: tuple[SessionViews, 
     calls.forces.clear()
     anonymous = drag_event(12, "start")
     for event in (anonymous, drag_event(11, "start")):
-        asyncio.run(view._on_drag(event))
+        in_thread(lambda event=event: view._on_drag(event))
     assert calls.forces == []
     assert anonymous.client.notes == ["Dragging is not yours here"]
-    asyncio.run(view._on_drag(drag_event(10, "start")))
-    asyncio.run(view._on_drag(drag_event(10, "update", pull=0.2)))
+    in_thread(lambda: view._on_drag(drag_event(10, "start")))
+    in_thread(lambda: view._on_drag(drag_event(10, "update", pull=0.2)))
     assert [(s, v) for s, _, v in calls.forces] == [("therapist", THER)] * 2
     assert calls.forces[-1][1][0] == pytest.approx(20.0, rel=0.2)
-    asyncio.run(view._on_drag(drag_event(10, "end")))
+    in_thread(lambda: view._on_drag(drag_event(10, "end")))
     assert calls.clears[-1] == "therapist"
     assert not view.spring.active
 
