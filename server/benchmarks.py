@@ -30,45 +30,10 @@ TASK = {"corners": [[0.40, -0.15], [0.65, 0.0], [0.40, 0.15]], "duration": 10.0}
 
 @contextmanager
 def _service(tmp: Path) -> Iterator[tuple[str, Any]]:
-    import uvicorn
+    from server.local import local_service
 
-    from server.app import create_app
-    from server.db.crud.users import create_user
-    from server.settings import Settings
-
-    settings = Settings(
-        data_dir=tmp,
-        port=0,
-        log_level="WARNING",
-        argon2_time_cost=1,
-        argon2_memory_cost=1024,
-        argon2_parallelism=1,
-    )
-    app = create_app(settings)
-    server = uvicorn.Server(
-        uvicorn.Config(
-            app,
-            host="127.0.0.1",
-            port=0,
-            log_config=None,
-            access_log=False,
-            lifespan="on",
-            log_level="warning",
-        )
-    )
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    while not server.started:
-        time.sleep(0.02)
-    with app.state.session_factory() as db:
-        create_user(db, "bench", "therapist", app.state.passwords.hash(PASSWORD))
-        db.commit()
-    port = server.servers[0].sockets[0].getsockname()[1]
-    try:
-        yield f"http://127.0.0.1:{port}", app
-    finally:
-        server.should_exit = True
-        thread.join(60)
+    with local_service(tmp, "bench", PASSWORD) as (base, app):
+        yield base, app
 
 
 def _client(base: str) -> tuple[httpx.Client, str]:

@@ -12,7 +12,6 @@ process).
 from __future__ import annotations
 
 import tempfile
-import threading
 import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -31,37 +30,10 @@ TASK = {"corners": [[0.40, -0.15], [0.65, 0.0], [0.40, 0.15]], "duration": 10.0}
 
 @contextmanager
 def _service(tmp: Path) -> Iterator[tuple[str, Any]]:
-    import uvicorn
+    from server.local import local_service
 
-    from server.app import create_app
-    from server.db.crud.users import create_user
-    from server.settings import Settings
-
-    settings = Settings(
-        data_dir=tmp,
-        port=0,
-        log_level="WARNING",
-        argon2_time_cost=1,
-        argon2_memory_cost=1024,
-        argon2_parallelism=1,
-    )
-    app = create_app(settings)
-    config = uvicorn.Config(
-        app, host="127.0.0.1", port=0, log_config=None, lifespan="on", log_level="warning"
-    )
-    server = uvicorn.Server(config)
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    while not server.started:
-        time.sleep(0.02)
-    with app.state.session_factory() as db:
-        create_user(db, "viz", "therapist", app.state.passwords.hash(PASSWORD))
-        db.commit()
-    try:
-        yield f"http://127.0.0.1:{server.servers[0].sockets[0].getsockname()[1]}", app
-    finally:
-        server.should_exit = True
-        thread.join(60)
+    with local_service(tmp, "viz", PASSWORD) as (base, app):
+        yield base, app
 
 
 def _start(base: str) -> tuple[httpx.Client, str, int]:

@@ -8,8 +8,6 @@ named ``server`` there would shadow the real ``server`` package.)
 from __future__ import annotations
 
 import os
-import threading
-import time
 import uuid
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
@@ -19,7 +17,6 @@ from typing import Any
 
 import httpx
 import numpy as np
-import uvicorn
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session
@@ -27,6 +24,7 @@ from sqlalchemy.orm import Session
 from server.app import create_app
 from server.db.crud.users import create_user
 from server.db.models import User
+from server.local import serve_in_thread
 from server.runner import NullRunner, SessionRunner
 from server.settings import Settings
 from server.skill_fit import SkillFitter, unavailable_skill_fitter
@@ -123,29 +121,8 @@ def run_server(
     the_runner = runner if runner is not None else NullRunner()
     fitter = skill_fitter or unavailable_skill_fitter  # tests opt in to a real fitter
     app = create_app(settings, runner_factory=lambda _ctx: the_runner, skill_fitter=fitter)
-    config = uvicorn.Config(
-        app,
-        host="127.0.0.1",
-        port=0,
-        log_config=None,
-        access_log=False,
-        lifespan="on",
-        log_level="warning",
-    )
-    server = uvicorn.Server(config)
-    thread = threading.Thread(target=server.run, name="uvicorn-test", daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 30
-    while not server.started:
-        if not thread.is_alive() or time.monotonic() > deadline:
-            raise RuntimeError("uvicorn did not start")
-        time.sleep(0.01)
-    port = server.servers[0].sockets[0].getsockname()[1]
-    try:
-        yield LiveServer(base_url=f"http://127.0.0.1:{port}", app=app, runner=the_runner)
-    finally:
-        server.should_exit = True
-        thread.join(timeout=30)
+    with serve_in_thread(app, name="uvicorn-test") as base:
+        yield LiveServer(base_url=base, app=app, runner=the_runner)
 
 
 def session_body(patient_id: int, **overrides: Any) -> dict[str, Any]:

@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
 import httpx
-import uvicorn
 from server_testkit import LiveServer
 
 from server.app import create_app
 from server.execution.manager import SessionManager, session_manager_factory
+from server.local import serve_in_thread
 from server.settings import Settings
 from server.therapy.skills import fit_skill_from_sessions
 
@@ -27,30 +26,8 @@ def run_service(settings: Settings) -> Iterator[LiveServer]:
     app = create_app(
         settings, runner_factory=session_manager_factory, skill_fitter=fit_skill_from_sessions
     )
-    config = uvicorn.Config(
-        app,
-        host="127.0.0.1",
-        port=0,
-        log_config=None,
-        access_log=False,
-        lifespan="on",
-        log_level="warning",
-        ws_ping_interval=None,
-    )
-    server = uvicorn.Server(config)
-    thread = threading.Thread(target=server.run, name="uvicorn-service", daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 60
-    while not server.started:
-        if not thread.is_alive() or time.monotonic() > deadline:
-            raise RuntimeError("uvicorn did not start")
-        time.sleep(0.02)
-    port = server.servers[0].sockets[0].getsockname()[1]
-    try:
-        yield LiveServer(base_url=f"http://127.0.0.1:{port}", app=app, runner=app.state.runner)
-    finally:
-        server.should_exit = True
-        thread.join(timeout=60)
+    with serve_in_thread(app, name="uvicorn-service") as base:
+        yield LiveServer(base_url=base, app=app, runner=app.state.runner)
 
 
 def manager(live: LiveServer) -> SessionManager:

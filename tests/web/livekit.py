@@ -3,18 +3,16 @@ streaming and browser tests. Worker processes use the spawn start method: pytest
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-import uvicorn
-
 import tests.web.fakes  # noqa: F401  (puts tests/server on sys.path for server_testkit)
 from server.app import create_app
 from server.execution.manager import session_manager_factory
+from server.local import serve_in_thread
 from server.therapy.skills import fit_skill_from_sessions
 
 SHORT_TASK = {"corners": [[0.4, -0.15], [0.65, 0.0], [0.4, 0.15]], "duration": 4.0}
@@ -30,23 +28,8 @@ def real_server(data_dir: Path) -> Iterator[Any]:
         runner_factory=session_manager_factory,
         skill_fitter=fit_skill_from_sessions,
     )
-    config = uvicorn.Config(
-        app, host="127.0.0.1", port=0, log_config=None, lifespan="on", log_level="warning"
-    )
-    server = uvicorn.Server(config)
-    thread = threading.Thread(target=server.run, name="uvicorn-web-test", daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 60
-    while not server.started:
-        if not thread.is_alive() or time.monotonic() > deadline:
-            raise RuntimeError("uvicorn did not start")
-        time.sleep(0.02)
-    port = server.servers[0].sockets[0].getsockname()[1]
-    try:
-        yield LiveServer(base_url=f"http://127.0.0.1:{port}", app=app, runner=app.state.runner)
-    finally:
-        server.should_exit = True
-        thread.join(timeout=60)
+    with serve_in_thread(app, name="uvicorn-web-test") as base:
+        yield LiveServer(base_url=base, app=app, runner=app.state.runner)
 
 
 def session_body(patient_id: int, **changes: Any) -> dict[str, Any]:
