@@ -24,8 +24,9 @@ from typing import Any
 
 import httpx
 
+from server.local import login, start_realtime_session, wait_for_episode
+
 PASSWORD = "bench-password-123"
-TASK = {"corners": [[0.40, -0.15], [0.65, 0.0], [0.40, 0.15]], "duration": 10.0}
 
 
 @contextmanager
@@ -37,40 +38,15 @@ def _service(tmp: Path) -> Iterator[tuple[str, Any]]:
 
 
 def _client(base: str) -> tuple[httpx.Client, str]:
-    token = httpx.post(
-        f"{base}/api/auth/token", data={"username": "bench", "password": PASSWORD}, timeout=30
-    ).json()["access_token"]
-    client = httpx.Client(base_url=base, timeout=30, headers={"Authorization": f"Bearer {token}"})
-    return client, token
+    return login(base, "bench", PASSWORD)
 
 
-def _start_session(client: httpx.Client, patient: int, **extra: Any) -> int:
-    body = {
-        "patient_id": patient,
-        "task": TASK,
-        "method": "proposed",
-        "stage": 1,
-        "patient": {"kind": "simulated", "seed": 1},
-        "therapist": {"kind": "simulated"},
-        "iterations": 1,
-        "episodes": 1,
-        "pace": "realtime",
-        **extra,
-    }
-    sid = int(client.post("/api/sessions", json=body).json()["id"])
-    client.post(f"/api/sessions/{sid}/start").raise_for_status()
-    return sid
+def _start_session(client: httpx.Client, patient: int) -> int:
+    return start_realtime_session(client, patient)
 
 
-def _wait_episode(app: Any, sid: int, timeout: float = 120.0) -> None:
-    deadline = time.monotonic() + timeout
-    while True:
-        frame = app.state.runner.frame(sid)
-        if frame is not None and frame.phase == "episode" and frame.time > 0.5:
-            return
-        if time.monotonic() > deadline:
-            raise RuntimeError(f"session {sid} never reached its episode")
-        time.sleep(0.05)
+def _wait_episode(app: Any, sid: int) -> None:
+    wait_for_episode(app, sid)
 
 
 # --------------------------------------------------------------------------- live latency

@@ -67,3 +67,45 @@ def local_service(data_dir: Path, username: str, password: str) -> Iterator[tupl
             create_user(db, username, "therapist", app.state.passwords.hash(password))
             db.commit()
         yield base, app
+
+
+BENCH_TASK = {"corners": [[0.40, -0.15], [0.65, 0.0], [0.40, 0.15]], "duration": 10.0}
+
+
+def login(base: str, username: str, password: str) -> tuple[Any, str]:
+    """An httpx client with a bearer token for ``username``, and the token."""
+    import httpx
+
+    form = {"username": username, "password": password}
+    token = httpx.post(f"{base}/api/auth/token", data=form, timeout=30).json()["access_token"]
+    client = httpx.Client(base_url=base, timeout=30, headers={"Authorization": f"Bearer {token}"})
+    return client, str(token)
+
+
+def start_realtime_session(client: Any, patient_id: int, episodes: int = 1) -> int:
+    """Create and start a real-time session with simulated humans (benchmarks); its id."""
+    body = {
+        "patient_id": patient_id,
+        "task": BENCH_TASK,
+        "method": "proposed",
+        "stage": 1,
+        "patient": {"kind": "simulated", "seed": 1},
+        "therapist": {"kind": "simulated"},
+        "iterations": 1,
+        "episodes": episodes,
+        "pace": "realtime",
+    }
+    sid = int(client.post("/api/sessions", json=body).json()["id"])
+    client.post(f"/api/sessions/{sid}/start").raise_for_status()
+    return sid
+
+
+def wait_for_episode(app: Any, session_id: int, timeout: float = 120.0) -> None:
+    """Until the session's worker publishes its episode phase (spawning takes seconds)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        frame = app.state.runner.frame(session_id)
+        if frame is not None and frame.phase == "episode" and frame.time > 0.5:
+            return
+        time.sleep(0.05)
+    raise RuntimeError(f"session {session_id} never reached its episode in {timeout} s")

@@ -22,10 +22,10 @@ from typing import Any
 import httpx
 import numpy as np
 
+from server.local import login, start_realtime_session, wait_for_episode
 from server.views.probe import StreamStats, watch_many
 
 PASSWORD = "bench-viz-password"
-TASK = {"corners": [[0.40, -0.15], [0.65, 0.0], [0.40, 0.15]], "duration": 10.0}
 
 
 @contextmanager
@@ -37,35 +37,13 @@ def _service(tmp: Path) -> Iterator[tuple[str, Any]]:
 
 
 def _start(base: str) -> tuple[httpx.Client, str, int]:
-    token = httpx.post(
-        f"{base}/api/auth/token", data={"username": "viz", "password": PASSWORD}, timeout=30
-    ).json()["access_token"]
-    client = httpx.Client(base_url=base, timeout=30, headers={"Authorization": f"Bearer {token}"})
+    client, token = login(base, "viz", PASSWORD)
     patient = client.post("/api/patients", json={"code": "BENCH-VIZ"}).json()["id"]
-    body = {
-        "patient_id": patient,
-        "task": TASK,
-        "method": "proposed",
-        "stage": 1,
-        "patient": {"kind": "simulated", "seed": 1},
-        "therapist": {"kind": "simulated"},
-        "iterations": 1,
-        "episodes": 3,
-        "pace": "realtime",
-    }
-    sid = int(client.post("/api/sessions", json=body).json()["id"])
-    client.post(f"/api/sessions/{sid}/start").raise_for_status()
-    return client, token, sid
+    return client, token, start_realtime_session(client, patient, episodes=3)
 
 
-def _wait_for_episode(app: Any, sid: int, timeout: float = 120.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        frame = app.state.runner.frame(sid)
-        if frame is not None and frame.phase == "episode" and frame.time > 0.5:
-            return
-        time.sleep(0.05)
-    raise RuntimeError(f"session {sid} never reached its episode in {timeout} s")
+def _wait_for_episode(app: Any, sid: int) -> None:
+    wait_for_episode(app, sid)
 
 
 def _group(url: str, viewers: int, seconds: float) -> dict[str, Any]:
