@@ -73,6 +73,7 @@ def _print_demo(app: Any, host: str, port: int) -> None:
         f"  therapist log-in: {logins.therapist_username} / {logins.therapist_password}\n"
         f"  patient log-in:   {logins.patient_username} / {logins.patient_password}\n"
         f"  patient record:   {logins.patient_code} (linked to {logins.patient_username})\n"
+        f"  dashboard:        {base}/app/\n"
         f"  API docs:         {base}/docs\n"
         f"  log-ins kept in:  {app.state.settings.data_dir / 'demo_logins.json'}",
         flush=True,

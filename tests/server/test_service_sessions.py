@@ -259,3 +259,34 @@ def test_a_fitted_skill_model_treats_a_new_patient_without_the_therapist(service
     episodes = client.get(f"/api/sessions/{sid}/metrics").json()["iterations"][0]["episodes"]
     assert episodes[0]["metrics"]["therapist_force_mean"] < 0.5  # nobody on the therapist side
     assert episodes[0]["metrics"]["interventions"] == 0
+
+
+def test_estop_mid_episode_stops_the_session_keeps_no_partial_episode_and_is_audited(
+    service,
+) -> None:  # type: ignore[no-untyped-def]
+    client = service.as_user("ther-a")
+    patient = new_patient(client, "E2E-ESTOP")
+    sid = create_and_start(client, session_body(patient, pace="realtime", iterations=1, episodes=2))
+    runner = manager(service)
+    deadline = time.monotonic() + 60
+    while (
+        runner.frame(sid) is None
+        or runner.frame(sid).phase != "episode"
+        or runner.frame(sid).time < 1.0
+    ):
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    response = client.post(f"/api/sessions/{sid}/estop", json={"reason": "test"})
+    assert response.status_code == 200
+    assert response.json()["status"] == "stopped"
+    driver = runner.drivers[sid]
+    driver.join(30)
+    assert not driver.is_alive()
+    assert not driver.worker.is_alive()  # the worker was told to quit
+    metrics = client.get(f"/api/sessions/{sid}/metrics").json()
+    assert metrics["iterations"] == []  # the e-stopped episode is not stored as finished
+    with service.db() as db:
+        from sqlalchemy import text
+
+        actions = [r[0] for r in db.execute(text("SELECT action FROM audit_log")).all()]
+    assert "session.estop" in actions
