@@ -28,6 +28,7 @@ TASK_Y_RANGE: tuple[float, float] = (-0.35, 0.35)
 TASK_HEIGHT: float = 0.40  # handle height of the task plane [m] (flange at 0.45 m)
 DURATION_RANGE: tuple[float, float] = (4.0, 60.0)  # [s]
 MAX_PEAK_SPEED: float = 0.5  # [m/s]
+MIN_SIDE: float = 0.02  # shortest side of a task polygon [m]
 
 TRIANGLE = ((0.40, -0.15), (0.65, 0.0), (0.40, 0.15))
 RECTANGLE = ((0.40, -0.15), (0.60, -0.15), (0.60, 0.15), (0.40, 0.15))
@@ -148,9 +149,9 @@ def _validated_corners(corners: object) -> FloatArray:
         raise ConfigError("corners must be finite numbers (no NaN or inf)")
     _check_inside(arr)
     sides = np.linalg.norm(np.diff(np.vstack([arr, arr[:1]]), axis=0), axis=1)
-    if sides.min() < 0.02:
+    if sides.min() < MIN_SIDE:
         raise ConfigError(
-            f"every side must be at least 0.02 m long; shortest is {sides.min():.4f} m"
+            f"every side must be at least {MIN_SIDE} m long; shortest is {sides.min():.4f} m"
         )
     return arr
 

@@ -1,7 +1,9 @@
 """Task geometry checks for custom polygons (pure functions, no pydantic).
 
 Coordinates are in the robot-base X-Y plane [m]. A custom task is a closed polygon traced
-once in ``duration`` seconds: corner 0 -> 1 -> ... -> n-1 -> 0.
+once in ``duration`` seconds: corner 0 -> 1 -> ... -> n-1 -> 0. The workspace, side and
+duration limits are control/'s (``control.tasks``), and :func:`polygon_problems` finally asks
+``control.tasks.DesiredMotion`` itself, so the API never accepts a task the worker refuses.
 """
 
 from __future__ import annotations
@@ -11,13 +13,15 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-NAMED_TASKS = ("triangle", "rectangle")
-WORKSPACE_X = (0.25, 0.75)  # [m] planar workspace box, robot-base frame
-WORKSPACE_Y = (-0.35, 0.35)  # [m]
-MIN_EDGE = 0.01  # [m] shortest edge between consecutive corners
+from control import tasks as control_tasks
+
+NAMED_TASKS = tuple(control_tasks.NAMED_TASKS)
+WORKSPACE_X = control_tasks.TASK_X_RANGE  # [m] planar workspace box, robot-base frame
+WORKSPACE_Y = control_tasks.TASK_Y_RANGE  # [m]
+MIN_EDGE = control_tasks.MIN_SIDE  # [m] shortest edge between consecutive corners
 MIN_AREA = 1e-4  # [m^2] smallest enclosed area (1 cm^2): corners must not lie on one line
 MAX_MEAN_SPEED = 0.25  # [m/s] reference speed bound of the safety layer (domain spec 4.3)
-MIN_DURATION, MAX_DURATION = 4.0, 60.0  # [s]
+MIN_DURATION, MAX_DURATION = control_tasks.DURATION_RANGE  # [s]
 MIN_CORNERS, MAX_CORNERS = 3, 32
 
 Point = Sequence[float]
@@ -63,7 +67,22 @@ def polygon_problems(corners: Sequence[Point], duration: float) -> list[str]:
             f"duration {duration} s is too short: a perimeter of {perimeter:.3f} m at "
             f"<= {MAX_MEAN_SPEED} m/s needs >= {needed:.1f} s"
         )
+    if not problems:
+        problems += _control_problems(corners, duration)
     return problems
+
+
+def _control_problems(corners: Sequence[Point], duration: float) -> list[str]:
+    """What control/'s DesiredMotion refuses (the worker's own rules), if anything."""
+    import numpy as np
+
+    from control.errors import ConfigError
+
+    try:
+        control_tasks.DesiredMotion(np.asarray(corners, dtype=float), duration=float(duration))
+    except ConfigError as exc:
+        return [str(exc)]
+    return []
 
 
 def task_key(task: Any) -> str:
