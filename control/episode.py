@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from control.config import EpisodeConfig, ImpedanceGains
 from control.errors import ConfigError, UnstableSimulation
 from control.humans import ExternalInput, SimulatedTherapist, patient_drive
-from control.observer import JacobianCache
+from control.observer import JacobianCache, MomentumObserver
 from control.record import EpisodeRecord, PlanarTrajectory
 from control.scene import SIDES, ArmIndex, load_scene, reset_home
 from control.tasks import TASK_HEIGHT, DesiredMotion
@@ -89,6 +89,8 @@ class Testbed:
         self._snapshots: dict[tuple[Any, ...], tuple[FloatArray, ...]] = {}
         self.status: dict[str, Any] = {"step": 0, "phase": "idle"}
         self.last_forces = np.zeros(6)  # patient human xy, band xy, therapist xy [N]
+        self.observer: MomentumObserver | None = None  # the running episode's observer
+        self._restored_residual = np.zeros(self.model.nv)
 
     # ---------------------------------------------------------------- public API
     def run_episode(
@@ -155,7 +157,7 @@ class Testbed:
         )
 
     def _observer_state(self) -> FloatArray:
-        obs = getattr(self, "_observer", None)
+        obs = self.observer
         return np.zeros(self.model.nv) if obs is None else obs.r.copy()
 
     def _restore(self, snap: tuple[FloatArray, ...]) -> None:

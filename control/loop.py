@@ -57,8 +57,8 @@ def run_loop(
     live_estimate = method == "baseline2" or (live is not None and live.live_observer)
     deferred = n if (recording and not live_estimate) else 0
     obs = MomentumObserver(m, d, cfg.observer, noise, deferred_steps=deferred)
-    obs.start(getattr(bed, "_restored_residual", np.zeros(m.nv)))
-    bed._observer = obs  # type: ignore[attr-defined]
+    obs.start(bed._restored_residual)
+    bed.observer = obs
     mode = cfg.controller.rate_limit_mode
     active = mode == "active" or (mode == "auto" and realtime)
     limiter = TorqueRateLimiter(m, d, cfg.controller.torque_rate_limit, active=active)

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from control.config import EpisodeConfig
+from control.observer import MomentumObserver
 from control.record import EpisodeRecord, PlanarTrajectory
 from control.tasks import DesiredMotion
 
@@ -66,12 +67,18 @@ class Recorder:
         self.vel[k] = vel
         self.q[k] = q
         if not self._deferred:
-            self.residual[k] = self.bed._observer.r  # type: ignore[attr-defined]
+            self.residual[k] = self._observer.r
         self.humans[k] = (fx, fy, gx, gy, tx, ty)
         self.stiffness[k] = stiffness
         if k % self.refresh == 0:
             j = k // self.refresh
             self.pinv[j] = self.bed.jac.pinv_jt
+
+    @property
+    def _observer(self) -> MomentumObserver:
+        obs = self.bed.observer
+        assert obs is not None, "the recorder runs inside an episode"
+        return obs
 
     def configure(self, deferred_observer: bool, track_torque: bool) -> None:
         """Deferred observer: residuals come from the observer at the end. ``track_torque``
@@ -88,7 +95,7 @@ class Recorder:
 
     def applied_torques(self, n: int) -> np.ndarray:
         """Joint torques applied in steps 0..n-2 (or fewer), for the rate-limit check."""
-        obs = self.bed._observer  # type: ignore[attr-defined]
+        obs = self._observer
         if self._torque is not None:
             return self._torque[:n]
         return obs.act_log[1:n]
@@ -98,7 +105,7 @@ class Recorder:
         pa, ta = self.bed.arms["patient"], self.bed.arms["therapist"]
         t = np.arange(n, dtype=np.float64) * self.bed.dt
         if self._deferred:
-            self.residual[:n] = self.bed._observer.residuals(n)  # type: ignore[attr-defined]
+            self.residual[:n] = self._observer.residuals(n)
         idx = np.arange(n) // self.refresh
         est_p = np.einsum("kij,kj->ki", self.pinv[idx, 0], self.residual[:n, :7])
         est_t = np.einsum("kij,kj->ki", self.pinv[idx, 1], self.residual[:n, 7:])

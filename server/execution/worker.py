@@ -171,7 +171,7 @@ class _Publisher:
         forces = bed.last_forces
         s[slots["patient_force"]] = forces[0:2]
         s[slots["therapist_force"]] = forces[4:6]
-        residual = bed._observer.catch_up(k)  # deferred observer: fold in the last steps
+        residual = bed.observer.catch_up(k)  # deferred observer: fold in the last steps
         s[slots["f_ext_therapist"]] = bed.jac.pinv_jt[1, :2] @ residual[ta.dof]
         s[slots["overruns"]] = bed.status.get("overruns", 0)
         s[slots["wall_time"]] = time.monotonic()

@@ -208,12 +208,12 @@ def test_caught_up_residual_seen_by_live_views_equals_the_full_recursion(triangl
     seen: dict[int, np.ndarray] = {}
 
     def callback(k: int, bed: Testbed) -> None:
-        seen[k] = bed._observer.catch_up(k).copy()  # type: ignore[attr-defined]
+        seen[k] = bed.observer.catch_up(k).copy()  # type: ignore[union-attr]
 
     cfg = EpisodeConfig(method="proposed", seed=6)
     bed = Testbed(cfg)
     rec = bed.run_episode(triangle, cfg, live=LiveLink(callback=callback, every=100))
-    full = bed._observer.residuals(rec.n_samples)  # type: ignore[attr-defined]
+    full = bed.observer.residuals(rec.n_samples)  # type: ignore[union-attr]
     for k in (0, 3300, 6800, 10000):
         np.testing.assert_allclose(seen[k], full[k], atol=1e-9)
 
