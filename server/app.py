@@ -29,6 +29,7 @@ from server.runner import RunnerContext, RunnerFactory, SessionRunner
 from server.security import PasswordService, TokenService, load_or_create_secret_key
 from server.settings import Settings
 from server.skill_fit import SkillFitter
+from server.throttle import LoginThrottle
 
 log = get_logger("app")
 DESCRIPTION = (
@@ -91,6 +92,9 @@ def create_app(
     app.state.session_factory = make_session_factory(engine)
     app.state.passwords = PasswordService.from_settings(settings)
     app.state.tokens = TokenService(load_or_create_secret_key(settings), settings.token_lifetime)
+    app.state.login_throttle = LoginThrottle(
+        settings.login_max_failures, settings.login_failure_window, settings.login_lockout
+    )
     app.state.skill_fitter = skill_fitter or _pls_skill_fitter
     install_error_handlers(app)
     if settings.allowed_origins:

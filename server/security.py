@@ -63,6 +63,7 @@ class TokenClaims:
 
     user_id: int
     role: str
+    expires_at: float  # POSIX time [s]; long-lived sockets close when it passes
 
 
 class TokenService:
@@ -93,7 +94,11 @@ class TokenService:
                 issuer=TOKEN_ISSUER,
                 options={"require": ["exp", "iat", "sub", "iss"]},
             )
-            return TokenClaims(user_id=int(claims["sub"]), role=str(claims["role"]))
+            return TokenClaims(
+                user_id=int(claims["sub"]),
+                role=str(claims["role"]),
+                expires_at=float(claims["exp"]),
+            )
         except (jwt.PyJWTError, KeyError, ValueError, TypeError):
             return None
 

@@ -58,6 +58,19 @@ class Settings(BaseSettings):
     token_lifetime: int = Field(
         default=3600, ge=60, le=7 * 24 * 3600, description="access-token lifetime [s]"
     )
+    login_max_failures: int = Field(
+        default=5,
+        ge=1,
+        le=1000,
+        description="wrong passwords for one username within login_failure_window "
+        "that lock it for login_lockout",
+    )
+    login_failure_window: float = Field(
+        default=300.0, gt=0, le=86400, description="window for counting failed log-ins [s]"
+    )
+    login_lockout: float = Field(
+        default=60.0, gt=0, le=86400, description="how long a username stays locked [s]"
+    )
     allowed_origins: Annotated[list[str], NoDecode] = Field(
         default_factory=list,
         description="browser origins allowed by CORS, comma separated (scheme://host[:port])",

@@ -23,6 +23,7 @@ from server.schemas.common import IdPath
 from server.security import PasswordService, TokenService
 from server.settings import Settings
 from server.skill_fit import SkillFitter
+from server.throttle import LoginThrottle
 
 SESSION_COOKIE = "telerehab_session"
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
@@ -55,6 +56,11 @@ def get_tokens(request: Request) -> TokenService:
     return tokens
 
 
+def get_login_throttle(request: Request) -> LoginThrottle:
+    throttle: LoginThrottle = request.app.state.login_throttle
+    return throttle
+
+
 def get_skill_fitter(request: Request) -> SkillFitter:
     fitter: SkillFitter = request.app.state.skill_fitter
     return fitter
@@ -66,6 +72,7 @@ RunnerDep = Annotated[SessionRunner, Depends(get_runner)]
 PasswordsDep = Annotated[PasswordService, Depends(get_passwords)]
 TokensDep = Annotated[TokenService, Depends(get_tokens)]
 SkillFitterDep = Annotated[SkillFitter, Depends(get_skill_fitter)]
+ThrottleDep = Annotated[LoginThrottle, Depends(get_login_throttle)]
 
 
 def _unauthorized(detail: str) -> ApiError:

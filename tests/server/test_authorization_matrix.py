@@ -297,13 +297,17 @@ def test_route_answers_according_to_role(world: World, route: Route, actor: str)
         assert "detail" in response.json()
 
 
-@pytest.mark.parametrize("actor", UNENTITLED)
-@pytest.mark.parametrize(
-    "route", [r for r in ROUTES if "{" in r.path or r.body is _session_create], ids=lambda r: r.id
-)
+FOREIGN_CASES = [
+    pytest.param(route, actor, id=f"{route.id}-{actor}")
+    for route in ROUTES
+    if "{" in route.path or route.body is _session_create
+    for actor in UNENTITLED
+    if route.expect(actor) != OK  # only callers that must be refused
+]
+
+
+@pytest.mark.parametrize(("route", "actor"), FOREIGN_CASES)
 def test_foreign_id_answers_exactly_like_missing_id(world: World, route: Route, actor: str) -> None:
-    if route.expect(actor) == OK:
-        pytest.skip("this caller may use the resource")
     foreign = _call(world, route, actor)
     missing = _call(world, route, actor, missing=True)
     assert (foreign.status_code, foreign.content) == (missing.status_code, missing.content)

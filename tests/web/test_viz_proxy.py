@@ -7,6 +7,7 @@ import time
 
 import httpx
 import pytest
+import websockets
 
 from server.api.routes.viz import REFUSED
 from server.views.wire import decode_window
@@ -169,3 +170,29 @@ def test_a_dropped_connection_releases_the_force_at_once(world: World) -> None:
     pushed = len(world.manager.inputs)
     time.sleep(0.3)  # the publisher's 30 Hz re-send must have stopped too
     assert len(world.manager.inputs) == pushed
+
+
+def test_a_view_socket_closes_with_4401_when_its_token_expires(world: World) -> None:
+    tokens = world.live.app.state.tokens
+    normal, tokens.lifetime = tokens.lifetime, 2  # [s]; the service's minimum is 60 s
+    try:
+        token = world.live.login("ther")
+    finally:
+        tokens.lifetime = normal
+    url = world.ws_url("therapist", token=token)
+
+    async def until_closed() -> tuple[int | None, float, int]:
+        start, windows = time.monotonic(), 0
+        async with connect(url) as ws:
+            try:
+                while time.monotonic() - start < 8:
+                    await ws.recv()
+                    windows += 1
+            except websockets.ConnectionClosed as exc:
+                return (exc.rcvd.code if exc.rcvd else None), time.monotonic() - start, windows
+        return None, time.monotonic() - start, windows
+
+    code, after, windows = in_thread(until_closed)
+    assert windows > 0  # it streamed while the token was valid
+    assert code == 4401
+    assert 0.5 < after < 4.0

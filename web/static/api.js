@@ -150,8 +150,9 @@ export function liveState(sessionId, onState, onStatus) {
         if (state && state.status) onState(state, state.status);
       } catch { /* ignore a malformed frame */ }
     };
-    ws.onclose = () => {
+    ws.onclose = (ev) => {
       if (closed) return;
+      if (ev.code === 4401) { onStatus("expired"); return; }  // the log-in ran out
       failures += 1;
       onStatus(failures > 2 ? "polling" : "reconnecting");
       if (failures > 2) poll();

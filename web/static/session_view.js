@@ -11,7 +11,7 @@ const ACTIONS = [
   ["start", "Start", "primary"], ["pause", "Pause", "warn"], ["resume", "Resume", "primary"],
   ["stop", "Stop", ""], ["estop", "EMERGENCY STOP", "danger"],
 ];
-const LIVE_TEXT = { live: "live", polling: "live link unavailable: updating every second", reconnecting: "reconnecting…", offline: "offline" };
+const LIVE_TEXT = { live: "live", polling: "live link unavailable: updating every second", reconnecting: "reconnecting…", offline: "offline", expired: "your log-in expired: reload the page and log in again" };
 const VIEWER_KEY = "telerehab.viewer";
 
 function corners(task, cat) {

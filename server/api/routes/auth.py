@@ -14,6 +14,7 @@ from server.api.deps import (
     DbDep,
     PasswordsDep,
     SettingsDep,
+    ThrottleDep,
     TokensDep,
 )
 from server.api.errors import ApiError
@@ -21,11 +22,21 @@ from server.db.audit import append_audit
 from server.db.crud.patients import patient_ids_of_user
 from server.db.crud.users import get_user_by_username
 from server.db.models import User
-from server.schemas.common import ERROR_RESPONSES, NAME_PATTERN
+from server.schemas.common import ERROR_RESPONSES, NAME_PATTERN, ErrorPublic
 from server.schemas.users import MePublic, TokenPublic, UserPublic
 from server.security import PasswordService
+from server.throttle import LoginThrottle
 
-router = APIRouter(tags=["auth"], responses=ERROR_RESPONSES)
+router = APIRouter(
+    tags=["auth"],
+    responses={
+        **ERROR_RESPONSES,
+        429: {
+            "model": ErrorPublic,
+            "description": "too many failed log-ins for this username; see Retry-After [s]",
+        },
+    },
+)
 
 FormUsername = Annotated[str, Form(min_length=1, max_length=256)]
 FormPassword = Annotated[str, Form(min_length=1, max_length=1024)]
@@ -41,21 +52,45 @@ class _Failed(ApiError):
         )
 
 
-def _authenticate(db: Session, passwords: PasswordService, username: str, password: str) -> User:
-    """The account for these credentials; audits the attempt either way."""
+class _Throttled(ApiError):
+    def __init__(self, retry_after: int) -> None:
+        super().__init__(
+            429,
+            f"too many failed log-ins for this username; try again in {retry_after} s "
+            "(or ask an admin to reset the password)",
+            headers={"Retry-After": str(retry_after)},
+        )
+
+
+def _authenticate(
+    db: Session,
+    passwords: PasswordService,
+    throttle: LoginThrottle,
+    username: str,
+    password: str,
+) -> User:
+    """The account for these credentials; audits the attempt either way.
+
+    A username locked by :class:`LoginThrottle` is refused (429) before any password check.
+    """
+    wait = throttle.retry_after(username)
+    if wait:
+        raise _Throttled(wait)
     plausible = re.fullmatch(NAME_PATTERN, username) is not None
     user = get_user_by_username(db, username) if plausible else None
     if user is None:
         passwords.burn(password)
     ok = user is not None and passwords.verify(user.password_hash, password) and user.active
     if user is None or not ok:
-        append_audit(
-            db,
-            "auth.login_failed",
-            details={"username": username if plausible else "<not a valid username>"},
-        )
+        shown = username if plausible else "<not a valid username>"
+        append_audit(db, "auth.login_failed", details={"username": shown})
+        if throttle.failed(username):
+            append_audit(
+                db, "auth.login_locked", details={"username": shown, "seconds": throttle.lockout}
+            )
         db.commit()
         raise _Failed()
+    throttle.succeeded(username)
     append_audit(db, "auth.login", actor=user, target=f"user:{user.id}")
     db.commit()
     return user
@@ -68,10 +103,11 @@ def issue_token(
     db: DbDep,
     passwords: PasswordsDep,
     tokens: TokensDep,
+    throttle: ThrottleDep,
     grant_type: FormGrantType = None,
 ) -> TokenPublic:
     """OAuth2 password flow: form fields ``username`` and ``password`` -> bearer token."""
-    user = _authenticate(db, passwords, username, password)
+    user = _authenticate(db, passwords, throttle, username, password)
     return TokenPublic(access_token=tokens.issue(user), expires_in=tokens.lifetime)
 
 
@@ -84,9 +120,10 @@ def login(
     passwords: PasswordsDep,
     tokens: TokensDep,
     settings: SettingsDep,
+    throttle: ThrottleDep,
 ) -> TokenPublic:
     """Like ``/api/auth/token``, and also sets the httpOnly session cookie (browser views)."""
-    user = _authenticate(db, passwords, username, password)
+    user = _authenticate(db, passwords, throttle, username, password)
     token = tokens.issue(user)
     response.set_cookie(
         SESSION_COOKIE,

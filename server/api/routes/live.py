@@ -3,7 +3,9 @@
 Authentication: ``?token=<bearer token>``, the session cookie, or a first message
 ``{"type": "auth", "token": "..."}`` within 5 s. A foreign ``Origin`` is refused before the
 socket is accepted when a cookie is used. A socket for a session the caller may not see is
-closed with 4404 whether or not the session exists (4401 for a bad token).
+closed with 4404 whether or not the session exists (4401 for a bad token). The socket lives
+no longer than its token: at expiry it is closed with 4401, unless the client sent a fresh
+token of the same account first (``{"type": "auth", "token": "..."}`` again renews it).
 
 Server -> client: JSON frames at ``rate`` Hz (default 50, at least 30 while the worker
 publishes): time, iteration, episode, x_e, x_r, handle positions, corrective and human
@@ -23,6 +25,7 @@ import contextlib
 import json
 import math
 import time
+from dataclasses import dataclass
 from typing import Any
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
@@ -54,18 +57,49 @@ async def live(websocket: WebSocket, session_id: int) -> None:
             code=found, reason="not authenticated" if found == 4401 else "not found"
         )
         return
-    user, row = found
+    user, row, expires_at = found
     side = _owned_side(user, row)
+    credential = Credential(user.id, expires_at)
     rate = _rate(websocket.query_params.get("rate"))
     sender = asyncio.create_task(_send_states(websocket, app, session_id, rate))
+    receiver = asyncio.create_task(_receive_inputs(websocket, app, session_id, side, credential))
+    watcher = asyncio.create_task(_until_expired(credential))
+    tasks = (sender, receiver, watcher)
     try:
-        await _receive_inputs(websocket, app, session_id, side)
+        await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
     finally:
-        sender.cancel()
-        with contextlib.suppress(asyncio.CancelledError, Exception):
-            await sender
+        expired = watcher.done() and not watcher.cancelled()
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
         if side is not None:
             _release(app, session_id, side)
+        if expired:
+            with contextlib.suppress(RuntimeError, WebSocketDisconnect):
+                await websocket.close(code=4401, reason="token expired; reconnect with a new one")
+
+
+@dataclass
+class Credential:
+    """Whose token keeps this socket open, and until when (POSIX time [s])."""
+
+    user_id: int
+    expires_at: float
+
+
+async def _until_expired(credential: Credential) -> None:
+    """Return once the credential has expired (renewals push the deadline back)."""
+    while (remaining := credential.expires_at - time.time()) > 0:
+        await asyncio.sleep(remaining)
+
+
+def _renew(app: Any, credential: Credential, token: Any) -> str | None:
+    """Extend the socket's life with a fresh token of the same account; error text otherwise."""
+    claims = app.state.tokens.decode(token) if isinstance(token, str) else None
+    if claims is None or claims.user_id != credential.user_id:
+        return "auth needs a valid, unexpired token of the account that opened this socket"
+    credential.expires_at = max(credential.expires_at, claims.expires_at)
+    return None
 
 
 def _origin_ok(websocket: WebSocket) -> bool:
@@ -88,13 +122,16 @@ async def _first_message_token(websocket: WebSocket) -> str | None:
     return None
 
 
-def _authorize(app: Any, token: str | None, session_id: int) -> tuple[User, TherapySession] | int:
+def _authorize(
+    app: Any, token: str | None, session_id: int
+) -> tuple[User, TherapySession, float] | int:
+    """(user, session, token expiry [POSIX s]) for a valid credential, else a close code."""
     if not token:
         return 4401
     claims = app.state.tokens.decode(token)
     with app.state.session_factory() as db:
         user = db.get(User, claims.user_id) if claims is not None else None
-        if user is None or not user.active:
+        if claims is None or user is None or not user.active:
             return 4401
         if user.role not in ("therapist", "patient"):
             return 4404
@@ -102,7 +139,7 @@ def _authorize(app: Any, token: str | None, session_id: int) -> tuple[User, Ther
         if row is None:
             return 4404
         db.expunge_all()
-        return user, row
+        return user, row, claims.expires_at
 
 
 def _owned_side(user: User, row: TherapySession) -> str | None:
@@ -163,7 +200,7 @@ def _stored_state(app: Any, session_id: int) -> dict[str, Any]:
 
 
 async def _receive_inputs(
-    websocket: WebSocket, app: Any, session_id: int, side: str | None
+    websocket: WebSocket, app: Any, session_id: int, side: str | None, credential: Credential
 ) -> None:
     while True:
         try:
@@ -173,7 +210,10 @@ async def _receive_inputs(
         except (json.JSONDecodeError, ValueError, KeyError):
             await _error(websocket, "messages must be JSON objects")
             continue
-        reply = _handle_input(app, session_id, side, message)
+        if isinstance(message, dict) and message.get("type") == "auth":
+            reply = _renew(app, credential, message.get("token"))
+        else:
+            reply = _handle_input(app, session_id, side, message)
         if reply is not None:
             await _error(websocket, reply)
 

@@ -20,12 +20,17 @@ The proxy then asks the view for a one-time ticket for the authenticated viewer 
 upstream in the ``X-Telerehab-Viewer`` handshake header; the view binds the resulting viser
 client to that viewer, so a drag on the therapist view counts as the therapist's and a
 client that reached the loopback port any other way can only watch (see ``web.identity``).
+
+A bridged socket lives no longer than the credential that opened it: when the token expires
+the proxy closes it with code 4401 and the viewer must log in again (its reconnect attempt
+is refused like any other unauthenticated one).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import time
 from typing import Annotated, Any, Literal
 
 import websockets
@@ -52,6 +57,7 @@ FOREIGN_ORIGIN = (
     "WebSocket from origin {origin!r} refused; open the view from this server's own pages or "
     "add the origin to TELEREHAB_ALLOWED_ORIGINS"
 )
+EXPIRED_CODE = 4401  # close code when the credential that opened the socket expires
 WAIT_FOR_VIEWS = 10.0  # [s] a just-started session's views may still be starting
 
 
@@ -176,7 +182,9 @@ async def view_socket(websocket: WebSocket, session_id: int, role: str) -> None:
         await _deny(websocket, 404, f"session {session_id} has no live view now (it is {status})")
         return
     ticket = views.admit(role, viewer)
-    await _bridge(websocket, views.port(role), ticket)
+    claims = app.state.tokens.decode(token) if token else None
+    expires_at = claims.expires_at if claims is not None else time.time()
+    await _bridge(websocket, views.port(role), ticket, expires_at)
 
 
 async def _deny(websocket: WebSocket, status: int, detail: str) -> None:
@@ -187,8 +195,9 @@ async def _deny(websocket: WebSocket, status: int, detail: str) -> None:
         await websocket.close(code=1008, reason=detail[:120])
 
 
-async def _bridge(websocket: WebSocket, port: int, ticket: str) -> None:
-    """Relay messages both ways until either side closes."""
+async def _bridge(websocket: WebSocket, port: int, ticket: str, expires_at: float) -> None:
+    """Relay messages both ways until either side closes or the credential expires
+    (``expires_at``, POSIX time [s])."""
     offered = websocket.scope.get("subprotocols", [])
     subprotocols: Any = [p for p in offered if p.startswith("viser-v")] or [SUBPROTOCOL]
     try:
@@ -204,19 +213,25 @@ async def _bridge(websocket: WebSocket, port: int, ticket: str) -> None:
         await _deny(websocket, 503, f"the live view is not reachable right now ({exc})")
         return
     await websocket.accept(subprotocol=upstream.subprotocol)
+    expiry = asyncio.create_task(asyncio.sleep(max(0.0, expires_at - time.time())))
     tasks = [
         asyncio.create_task(_downstream(upstream, websocket)),
         asyncio.create_task(_upstream(websocket, upstream)),
+        expiry,
     ]
     try:
         await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
     finally:
+        expired = expiry.done() and not expiry.cancelled()
         for task in tasks:
             task.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
         await upstream.close()
         with contextlib.suppress(RuntimeError, WebSocketDisconnect):
-            await websocket.close()
+            if expired:
+                await websocket.close(code=EXPIRED_CODE, reason="log-in expired; log in again")
+            else:
+                await websocket.close()
 
 
 async def _downstream(upstream: Any, websocket: WebSocket) -> None:
