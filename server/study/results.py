@@ -13,23 +13,9 @@ import numpy as np
 from control.config import EpisodeConfig
 from server.study.protocol import StudyConfig, policy_config
 from server.study.scheduler import StudyOutcome
+from server.study.traces import METRIC_KEYS
 
-CSV_COLUMNS = (
-    "task",
-    "method",
-    "stage",
-    "variant",
-    "iteration",
-    "episode",
-    "M1",
-    "M2",
-    "rms_error",
-    "keypoint_error",
-    "keypoint_error_at_time",
-    "therapist_force_mean",
-    "interventions",
-    "path_length_ratio",
-)
+CSV_COLUMNS = ("task", "method", "stage", "variant", "iteration", "episode", *METRIC_KEYS)
 
 
 def build_results(config: StudyConfig, outcome: StudyOutcome) -> dict[str, Any]:
@@ -112,7 +98,7 @@ def write_outputs(results: dict[str, Any], out: Path) -> None:
                         it["index"],
                         j,
                     ]
-                    writer.writerow(head + [ep[k] for k in CSV_COLUMNS[6:]])
+                    writer.writerow(head + [ep[k] for k in METRIC_KEYS])
 
 
 def summary_table(results: dict[str, Any]) -> str:

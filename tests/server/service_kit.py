@@ -9,6 +9,7 @@ from typing import Any
 
 import httpx
 from server_testkit import LiveServer
+from server_testkit import session_body as base_session_body
 
 from server.app import create_app
 from server.execution.manager import SessionManager, session_manager_factory
@@ -46,19 +47,9 @@ def new_patient(client: httpx.Client, code: str, username: str | None = None) ->
 
 
 def session_body(patient_id: int, **overrides: Any) -> dict[str, Any]:
-    body: dict[str, Any] = {
-        "patient_id": patient_id,
-        "task": SHORT_TRIANGLE,
-        "method": "proposed",
-        "stage": 1,
-        "patient": {"kind": "simulated", "seed": 3},
-        "therapist": {"kind": "simulated"},
-        "iterations": 2,
-        "episodes": 2,
-        "pace": "fast",
-    }
-    body.update(overrides)
-    return body
+    """The test kit's fast session, on the short triangle with 2 x 2 episodes."""
+    short = {"task": SHORT_TRIANGLE, "patient": {"kind": "simulated", "seed": 3}, "episodes": 2}
+    return base_session_body(patient_id, **{**short, **overrides})
 
 
 def create_and_start(client: httpx.Client, body: dict[str, Any]) -> int:

@@ -34,19 +34,16 @@ def real_server(data_dir: Path) -> Iterator[Any]:
 
 def session_body(patient_id: int, **changes: Any) -> dict[str, Any]:
     """A short real-time session (4 s per episode) with simulated humans."""
-    body: dict[str, Any] = {
-        "patient_id": patient_id,
+    from server_testkit import session_body as base_session_body
+
+    short = {
         "task": SHORT_TASK,
-        "method": "proposed",
-        "stage": 1,
         "patient": {"kind": "simulated", "seed": 3},
-        "therapist": {"kind": "simulated"},
         "iterations": 1,
         "episodes": 4,
         "pace": "realtime",
     }
-    body.update(changes)
-    return body
+    return base_session_body(patient_id, **{**short, **changes})
 
 
 def wait_for_phase(manager: Any, sid: int, phase: str = "episode", timeout: float = 60.0) -> None:

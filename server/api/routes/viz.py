@@ -90,8 +90,11 @@ def bearer_from(headers: Any, query: Any, cookies: dict[str, str]) -> str | None
 
 
 # ---------------------------------------------------------------- identity (database)
-def find_viewer(app: Any, token: str | None, session_id: int, role: str) -> Viewer | None:
-    """The viewer this credential admits to ``role`` on ``session_id``, else None."""
+def find_viewer(
+    app: Any, token: str | None, session_id: int, role: str
+) -> tuple[Viewer, float] | None:
+    """The viewer this credential admits to ``role`` on ``session_id`` and when the credential
+    expires (POSIX time [s]), else None."""
     claims = app.state.tokens.decode(token) if token else None
     if claims is None:
         return None
@@ -101,7 +104,7 @@ def find_viewer(app: Any, token: str | None, session_id: int, role: str) -> View
             return None
         if get_visible_session(db, session_id, user) is None:
             return None
-        return Viewer(user.id, user.username, user.role)
+        return Viewer(user.id, user.username, user.role), claims.expires_at
 
 
 def session_status(app: Any, session_id: int) -> str:
@@ -171,8 +174,8 @@ async def view_socket(websocket: WebSocket, session_id: int, role: str) -> None:
         await _deny(websocket, 403, FOREIGN_ORIGIN.format(origin=origin))
         return
     token = bearer_from(websocket.headers, websocket.query_params, dict(websocket.cookies))
-    viewer = await run_in_threadpool(find_viewer, app, token, session_id, role)
-    if viewer is None or session_id < 1:
+    found = await run_in_threadpool(find_viewer, app, token, session_id, role)
+    if found is None or session_id < 1:
         await _deny(websocket, 403, REFUSED)
         return
     registry = getattr(app.state, "views", None)
@@ -181,9 +184,8 @@ async def view_socket(websocket: WebSocket, session_id: int, role: str) -> None:
         status = await run_in_threadpool(session_status, app, session_id)
         await _deny(websocket, 404, f"session {session_id} has no live view now (it is {status})")
         return
+    viewer, expires_at = found
     ticket = views.admit(role, viewer)
-    claims = app.state.tokens.decode(token) if token else None
-    expires_at = claims.expires_at if claims is not None else time.time()
     await _bridge(websocket, views.port(role), ticket, expires_at)
 
 
