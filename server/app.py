@@ -119,6 +119,6 @@ def _session_manager_factory(context: RunnerContext) -> SessionRunner:
 
 def _pls_skill_fitter(sessions: Sequence[TherapySession]) -> dict[str, Any]:
     """The production skill fitter: PLS on the sessions' stored skill datasets."""
-    from server.therapy.skills import fit_skill_from_sessions
+    from server.execution.skill_fitting import fit_skill_from_sessions
 
     return fit_skill_from_sessions(sessions)

@@ -39,10 +39,10 @@ def _target(args: argparse.Namespace) -> tuple[Callable[[], dict[str, Any]], Cal
 
         return lambda: run_policy_benchmark(repeats=args.repeats or 15), format_policy_benchmark
     if args.target == "viz":  # the 3D views through the proxy, 1 and 4 viewers (issue 6)
-        from server.views.bench import format_viz_benchmark, run_viz_benchmark
+        from server.bench.viz import format_viz_benchmark, run_viz_benchmark
 
         return run_viz_benchmark, format_viz_benchmark
-    from server import benchmarks
+    from server.bench import service as benchmarks
 
     if args.target == "live":
         return lambda: benchmarks.run_live_benchmark(

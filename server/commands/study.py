@@ -36,9 +36,9 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the study (or only redraw its figures); exit code 2 for bad parameters."""
-    from server.study.claims import check_claims, format_claims, observations
-    from server.study.figures import render_all
-    from server.study.results import summary_table
+    from server.therapy.study.claims import check_claims, format_claims, observations
+    from server.therapy.study.figures import render_all
+    from server.therapy.study.results import summary_table
 
     if args.figures_only:
         results = json.loads((args.out / "results.json").read_text())
@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _config(args: argparse.Namespace) -> Any:
-    from server.study.protocol import QUICK_EPISODES, QUICK_ITERATIONS, StudyConfig
+    from server.therapy.study.protocol import QUICK_EPISODES, QUICK_ITERATIONS, StudyConfig
 
     iterations = args.iterations or (QUICK_ITERATIONS if args.quick else 10)
     episodes = args.episodes or (QUICK_EPISODES if args.quick else 5)
@@ -92,8 +92,8 @@ def _split(text: str) -> tuple[str, ...]:
 def _run_study(config: Any, out: Path) -> dict[str, Any]:
     from tqdm import tqdm
 
-    from server.study.results import build_results, write_outputs
-    from server.study.scheduler import StudyScheduler
+    from server.therapy.study.results import build_results, write_outputs
+    from server.therapy.study.scheduler import StudyScheduler
 
     scheduler = StudyScheduler(config)
     with tqdm(total=scheduler.total_episodes, unit="episode", desc="study", file=sys.stderr) as bar:

@@ -23,7 +23,7 @@ from server.execution.shared import SharedBlock
 from server.execution.worker import EpisodeOrder, worker_main
 from server.runner import RunnerContext
 from server.sessions.state_machine import Status
-from server.therapy.loop import TherapyLoop
+from server.therapy.algorithm import TherapyLoop
 
 log = logging.getLogger("telerehab.driver")
 SPAWN = mp.get_context("spawn")

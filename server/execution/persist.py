@@ -14,7 +14,7 @@ from control.record import RECORD_UNITS, EpisodeRecord, PlanarTrajectory
 from control.tasks import DesiredMotion, named_task
 from server.db.crud import records as crud
 from server.db.models import SkillModel, TherapySession
-from server.therapy.loop import IterationResult, TherapyLoop, TherapyPlan
+from server.therapy.algorithm import IterationResult, TherapyLoop, TherapyPlan
 
 
 def desired_motion(task: Any) -> DesiredMotion:

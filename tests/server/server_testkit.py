@@ -22,9 +22,9 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session
 
 from server.app import create_app
+from server.bench.local import serve_in_thread
 from server.db.crud.users import create_user
 from server.db.models import User
-from server.local import serve_in_thread
 from server.runner import NullRunner, SessionRunner
 from server.settings import Settings
 from server.skill_fit import SkillFitter, unavailable_skill_fitter

@@ -12,10 +12,10 @@ from server_testkit import LiveServer
 from server_testkit import session_body as base_session_body
 
 from server.app import create_app
+from server.bench.local import serve_in_thread
 from server.execution.manager import SessionManager, session_manager_factory
-from server.local import serve_in_thread
+from server.execution.skill_fitting import fit_skill_from_sessions
 from server.settings import Settings
-from server.therapy.skills import fit_skill_from_sessions
 
 SHORT_TRIANGLE = {"corners": [[0.40, -0.15], [0.65, 0.0], [0.40, 0.15]], "duration": 4.0}
 FINAL = ("completed", "stopped", "faulted")

@@ -11,9 +11,9 @@ from typing import Any
 
 import tests.web.fakes  # noqa: F401  (puts tests/server on sys.path for server_testkit)
 from server.app import create_app
+from server.bench.local import serve_in_thread
 from server.execution.manager import session_manager_factory
-from server.local import serve_in_thread
-from server.therapy.skills import fit_skill_from_sessions
+from server.execution.skill_fitting import fit_skill_from_sessions
 
 SHORT_TASK = {"corners": [[0.4, -0.15], [0.65, 0.0], [0.4, 0.15]], "duration": 4.0}
 

@@ -11,7 +11,7 @@ from typing import Any, TypeVar
 
 import websockets
 
-from server.views.wire import decode_window, encode_client_message
+from server.bench.wire import decode_window, encode_client_message
 from web import SUBPROTOCOL
 
 T = TypeVar("T")

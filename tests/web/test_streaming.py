@@ -8,8 +8,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from server.views.probe import watch_many
-from server.views.wire import decode_window
+from server.bench.probe import watch_many
+from server.bench.wire import decode_window
 from tests.web.livekit import real_server, session_body, wait_for_phase
 from tests.web.rawclient import connect, in_thread
 

@@ -10,7 +10,7 @@ import pytest
 import websockets
 
 from server.api.routes.viz import REFUSED
-from server.views.wire import decode_window
+from server.bench.wire import decode_window
 from tests.web.conftest import World
 from tests.web.rawclient import connect, drag_and_vanish, drag_session, in_thread, refusal
 from web import SUBPROTOCOL

@@ -19,7 +19,7 @@ from sqlalchemy.orm import Session
 
 from server.api.deps import ClinicalUser, DbDep, RunnerDep
 from server.api.errors import ApiError, not_found
-from server.api.views import session_public
+from server.api.public import session_public
 from server.db.crud.sessions import apply_transition, get_visible_session
 from server.db.models import TherapySession, User
 from server.logs import get_logger

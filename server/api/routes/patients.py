@@ -6,7 +6,7 @@ from fastapi import APIRouter
 
 from server.api.deps import ClinicalUser, DbDep, TherapistUser
 from server.api.errors import ApiError, field_error, not_found
-from server.api.views import patient_public
+from server.api.public import patient_public
 from server.db.audit import append_audit
 from server.db.crud.patients import (
     PatientConflictError,

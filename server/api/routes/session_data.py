@@ -16,7 +16,7 @@ from fastapi.responses import JSONResponse
 
 from server.api.deps import ClinicalUser, DbDep, VisibleSession
 from server.api.errors import ApiError, not_found
-from server.api.views import session_public
+from server.api.public import session_public
 from server.db.arrays import ArrayDict, RecordCorruptError, decode_arrays
 from server.db.audit import append_audit
 from server.db.crud.records import (

@@ -15,7 +15,7 @@ from server.api.deps import (
     VisibleSession,
 )
 from server.api.errors import ApiError, field_error, not_found
-from server.api.views import session_public
+from server.api.public import session_public
 from server.db.audit import append_audit
 from server.db.crud.patients import get_visible_patient
 from server.db.crud.sessions import (

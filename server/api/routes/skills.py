@@ -8,7 +8,7 @@ from fastapi import APIRouter
 
 from server.api.deps import DbDep, SkillFitterDep, TherapistUser
 from server.api.errors import ApiError, field_error, not_found
-from server.api.views import skill_public
+from server.api.public import skill_public
 from server.db.crud.sessions import completed_sessions_for_task
 from server.db.crud.skills import create_skill, get_visible_skill, list_visible_skills
 from server.db.jsonsafe import json_safe

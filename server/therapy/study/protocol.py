@@ -8,7 +8,7 @@ For each task (triangle, rectangle):
   Stage 2 (blue band, no therapist): ``reproduced`` (via-points from the PLS model) and
     ``baseline1`` for comparison.
 Seeds: one study seed; every episode's noise seed derives from (seed, stage, iteration,
-episode) (:func:`server.therapy.loop.episode_seed`), so methods of a stage share their noise
+episode) (:func:`server.therapy.algorithm.episode_seed`), so methods of a stage share their noise
 and the results do not depend on how runs are scheduled.
 """
 
@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import policy
 from control.config import EpisodeConfig
 from control.tasks import NAMED_TASKS, named_task
-from server.therapy.loop import TherapyPlan
+from server.therapy.algorithm import TherapyPlan
 
 ALL_METHODS = ("proposed", "baseline1", "baseline2", "reproduced")
 STAGE1_METHODS = ("proposed", "baseline1", "baseline2")

@@ -20,10 +20,10 @@ from typing import Any
 import numpy as np
 
 import policy
-from server.study.protocol import RunSpec, StudyConfig, study_runs, therapy_plan
-from server.study.traces import iteration_record
-from server.study.worker import EpisodeJob, EpisodeOutcome, init_worker, run_job
-from server.therapy.loop import TherapyLoop
+from server.therapy.algorithm import TherapyLoop
+from server.therapy.study.jobs import EpisodeJob, EpisodeOutcome, init_worker, run_job
+from server.therapy.study.protocol import RunSpec, StudyConfig, study_runs, therapy_plan
+from server.therapy.study.traces import iteration_record
 
 Progress = Callable[[int], None]
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import websockets
 
-from server.views.wire import decode_window, positions
+from server.bench.wire import decode_window, positions
 from web import SUBPROTOCOL
 from web.views import PROBE_NODE, PROBE_PERIOD
 

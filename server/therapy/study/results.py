@@ -11,9 +11,9 @@ from typing import Any
 import numpy as np
 
 from control.config import EpisodeConfig
-from server.study.protocol import StudyConfig, policy_config
-from server.study.scheduler import StudyOutcome
-from server.study.traces import METRIC_KEYS
+from server.therapy.study.protocol import StudyConfig, policy_config
+from server.therapy.study.scheduler import StudyOutcome
+from server.therapy.study.traces import METRIC_KEYS
 
 CSV_COLUMNS = ("task", "method", "stage", "variant", "iteration", "episode", *METRIC_KEYS)
 

@@ -24,14 +24,14 @@ from typing import Any
 
 import httpx
 
-from server.local import login, start_realtime_session, wait_for_episode
+from server.bench.local import login, start_realtime_session, wait_for_episode
 
 PASSWORD = "bench-password-123"
 
 
 @contextmanager
 def _service(tmp: Path) -> Iterator[tuple[str, Any]]:
-    from server.local import local_service
+    from server.bench.local import local_service
 
     with local_service(tmp, "bench", PASSWORD) as (base, app):
         yield base, app

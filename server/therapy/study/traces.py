@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from server.study.worker import TRACE_STEP
-from server.therapy.loop import IterationResult, TherapyLoop
+from server.therapy.algorithm import IterationResult, TherapyLoop
+from server.therapy.study.jobs import TRACE_STEP
 
 METRIC_KEYS = (
     "M1",

@@ -2,7 +2,7 @@
 
 One run: a service in this process (temporary SQLite), one ``realtime`` session with
 simulated humans; while its episode runs, ``counts`` raw viser clients (see
-:mod:`server.views.probe`) connect through ``/viz/{id}/therapist`` one group after the
+:mod:`server.bench.probe`) connect through ``/viz/{id}/therapist`` one group after the
 other. Per group: probe updates per second, latency p50/p95 (publisher ``perf_counter`` to
 arrival) and received bandwidth per viewer; plus this process's CPU share (web process:
 uvicorn, viser, publisher threads and the measuring clients; the control worker is another
@@ -22,15 +22,15 @@ from typing import Any
 import httpx
 import numpy as np
 
-from server.local import login, start_realtime_session, wait_for_episode
-from server.views.probe import StreamStats, watch_many
+from server.bench.local import login, start_realtime_session, wait_for_episode
+from server.bench.probe import StreamStats, watch_many
 
 PASSWORD = "bench-viz-password"
 
 
 @contextmanager
 def _service(tmp: Path) -> Iterator[tuple[str, Any]]:
-    from server.local import local_service
+    from server.bench.local import local_service
 
     with local_service(tmp, "viz", PASSWORD) as (base, app):
         yield base, app

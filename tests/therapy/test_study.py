@@ -10,11 +10,11 @@ from typing import Any
 
 import pytest
 
-from server.study.claims import check_claims
-from server.study.figures import render_all
-from server.study.protocol import RunSpec, StudyConfig, study_runs
-from server.study.results import build_results, write_outputs
-from server.study.scheduler import StudyScheduler
+from server.therapy.study.claims import check_claims
+from server.therapy.study.figures import render_all
+from server.therapy.study.protocol import RunSpec, StudyConfig, study_runs
+from server.therapy.study.results import build_results, write_outputs
+from server.therapy.study.scheduler import StudyScheduler
 
 
 def _study(config: StudyConfig, out: Path) -> dict[str, Any]:
