@@ -13,9 +13,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from control.errors import ConfigError, require, require_range
+from control.types import METHODS
 
-Method = Literal["proposed", "baseline1", "baseline2", "reproduced"]
-METHODS: tuple[str, ...] = ("proposed", "baseline1", "baseline2", "reproduced")
 HumanKind = Literal["simulated", "browser", "none"]
 
 

@@ -17,10 +17,9 @@ from numpy.typing import NDArray
 
 from control.config import ImpedanceGains, PlantConfig
 from control.errors import ModelError
+from control.types import SIDES
 
 FloatArray = NDArray[np.float64]
-SIDES: tuple[str, str] = ("patient", "therapist")
-HOME_Q: tuple[float, ...] = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
 #: Coulomb friction levels A/2 of Gaz et al. 2019 (get_FrictionTorque.m) [Nm]
 COULOMB_FRICTION: tuple[float, ...] = (0.27, 0.44, 0.32, 0.64, 0.42, 0.15, 0.28)
 
