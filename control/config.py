@@ -10,12 +10,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
 
 from control.errors import ConfigError, require, require_range
-from control.types import METHODS
-
-HumanKind = Literal["simulated", "browser", "none"]
+from control.types import METHODS, Method
 
 
 def _vec6(name: str, values: tuple[float, ...], low: float, high: float) -> None:
@@ -250,7 +247,7 @@ class SafetyConfig:
 class EpisodeConfig:
     """Everything one episode needs besides the task and the reference."""
 
-    method: str = "proposed"
+    method: Method = "proposed"
     stage: int = 1
     seed: int = 0
     patient: PatientConfig = field(default_factory=PatientConfig)

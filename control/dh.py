@@ -7,9 +7,8 @@ Independent of MuJoCo: the tests check the MJCF against it.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from control.types import FloatArray
 
 #: (a_{i-1} [m], d_i [m], alpha_{i-1} [rad]) for joints 1..7 and the flange (theta = 0).
 DH_TABLE: tuple[tuple[float, float, float], ...] = (
@@ -45,8 +44,3 @@ def link_frames(q: FloatArray) -> list[FloatArray]:
         frames.append(pose)
     frames.append(pose @ dh_transform(0.0, FLANGE_D, 0.0, 0.0))
     return frames
-
-
-def flange_pose(q: FloatArray) -> FloatArray:
-    """Flange transform (4, 4) in the base frame."""
-    return link_frames(q)[-1]

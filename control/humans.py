@@ -30,13 +30,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.signal import lfilter
 
 from control.config import BandConfig, PatientConfig, TherapistConfig
 from control.tasks import DesiredMotion
-
-FloatArray = NDArray[np.float64]
+from control.types import FloatArray
 
 
 @dataclass(frozen=True)
@@ -245,3 +243,8 @@ class ExternalInput:
             s = self.max_force / norm
             return fx * s, fy * s, fz * s
         return fx, fy, fz
+
+    def add_to(self, fx: float, fy: float) -> tuple[float, float]:
+        """(fx, fy) [N] plus the planar part of :meth:`read` (one call in the 1 kHz loop)."""
+        ex, ey, _ = self.read()
+        return fx + ex, fy + ey

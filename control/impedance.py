@@ -15,12 +15,11 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
 
 from control.config import ImpedanceGains
 from control.scene import ArmIndex
+from control.types import HOME_Q, FloatArray
 
-FloatArray = NDArray[np.float64]
 TORQUE_LIMITS = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])  # [Nm]
 
 
@@ -84,7 +83,7 @@ class ImpedanceController:
         self.model, self.data, self.arm, self.gains = model, data, arm, gains
         self.k_n = nullspace_stiffness
         self.max_step = torque_rate_limit * float(model.opt.timestep)  # [Nm per step]
-        self.q_rest = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+        self.q_rest = np.array(HOME_Q)
         self.previous: FloatArray | None = None
 
     def torque(self, x_d: FloatArray, quat_d: FloatArray, twist_d: FloatArray) -> FloatArray:

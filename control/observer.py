@@ -21,12 +21,10 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
 
 from control.config import ObserverConfig
 from control.scene import ArmIndex
-
-FloatArray = NDArray[np.float64]
+from control.types import FloatArray
 
 
 class MomentumObserver:

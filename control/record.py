@@ -2,18 +2,19 @@
 
 :class:`PlanarTrajectory` is what the patient-side controller tracks (a reference x_r);
 :class:`EpisodeRecord` is one episode's 1 kHz record: equally long arrays, positions in the
-arm's own base frame. The same container is stored, exported (CSV/NPZ) and fed to policy/.
+arm's own base frame. The same container is stored, exported (CSV/NPZ) and fed to policy/;
+:class:`EpisodeMeta` is its JSON-ready description (what ran, and the loop's counters).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from control.types import METHODS, FloatArray, Method
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,67 @@ RECORD_UNITS: dict[str, str] = {
 }
 
 
+#: Keys that older versions wrote into the stored meta and that no longer carry information
+#: (``wall_time``: a ``time.perf_counter()`` stamp, meaningless outside its process).
+RETIRED_META_KEYS = frozenset({"wall_time"})
+
+
+@dataclass(frozen=True)
+class EpisodeMeta:
+    """What one episode ran and what its 1 kHz loop counted (stored as JSON with the record).
+
+    Every field has a default, so meta stored by older versions (fewer fields) still loads.
+    """
+
+    method: Method = "proposed"
+    stage: int = 1  # recovery stage: 1 (red band) or 2 (blue band)
+    seed: int = 0  # seed of the episode's numpy Generator
+    task: str = ""  # name of the desired motion
+    duration: float = 0.0  # Delta T of the desired motion [s]
+    corners: tuple[tuple[float, float], ...] = ()  # polygon corners, base frame [m]
+    key_points: tuple[tuple[float, float], ...] = ()  # corners after the start [m]
+    key_times: tuple[float, ...] = ()  # arrival times at the key points [s]
+    realtime: bool = False  # paced to the wall clock (else as fast as possible)
+    overruns: int = 0  # steps of pacing batches that ended > 1 period late [steps]
+    max_lag: float = 0.0  # worst lag behind the deadline at a batch end [s]
+    overrun_histogram_s: tuple[int, ...] = ()  # overrun steps per second of episode
+    torque_rate_limit_active: bool = False  # the limiter acted in the loop (else monitored)
+    torque_rate_limited_steps: int = 0  # steps whose torque rate exceeded the limit [steps]
+    interventions: int = 0  # pushes decided by the simulated therapist
+    transmissions: int = 0  # baseline 2: times the force-transmission gate opened
+    estopped: bool = False  # ended by an emergency stop (after a damping-only hold)
+    stopped: bool = False  # ended early by a stop command
+    #: time.monotonic() before the first and after the last step, comparable across processes [s]
+    started_monotonic: float = 0.0
+    ended_monotonic: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"meta method = {self.method!r}; known: {', '.join(METHODS)}")
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict of every field (tuples become lists)."""
+        return {f.name: _lists(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> EpisodeMeta:
+        """Rebuild from :meth:`to_json` output; missing fields take their defaults (meta of
+        older versions), retired keys are dropped, any other unknown key raises ValueError."""
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known - RETIRED_META_KEYS
+        if unknown:
+            names = ", ".join(sorted(known))
+            raise ValueError(f"unknown meta keys {sorted(unknown)}; known: {names}")
+        values = {k: v for k, v in data.items() if k in known}
+        for name in ("corners", "key_points"):
+            if name in values:
+                values[name] = tuple((float(x), float(y)) for x, y in values[name])
+        for name in ("key_times", "overrun_histogram_s"):
+            if name in values:
+                values[name] = tuple(values[name])
+        return cls(**values)
+
+
 @dataclass(frozen=True)
 class EpisodeRecord:
     """One episode at 1 kHz. All arrays have T rows; positions are in each arm's base frame.
@@ -74,7 +136,7 @@ class EpisodeRecord:
       f_ext_therapist / f_ext_patient (T, 3): momentum-observer estimates at the handles;
       f_ext_*_true (T, 3): the forces actually applied (ground truth, simulation only);
       stiffness (T,): patient-side planar stiffness in use; q_patient, q_therapist (T, 7).
-    ``meta`` holds method, stage, seed, task, counters (overruns, interventions), etc.
+    ``meta`` (:class:`EpisodeMeta`) says what ran and holds the loop's counters.
     """
 
     t: FloatArray
@@ -96,7 +158,7 @@ class EpisodeRecord:
     stiffness: FloatArray
     q_patient: FloatArray
     q_therapist: FloatArray
-    meta: dict[str, Any] = field(default_factory=dict)
+    meta: EpisodeMeta = field(default_factory=EpisodeMeta)
 
     def __post_init__(self) -> None:
         n = len(self.t)
@@ -121,14 +183,19 @@ class EpisodeRecord:
 
     @classmethod
     def from_arrays(
-        cls, arrays: dict[str, FloatArray], meta: dict[str, Any] | None = None
+        cls, arrays: Mapping[str, FloatArray], meta: EpisodeMeta | None = None
     ) -> EpisodeRecord:
         """Rebuild a record from :meth:`arrays` output; missing fields raise a KeyError."""
-        return cls(**{name: np.asarray(arrays[name]) for name in array_fields()}, meta=meta or {})
+        columns = {name: np.asarray(arrays[name]) for name in array_fields()}
+        return cls(**columns, meta=meta or EpisodeMeta())
 
     def to_policy(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(t, patient planar positions, estimated therapist planar force) for policy/."""
         return self.t, self.patient_pos[:, :2], self.f_ext_therapist[:, :2]
+
+
+def _lists(value: Any) -> Any:
+    return [_lists(v) for v in value] if isinstance(value, tuple) else value
 
 
 def array_fields() -> list[str]:

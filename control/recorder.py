@@ -1,18 +1,21 @@
-"""Preallocated per-step storage for one episode and its conversion to an EpisodeRecord."""
+"""Preallocated per-step storage for one episode and its conversion to an EpisodeRecord.
+
+:meth:`Recorder.store` runs once per step, after the controllers and humans wrote their
+outputs and before ``mj_step2``. It also copies what the *previous* step applied (the
+actuator forces and joint torques), which ``mj_step2`` of that step computed and nothing has
+overwritten since (``mj_step1`` does not touch them); :meth:`Recorder.close` copies the last
+step's. One call per step instead of two.
+"""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
-
 import numpy as np
 
-from control.config import EpisodeConfig
 from control.observer import MomentumObserver
-from control.record import EpisodeRecord, PlanarTrajectory
-from control.tasks import DesiredMotion
-
-if TYPE_CHECKING:
-    from control.episode import Testbed, _Plan
+from control.plan import EpisodePlan
+from control.record import EpisodeMeta, EpisodeRecord
+from control.rig import Rig
+from control.types import FloatArray
 
 
 class Recorder:
@@ -20,27 +23,23 @@ class Recorder:
 
     def __init__(
         self,
-        n: int,
-        bed: Testbed,
-        task: DesiredMotion,
-        plan: _Plan,
-        reference: PlanarTrajectory | None,
-        cfg: EpisodeConfig,
+        rig: Rig,
+        plan: EpisodePlan,
+        observer: MomentumObserver,
+        nullspace_refresh: int,  # [steps]
+        track_torque: bool,
     ) -> None:
-        d = bed.data
-        self.bed, self.plan, self.task, self.cfg = bed, plan, task, cfg
-        pa, ta = bed.arms["patient"], bed.arms["therapist"]
+        """``track_torque`` keeps the joint torques so the rate limit can be verified
+        afterwards (needed when the observer is not deferred, which logs them anyway)."""
+        n, d, pa, ta = plan.n_steps, rig.data, rig.patient, rig.therapist
+        self.rig, self.plan, self.observer = rig, plan, observer
+        self.refresh = nullspace_refresh
         self._sites = (pa.handle_site, ta.handle_site)
-        self._views = (
-            d.site_xpos,
-            d.site_xpos,
-            d.actuator_velocity[pa.impedance.start : ta.impedance.stop],
-            d.actuator_force[pa.impedance.start : pa.impedance.start + 2],
-            d.qpos[: 2 * 7],
-        )
-        self.refresh = cfg.controller.nullspace_refresh
-        self._deferred = False
-        self._torque: np.ndarray | None = None
+        self._deferred = observer.deferred
+        self._site_xpos, self._qfrc_actuator = d.site_xpos, d.qfrc_actuator
+        self._velocity = d.actuator_velocity[pa.impedance.start : ta.impedance.stop]
+        self._applied = d.actuator_force[pa.impedance.start : pa.impedance.start + 2]
+        self._q = d.qpos[: 2 * 7]
         self.sites = np.zeros((n, *d.site_xpos.shape))  # every site, one copy per step
         self.vel = np.zeros((n, 12))
         self.corrective = np.zeros((n, 2))
@@ -49,6 +48,7 @@ class Recorder:
         self.humans = np.zeros((n, 6))
         self.stiffness = np.zeros(n)
         self.pinv = np.zeros((n // self.refresh + 1, 2, 6, 7))
+        self._torque = np.zeros_like(self.residual) if track_torque else None
 
     def store(
         self,
@@ -61,62 +61,53 @@ class Recorder:
         ty: float,
         stiffness: float,
     ) -> None:
-        """Record step ``k`` (called after the controllers and humans wrote their outputs)."""
-        sites, _, vel, _fc, q = self._views
-        self.sites[k] = sites
-        self.vel[k] = vel
-        self.q[k] = q
+        """Record step ``k`` (human forces patient f, band g, therapist t [N]; stiffness
+        [N/m]) and what step k-1 applied (at k = 0 into the last row, overwritten later)."""
+        self.sites[k] = self._site_xpos
+        self.vel[k] = self._velocity
+        self.q[k] = self._q
         if not self._deferred:
-            self.residual[k] = self._observer.r
+            self.residual[k] = self.observer.r
         self.humans[k] = (fx, fy, gx, gy, tx, ty)
         self.stiffness[k] = stiffness
         if k % self.refresh == 0:
-            j = k // self.refresh
-            self.pinv[j] = self.bed.jac.pinv_jt
-
-    @property
-    def _observer(self) -> MomentumObserver:
-        obs = self.bed.observer
-        assert obs is not None, "the recorder runs inside an episode"
-        return obs
-
-    def configure(self, deferred_observer: bool, track_torque: bool) -> None:
-        """Deferred observer: residuals come from the observer at the end. ``track_torque``
-        keeps the joint torques so the rate limit can be verified afterwards."""
-        self._deferred = deferred_observer
-        if track_torque:
-            self._torque = np.zeros_like(self.residual)
-
-    def store_applied(self, k: int) -> None:
-        """Record what step ``k`` applied (call after mj_step2: actuator forces exist then)."""
-        self.corrective[k] = self._views[3]
+            self.pinv[k // self.refresh] = self.rig.jacobians.pinv_jt
+        self.corrective[k - 1] = self._applied
         if self._torque is not None:
-            self._torque[k] = self.bed.data.qfrc_actuator
+            self._torque[k - 1] = self._qfrc_actuator
 
-    def applied_torques(self, n: int) -> np.ndarray:
-        """Joint torques applied in steps 0..n-2 (or fewer), for the rate-limit check."""
-        obs = self._observer
+    def close(self, n: int) -> None:
+        """Copy what the last of ``n`` steps applied (call once, right after the run)."""
+        self.corrective[n - 1] = self._applied
+        if self._torque is not None:
+            self._torque[n - 1] = self._qfrc_actuator
+
+    def applied_torques(self, n: int) -> FloatArray:
+        """Joint torques applied in steps 0..n-2 (or fewer), for the rate-limit check
+        (call after :meth:`close`)."""
         if self._torque is not None:
             return self._torque[:n]
-        return obs.act_log[1:n]
+        return self.observer.act_log[1:n]
 
-    def finish(self, n: int, meta: dict[str, Any]) -> EpisodeRecord:
-        """The first ``n`` recorded steps as an EpisodeRecord (base-frame positions)."""
-        pa, ta = self.bed.arms["patient"], self.bed.arms["therapist"]
-        t = np.arange(n, dtype=np.float64) * self.bed.dt
+    def final_residual(self, n: int) -> FloatArray:
+        """The observer residual r after the last of ``n`` steps, (nv,) [Nm] (after finish)."""
+        return self.residual[n - 1].copy()
+
+    def finish(self, n: int, meta: EpisodeMeta) -> EpisodeRecord:
+        """The first ``n`` recorded steps as an EpisodeRecord (base-frame positions; call
+        after :meth:`close`)."""
+        pa, ta, plan = self.rig.patient, self.rig.therapist, self.plan
         if self._deferred:
-            self.residual[:n] = self._observer.residuals(n)
+            self.residual[:n] = self.observer.residuals(n)
         idx = np.arange(n) // self.refresh
         est_p = np.einsum("kij,kj->ki", self.pinv[idx, 0], self.residual[:n, :7])
         est_t = np.einsum("kij,kj->ki", self.pinv[idx, 1], self.residual[:n, 7:])
-        h = self.humans[:n]
-        zeros = np.zeros((n, 1))
-        meta = {**meta, **self._meta()}
+        h, zeros = self.humans[:n], np.zeros((n, 1))
         return EpisodeRecord(
-            t=t,
-            x_e=self.plan.x_e[:n].copy(),
-            x_r=self.plan.track_pos[:n].copy(),
-            xd_r=self.plan.track_vel[:n].copy(),
+            t=np.arange(n, dtype=np.float64) * self.rig.dt,
+            x_e=plan.x_e[:n].copy(),
+            x_r=plan.track_pos[:n].copy(),
+            xd_r=plan.track_vel[:n].copy(),
             patient_pos=self.sites[:n, self._sites[0]] - pa.base,
             patient_vel=self.vel[:n, 0:3].copy(),
             therapist_pos=self.sites[:n, self._sites[1]] - ta.base,
@@ -135,15 +126,19 @@ class Recorder:
             meta=meta,
         )
 
-    def _meta(self) -> dict[str, Any]:
-        cfg = self.cfg
-        return {
-            "method": cfg.method,
-            "stage": cfg.stage,
-            "seed": cfg.seed,
-            "task": self.task.name,
-            "duration": self.task.duration,
-            "corners": self.task.corners.tolist(),
-            "key_points": self.task.key_points.tolist(),
-            "key_times": self.task.key_times.tolist(),
-        }
+
+class NoRecording:
+    """Stands in for the Recorder in unrecorded runs (the approach): stores nothing."""
+
+    def store(
+        self,
+        k: int,
+        fx: float,
+        fy: float,
+        gx: float,
+        gy: float,
+        tx: float,
+        ty: float,
+        stiffness: float,
+    ) -> None:
+        """Nothing to record."""

@@ -3,6 +3,8 @@
 The scene (``models/scene.xml``) has two arms with the prefixes ``patient/`` and
 ``therapist/``, one mocap target per arm, six Cartesian impedance site actuators per arm
 (handle site relative to its target, unit gears) and seven joint torque motors per arm.
+:func:`scene_geometry` and :func:`body_poses` export the visual geometry and the live body
+poses as the plain data of :mod:`control.geometry`.
 """
 
 from __future__ import annotations
@@ -10,16 +12,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
 
 from control.config import ImpedanceGains, PlantConfig
 from control.errors import ModelError
-from control.types import SIDES
+from control.geometry import GEOM_TYPES, BodyShape, GeomShape, SceneGeometry
+from control.tasks import TASK_HEIGHT
+from control.types import SIDES, FloatArray
 
-FloatArray = NDArray[np.float64]
 #: Coulomb friction levels A/2 of Gaz et al. 2019 (get_FrictionTorque.m) [Nm]
 COULOMB_FRICTION: tuple[float, ...] = (0.27, 0.44, 0.32, 0.64, 0.42, 0.15, 0.28)
 
@@ -147,3 +150,60 @@ def reset_home(model: mujoco.MjModel, data: mujoco.MjData) -> None:
         data.mocap_pos[arm.mocap] = data.site_xpos[arm.handle_site]
         data.mocap_quat[arm.mocap] = (1.0, 0.0, 0.0, 0.0)
     mujoco.mj_forward(model, data)
+
+
+def scene_geometry(model: mujoco.MjModel) -> SceneGeometry:
+    """Export the visual geometry of every body that carries geoms (floor excluded)."""
+    bodies: list[BodyShape] = []
+    ids: list[int] = []
+    for body in range(1, model.nbody):
+        found = (_geom(model, g) for g in range(model.ngeom) if model.geom_bodyid[g] == body)
+        geoms = tuple(g for g in found if g is not None)
+        if geoms:
+            bodies.append(BodyShape(_name(model, body), len(ids), geoms))
+            ids.append(body)
+    base = {side: ArmIndex.from_model(model, side).base for side in SIDES}
+    return SceneGeometry(
+        bodies=tuple(bodies),
+        patient_base=_t3(base["patient"]),
+        therapist_base=_t3(base["therapist"]),
+        task_height=TASK_HEIGHT,
+        body_ids=tuple(ids),
+    )
+
+
+def body_poses(
+    data: mujoco.MjData, body_ids: tuple[int, ...], out: FloatArray | None = None
+) -> FloatArray:
+    """World poses of ``body_ids`` as rows (x, y, z, qw, qx, qy, qz), shape (B, 7)."""
+    idx = np.asarray(body_ids)
+    out = np.empty((len(idx), 7)) if out is None else out
+    out[:, :3] = data.xpos[idx]
+    out[:, 3:] = data.xquat[idx]
+    return out
+
+
+def _geom(model: Any, g: int) -> GeomShape | None:
+    kind = GEOM_TYPES.get(int(model.geom_type[g]))
+    if kind is None or kind == "plane":
+        return None
+    return GeomShape(
+        name=_geom_name(model, g),
+        kind=kind,
+        size=_t3(model.geom_size[g]),
+        pos=_t3(model.geom_pos[g]),
+        quat=tuple(float(v) for v in model.geom_quat[g]),  # type: ignore[arg-type]
+        rgba=tuple(float(v) for v in model.geom_rgba[g]),  # type: ignore[arg-type]
+    )
+
+
+def _name(model: Any, body: int) -> str:
+    return str(model.body(body).name) or f"body{body}"
+
+
+def _geom_name(model: Any, g: int) -> str:
+    return str(model.geom(g).name) or f"geom{g}"
+
+
+def _t3(v: Any) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))

@@ -32,10 +32,6 @@ class TorqueRateLimiter:
         self.engaged = 0  # steps in which the limit changed a torque
         self.primed = False
 
-    def reset(self) -> None:
-        """Forget the previous torque (the next step is not limited)."""
-        self.primed = False
-
     def step2(self) -> None:
         """Finish the step begun by ``mj_step1`` with the torque-rate limit applied."""
         m, d = self.model, self.data

@@ -16,11 +16,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 
 from control.errors import ConfigError
-
-FloatArray = NDArray[np.float64]
+from control.types import FloatArray
 
 #: Planar workspace of the handle in the base frame where tasks may lie [m].
 TASK_X_RANGE: tuple[float, float] = (0.25, 0.75)

@@ -8,6 +8,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from control.errors import ConfigError
+
 FloatArray = NDArray[np.float64]
 #: The patient-side treatments of the paper (Sec. IV): the proposed policy, its two baselines
 #: and the PLS-reproduced policy of Stage 2.
@@ -20,3 +22,11 @@ Side = Literal["patient", "therapist"]
 SIDES: tuple[Side, Side] = ("patient", "therapist")
 #: The Panda's home joint configuration, one arm [rad] (models/scene.xml's ``home`` keyframe).
 HOME_Q: tuple[float, ...] = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
+
+
+def as_method(name: str) -> Method:
+    """``name`` as a :data:`Method` (e.g. a string from the database or the command line)."""
+    for method in METHODS:
+        if name == method:
+            return method
+    raise ConfigError(f"unknown method {name!r}; known: {', '.join(METHODS)}")

@@ -14,7 +14,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from control.types import FloatArray
+
 Vec3 = tuple[float, float, float]
 EMPTY_SEGMENTS = np.zeros((1, 2, 3), dtype=np.float32)  # viser needs >= 1 segment
 

@@ -24,6 +24,7 @@ from typing import Any
 
 import httpx
 
+from control.record import EpisodeMeta
 from server.bench.local import login, start_realtime_session, wait_for_episode
 
 PASSWORD = "bench-password-123"
@@ -140,18 +141,17 @@ def _one_load(client: httpx.Client, app: Any, patient: int, n: int) -> dict[str,
     while any(client.get(f"/api/sessions/{s}").json()["status"] == "running" for s in sids):
         time.sleep(0.5)
     fractions, spans, completed = [], [], True
-    histograms: list[Any] = []
+    histograms: list[tuple[int, ...]] = []
     for sid in sids:
         completed &= client.get(f"/api/sessions/{sid}").json()["status"] == "completed"
         episodes = client.get(f"/api/sessions/{sid}/metrics").json()["iterations"]
         for it in episodes:
             for ep in it["episodes"]:
-                meta = ep["metrics"]["meta"]
-                fractions.append(meta["overruns"] / ep["n_samples"])
-                hist = meta.get("overrun_histogram_s")
-                if hist:
-                    histograms.append(hist)
-                spans.append((meta["started_monotonic"], meta["ended_monotonic"]))
+                meta = EpisodeMeta.from_json(ep["metrics"]["meta"])
+                fractions.append(meta.overruns / ep["n_samples"])
+                if meta.overrun_histogram_s:
+                    histograms.append(meta.overrun_histogram_s)
+                spans.append((meta.started_monotonic, meta.ended_monotonic))
     overlap = min(e for _, e in spans) - max(s for s, _ in spans) if spans else 0.0
     return {
         "sessions": n,

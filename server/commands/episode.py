@@ -11,6 +11,7 @@ from typing import Any
 
 from control.config import METHODS, EpisodeConfig
 from control.errors import ConfigError
+from control.record import EpisodeMeta
 
 
 def register(subparsers: Any) -> None:
@@ -55,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _summary(
-    args: argparse.Namespace, metrics: dict[str, Any], meta: dict[str, Any], wall: float
+    args: argparse.Namespace, metrics: dict[str, Any], meta: EpisodeMeta, wall: float
 ) -> dict[str, Any]:
     return {
         "task": args.task,
@@ -63,8 +64,8 @@ def _summary(
         "stage": args.stage,
         "seed": args.seed,
         "metrics": metrics,
-        "therapist_interventions": meta["interventions"],
-        "overruns": meta["overruns"],
+        "therapist_interventions": meta.interventions,
+        "overruns": meta.overruns,
         "wall_time_s": round(wall, 3),
     }
 

@@ -179,8 +179,8 @@ class SessionDriver(threading.Thread):
         if kind == "error":
             raise RuntimeError(rest[0])
         _, _, arrays, meta = rest
-        self.last_overruns = int(meta.get("overruns", 0))
-        if meta.get("estopped") or meta.get("stopped"):
+        self.last_overruns = meta.overruns
+        if meta.estopped or meta.stopped:
             return None
         return EpisodeRecord.from_arrays(arrays, meta)
 

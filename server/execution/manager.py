@@ -22,8 +22,7 @@ ViewHook = Callable[[int, "SessionDriver | None"], None]
 
 
 def _body_count() -> int:
-    from control.geometry import scene_geometry
-    from control.scene import load_scene
+    from control.scene import load_scene, scene_geometry
 
     return len(scene_geometry(load_scene()).body_ids)
 

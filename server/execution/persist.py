@@ -58,13 +58,12 @@ def store_episode(
     metrics: dict[str, Any],
 ) -> None:
     """Commit one finished episode (metrics + the 1 kHz record, checksummed)."""
-    meta = {k: v for k, v in record.meta.items() if isinstance(v, int | float | str | bool | list)}
     crud.add_episode(
         db,
         session_id,
         iteration,
         index,
-        {**metrics, "meta": meta},
+        {**metrics, "meta": record.meta.to_json()},
         record.arrays(),
         units=RECORD_UNITS,
     )

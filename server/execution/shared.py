@@ -18,11 +18,10 @@ from multiprocessing.sharedctypes import RawArray
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from control.state import LiveFrame
+from control.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 PHASES = ("idle", "approach", "episode", "update", "paused")
 # state layout (float64 slots)
 _FIELDS = {

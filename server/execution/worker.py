@@ -7,7 +7,7 @@ checked every 10 ms. Messages on the pipe (tuples, first item the kind):
 
   web -> worker: ("prepare", EpisodeOrder) | ("episode", EpisodeOrder) | ("quit",)
   worker -> web: ("ready", n_bodies) | ("record", iteration, episode, arrays, meta)
-                 | ("prepared",) | ("error", message)
+                 | ("prepared",) | ("error", message)    (meta: control.record.EpisodeMeta)
 
 Real-time episodes run at a raised scheduling priority (nice -10) when the process may
 raise it (root / CAP_SYS_NICE), so the 1 kHz loops win over the web process's bursts
@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from control.config import EpisodeConfig
+from control.live import LiveCommand, LiveView
 from control.record import PlanarTrajectory
 from control.tasks import DesiredMotion
 from server.execution.shared import PHASES, SharedBlock, offsets
@@ -54,7 +55,7 @@ def worker_main(conn: Connection, block: SharedBlock) -> None:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = "1"
     from control.episode import Testbed
-    from control.geometry import scene_geometry
+    from control.scene import scene_geometry
 
     bed = Testbed()
     body_ids = scene_geometry(bed.model).body_ids
@@ -99,8 +100,8 @@ def _priority(raise_it: bool, nice: int = -10) -> Iterator[None]:
 def _run(
     bed: Any, order: EpisodeOrder, block: SharedBlock, body_ids: tuple[int, ...]
 ) -> tuple[Any, ...]:
-    from control.episode import LiveLink
     from control.humans import ExternalInput
+    from control.live import LiveLink
 
     safety = order.config.safety
 
@@ -134,8 +135,8 @@ class _Publisher:
         self.x_e = order.task.sample(t)[0]
         self.x_r = order.reference.position
 
-    def __call__(self, k: int, bed: Any) -> str | None:
-        self._publish(k, bed)
+    def __call__(self, k: int, view: LiveView) -> LiveCommand | None:
+        self._publish(k, view)
         if self.block.flag("estop"):
             return "estop"
         if self.block.flag("stop"):
@@ -144,7 +145,7 @@ class _Publisher:
             return self._hold()
         return None
 
-    def _hold(self) -> str | None:
+    def _hold(self) -> LiveCommand | None:
         """Paused: freeze physics until resumed (or stopped); then re-anchor the pacer."""
         self.block.write_phase("paused", self.order.iteration, self.order.episode)
         while self.block.flag("pause"):
@@ -155,11 +156,11 @@ class _Publisher:
             time.sleep(0.01)
         return "resync"
 
-    def _publish(self, k: int, bed: Any) -> None:
-        d, s, slots = bed.data, self.block.begin_write(), self.slots
-        pa, ta = bed.arms["patient"], bed.arms["therapist"]
+    def _publish(self, k: int, view: LiveView) -> None:
+        d, s, slots = view.data, self.block.begin_write(), self.slots
+        pa, ta = view.patient, view.therapist
         n = min(k, len(self.x_e) - 1)
-        s[slots["time"]] = k * bed.dt
+        s[slots["time"]] = k * view.dt
         s[slots["iteration"]] = self.order.iteration
         s[slots["episode"]] = self.order.episode
         s[slots["phase"]] = PHASES.index("episode")
@@ -168,12 +169,10 @@ class _Publisher:
         s[slots["patient"]] = d.site_xpos[pa.handle_site] - pa.base
         s[slots["therapist"]] = d.site_xpos[ta.handle_site] - ta.base
         s[slots["corrective_force"]] = d.actuator_force[pa.impedance.start : pa.impedance.start + 2]
-        forces = bed.last_forces
-        s[slots["patient_force"]] = forces[0:2]
-        s[slots["therapist_force"]] = forces[4:6]
-        residual = bed.observer.catch_up(k)  # deferred observer: fold in the last steps
-        s[slots["f_ext_therapist"]] = bed.jac.pinv_jt[1, :2] @ residual[ta.dof]
-        s[slots["overruns"]] = bed.status.get("overruns", 0)
+        s[slots["patient_force"]] = view.forces[0:2]
+        s[slots["therapist_force"]] = view.forces[4:6]
+        s[slots["f_ext_therapist"]] = view.therapist_force_estimate(k)
+        s[slots["overruns"]] = view.status.overruns
         s[slots["wall_time"]] = time.monotonic()
         self.block.poses[:, :3] = d.xpos[self.ids]
         self.block.poses[:, 3:] = d.xquat[self.ids]

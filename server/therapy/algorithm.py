@@ -32,6 +32,7 @@ import policy
 from control.config import EpisodeConfig
 from control.record import EpisodeRecord, PlanarTrajectory
 from control.tasks import DesiredMotion
+from control.types import as_method
 from server.therapy.bridge import demonstration, episode_metrics, task_spec, to_control, to_policy
 
 REFERENCE_METHODS = ("proposed", "reproduced")  # methods whose reference is learned
@@ -71,8 +72,9 @@ class TherapyPlan:
         """The EpisodeConfig of episode (i, j): the plan's method, stage and derived seed."""
         seed = episode_seed(self.seed, self.stage, iteration, episode)
         therapist = None if self.method == "reproduced" else self.episode.therapist
+        method = as_method(self.method)
         return replace(
-            self.episode, method=self.method, stage=self.stage, seed=seed, therapist=therapist
+            self.episode, method=method, stage=self.stage, seed=seed, therapist=therapist
         )
 
 

@@ -41,7 +41,7 @@ def plot_episode(record: EpisodeRecord, task: DesiredMotion, path: Path) -> None
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     meta = record.meta
-    ax.set_title(f"{meta.get('task')} - {meta.get('method')} - stage {meta.get('stage')}")
+    ax.set_title(f"{meta.task} - {meta.method} - stage {meta.stage}")
     ax.legend(fontsize=7, loc="best")
     axf.plot(
         record.t,

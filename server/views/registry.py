@@ -36,8 +36,7 @@ READY_TIMEOUT = 10.0  # [s] how long the proxy waits for a just-started session'
 
 def load_geometry() -> SceneGeometry:
     """The scene's visual geometry (the same model the control workers load)."""
-    from control.geometry import scene_geometry
-    from control.scene import load_scene
+    from control.scene import load_scene, scene_geometry
 
     return scene_geometry(load_scene())
 

@@ -4,14 +4,16 @@ external input safety and the baselines' behaviour."""
 from __future__ import annotations
 
 import time
+from typing import Literal
 
 import numpy as np
 import pytest
 
 from control.config import NO_BAND, PASSIVE_PATIENT, EpisodeConfig
-from control.episode import LiveLink, Testbed, desired_reference
+from control.episode import Testbed, desired_reference
 from control.errors import ConfigError
 from control.humans import ExternalInput
+from control.live import LiveLink, LiveView
 from control.record import EpisodeRecord, PlanarTrajectory, array_fields
 from control.tasks import DesiredMotion
 
@@ -64,7 +66,7 @@ def test_stage_two_band_makes_the_patient_deviate_more(bed, triangle) -> None:  
 
 def test_observer_estimates_the_therapist_push_within_one_newton(bed, triangle) -> None:  # type: ignore[no-untyped-def]
     rec = bed.run_episode(triangle, EpisodeConfig(method="proposed", stage=1, seed=1))
-    assert rec.meta["interventions"] >= 1
+    assert rec.meta.interventions >= 1
     pushing = np.linalg.norm(rec.f_ext_therapist_true[:, :2], axis=1) > 0.5
     error = rec.f_ext_therapist[pushing] - rec.f_ext_therapist_true[pushing]
     assert _rms(error) <= 1.0
@@ -94,8 +96,8 @@ def test_record_arrays_are_equally_long_and_finite(bed, rectangle) -> None:  # t
     for name, arr in rec.arrays().items():
         assert arr.shape[0] == rec.n_samples, name
         assert np.all(np.isfinite(arr)), name
-    assert rec.meta["method"] == "baseline2"
-    assert rec.meta["task"] == "rectangle"
+    assert rec.meta.method == "baseline2"
+    assert rec.meta.task == "rectangle"
 
 
 def test_baseline1_stiffens_with_the_error_and_needs_more_force_than_proposed(
@@ -109,13 +111,13 @@ def test_baseline1_stiffens_with_the_error_and_needs_more_force_than_proposed(
     assert np.abs(np.diff(b1.stiffness)).max() <= 2000.0 * 0.001 + 1e-9  # rate limit
     m1 = lambda r: float(np.linalg.norm(r.corrective_force, axis=1).mean())  # noqa: E731
     assert m1(b1) > m1(prop)
-    assert b1.meta["interventions"] == 0  # the robot does all the assisting in baseline 1
+    assert b1.meta.interventions == 0  # the robot does all the assisting in baseline 1
 
 
 def test_baseline2_transmits_only_the_gated_therapist_force(bed, triangle) -> None:  # type: ignore[no-untyped-def]
     rec = bed.run_episode(triangle, EpisodeConfig(method="baseline2", seed=0))
     force = np.linalg.norm(rec.corrective_force, axis=1)
-    assert rec.meta["transmissions"] >= 1
+    assert rec.meta.transmissions >= 1
     assert force.max() <= 20.0 + 1e-9
     quiet = np.linalg.norm(rec.f_ext_therapist_true[:, :2], axis=1) == 0
     delayed = np.concatenate([np.zeros(300, bool), quiet[:-300]]) & quiet
@@ -168,14 +170,14 @@ def test_stale_browser_input_does_not_reach_the_arm_in_the_loop(bed, triangle) -
 def test_estop_zeroes_stiffness_and_ends_the_episode(bed, triangle) -> None:  # type: ignore[no-untyped-def]
     calls = []
 
-    def callback(k: int, _bed: Testbed) -> str | None:
+    def callback(k: int, _view: LiveView) -> Literal["estop"] | None:
         calls.append(k)
         return "estop" if k == 2000 else None
 
     rec = bed.run_episode(
         triangle, EpisodeConfig(seed=0), live=LiveLink(callback=callback, every=100)
     )
-    assert rec.meta["estopped"] is True
+    assert rec.meta.estopped is True
     assert rec.n_samples < 10001
     after = rec.t >= 2.0 + 0.01
     speed = np.linalg.norm(rec.patient_vel[after, :2], axis=1)
@@ -193,7 +195,7 @@ def test_realtime_pacing_keeps_the_wall_clock(bed, triangle) -> None:  # type: i
     rec = bed.run_episode(short, EpisodeConfig(seed=0), realtime=True)
     wall = time.perf_counter() - t0
     assert 3.9 <= wall <= 6.0  # generous guard: 4 s of simulated time
-    assert rec.meta["overruns"] <= 0.05 * rec.n_samples
+    assert rec.meta.overruns <= 0.05 * rec.n_samples
 
 
 def test_deferred_observer_equals_the_live_recursion(triangle) -> None:  # type: ignore[no-untyped-def]
@@ -204,18 +206,17 @@ def test_deferred_observer_equals_the_live_recursion(triangle) -> None:  # type:
     np.testing.assert_array_equal(batch.patient_pos, live.patient_pos)
 
 
-def test_caught_up_residual_seen_by_live_views_equals_the_full_recursion(triangle) -> None:  # type: ignore[no-untyped-def]
+def test_therapist_force_seen_by_live_views_equals_the_recorded_estimate(triangle) -> None:  # type: ignore[no-untyped-def]
     seen: dict[int, np.ndarray] = {}
 
-    def callback(k: int, bed: Testbed) -> None:
-        seen[k] = bed.observer.catch_up(k).copy()  # type: ignore[union-attr]
+    def callback(k: int, view: LiveView) -> None:
+        seen[k] = view.therapist_force_estimate(k).copy()  # deferred observer, caught up
 
     cfg = EpisodeConfig(method="proposed", seed=6)
-    bed = Testbed(cfg)
-    rec = bed.run_episode(triangle, cfg, live=LiveLink(callback=callback, every=100))
-    full = bed.observer.residuals(rec.n_samples)  # type: ignore[union-attr]
+    rec = Testbed(cfg).run_episode(triangle, cfg, live=LiveLink(callback=callback, every=100))
+    assert rec.meta.interventions >= 1  # the estimate is not trivially zero
     for k in (0, 3300, 6800, 10000):
-        np.testing.assert_allclose(seen[k], full[k], atol=1e-9)
+        np.testing.assert_allclose(seen[k], rec.f_ext_therapist[k, :2], atol=1e-9)
 
 
 def test_monitored_rate_limit_never_acts_so_batch_runs_equal_limited_runs(triangle) -> None:  # type: ignore[no-untyped-def]
@@ -226,9 +227,9 @@ def test_monitored_rate_limit_never_acts_so_batch_runs_equal_limited_runs(triang
     for method in ("proposed", "baseline1", "baseline2"):
         cfg = EpisodeConfig(method=method, seed=1)
         monitored = Testbed(cfg).run_episode(triangle, cfg)
-        assert monitored.meta["torque_rate_limit_active"] is False
-        assert monitored.meta["torque_rate_limited_steps"] == 0, method
+        assert monitored.meta.torque_rate_limit_active is False
+        assert monitored.meta.torque_rate_limited_steps == 0, method
     active_cfg = replace(cfg, controller=ControllerConfig(rate_limit_mode="active"))
     active = Testbed(active_cfg).run_episode(triangle, active_cfg)
-    assert active.meta["torque_rate_limited_steps"] == 0
+    assert active.meta.torque_rate_limited_steps == 0
     np.testing.assert_array_equal(active.patient_pos, monitored.patient_pos)

@@ -16,7 +16,8 @@ from control.impedance import (
     handle_jacobian,
     orientation_error,
 )
-from control.scene import HOME_Q, ArmIndex, load_scene, reset_home, set_impedance_gains
+from control.scene import ArmIndex, load_scene, reset_home, set_impedance_gains
+from control.types import HOME_Q
 
 
 def _random_state(model, data, rng):  # type: ignore[no-untyped-def]

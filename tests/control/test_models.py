@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from control.dh import link_frames
-from control.scene import HOME_Q, SIDES, ArmIndex, load_scene, models_dir
+from control.scene import ArmIndex, load_scene, models_dir
+from control.types import HOME_Q, SIDES
 
 Q_MIN = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
 Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])

@@ -84,7 +84,7 @@ def test_deadline_pacer_counts_overruns_without_drift() -> None:
         slept.append(s)
         now[0] += s
 
-    pacer = DeadlinePacer(0.001, True, clock=lambda: now[0], sleep=sleep)
+    pacer = DeadlinePacer(0.001, clock=lambda: now[0], sleep=sleep)
     pacer.start()
     for k in range(1000):
         now[0] += 0.0002 if k != 500 else 0.0035  # one slow step of 3.5 ms

@@ -17,8 +17,7 @@ from tests.web.fakes import FakeManager, home_poses
 
 @pytest.fixture(scope="session")
 def geometry() -> SceneGeometry:
-    from control.geometry import scene_geometry
-    from control.scene import load_scene
+    from control.scene import load_scene, scene_geometry
 
     return scene_geometry(load_scene())
 

@@ -26,8 +26,7 @@ def home_poses() -> np.ndarray:
     """Body poses (B, 7) of the real scene at its home keyframe."""
     import mujoco
 
-    from control.geometry import body_poses, scene_geometry
-    from control.scene import load_scene
+    from control.scene import body_poses, load_scene, scene_geometry
 
     model = load_scene()
     data = mujoco.MjData(model)
