@@ -28,7 +28,7 @@ import numpy as np
 from control.config import EpisodeConfig
 from control.errors import ConfigError
 from control.live import LiveLink, LoopStatus
-from control.loop import run_loop
+from control.loop import EpisodeStepper, run_loop
 from control.plan import approach_plan, episode_plan
 from control.record import EpisodeRecord, PlanarTrajectory
 from control.rig import Rig, StartState
@@ -69,6 +69,23 @@ class Testbed:
         ``record.meta``); otherwise it runs as fast as possible. Raises ConfigError for a
         reference that fails validation and UnstableSimulation for a non-finite state.
         """
+        outcome = run_loop(self.start_episode(task, cfg, reference, realtime=realtime, live=live))
+        self.status = outcome.status
+        assert outcome.record is not None  # episodes are recorded
+        return outcome.record
+
+    def start_episode(
+        self,
+        task: DesiredMotion,
+        cfg: EpisodeConfig,
+        reference: PlanarTrajectory | None = None,
+        *,
+        realtime: bool = False,
+        live: LiveLink | None = None,
+    ) -> EpisodeStepper:
+        """Set one episode up and hand it back unstarted, for a caller that advances it in
+        batches and paces it itself (:func:`control.loop.pace`); ``finish`` gives its record.
+        Until it is finished, nothing else may use this Testbed. Raises like run_episode."""
         if self.plant != cfg.plant:
             raise ConfigError("this Testbed was built for another PlantConfig; make a new one")
         rig = self.rig
@@ -78,12 +95,9 @@ class Testbed:
         start.restore(rig)
         rng = np.random.default_rng(cfg.seed)
         plan = episode_plan(rig, task, cfg, reference, rng)
-        outcome = run_loop(
+        return EpisodeStepper(
             rig, plan, cfg, task, start.residual, record=True, realtime=realtime, live=live, rng=rng
         )
-        self.status = outcome.status
-        assert outcome.record is not None  # record=True
-        return outcome.record
 
     def prepare(self, task: DesiredMotion, cfg: EpisodeConfig) -> None:
         """Compute (and cache) the start state of ``task`` under ``cfg`` ahead of time, so
@@ -114,7 +128,7 @@ class Testbed:
         approach_cfg = replace(cfg, method="proposed", seed=0, therapist=None)
         plan = approach_plan(rig, task, approach_cfg)
         at_rest = np.zeros(rig.model.nv)
-        outcome = run_loop(rig, plan, approach_cfg, task, at_rest, record=False)
+        outcome = run_loop(EpisodeStepper(rig, plan, approach_cfg, task, at_rest, record=False))
         self.status = outcome.status
         return StartState.capture(rig, outcome.residual)
 

@@ -11,8 +11,8 @@ except Python floats. Live callbacks, stop and e-stop are handled between batche
 ends right after every callback step).
 
 Pacing is the caller's: :func:`run_loop` (one episode) sleeps by deadline every PACE_BATCH
-steps in real-time runs and runs all steps in one batch otherwise; a scheduler stepping many
-episodes in lockstep calls ``advance`` on each and paces the round itself.
+steps in real-time runs (:func:`pace`) and runs all steps in one batch otherwise; a scheduler
+stepping many episodes in lockstep calls ``advance`` on each and paces the round itself.
 """
 
 from __future__ import annotations
@@ -61,27 +61,13 @@ class LoopOutcome:
     status: LoopStatus  # the final status (phase "idle")
 
 
-def run_loop(
-    rig: Rig,
-    plan: EpisodePlan,
-    cfg: EpisodeConfig,
-    task: DesiredMotion,
-    start_residual: FloatArray,
-    *,
-    record: bool,
-    realtime: bool = False,
-    live: LiveLink | None = None,
-    rng: np.random.Generator | None = None,
-) -> LoopOutcome:
-    """Simulate ``plan`` from the rig's current state (observer residual ``start_residual``);
-    record it when ``record``; pace it to the wall clock when ``realtime``."""
-    stepper = EpisodeStepper(
-        rig, plan, cfg, task, start_residual, record=record, realtime=realtime, live=live, rng=rng
-    )
-    if not realtime:
-        stepper.advance(plan.n_steps)
+def run_loop(stepper: EpisodeStepper) -> LoopOutcome:
+    """Run ``stepper`` to its end and finish it: a real-time run sleeps by deadline every
+    PACE_BATCH steps, a fast one runs all its steps in one batch."""
+    if not stepper.realtime:
+        stepper.advance(stepper.end)
         return stepper.finish(None)
-    pacer = DeadlinePacer(rig.dt)
+    pacer = DeadlinePacer(stepper.dt)
     pace(stepper, pacer, PACE_BATCH)
     return stepper.finish(pacer)
 
@@ -485,7 +471,7 @@ class EpisodeStepper:
         self._loop = _Loop(
             rig, plan, cfg, start_residual, record=record, realtime=realtime, live=live, rng=rng
         )
-        self.task, self.realtime = task, realtime
+        self.task, self.realtime, self.dt = task, realtime, rig.dt
         self.status = LoopStatus("episode" if record else "approach", 0, plan.n_steps)
         self.steps, self.end = 0, plan.n_steps  # steps done, steps the run will have
         self.estopped = self.stopped = False

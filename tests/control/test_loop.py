@@ -1,0 +1,200 @@
+"""The 1 kHz loop's structure: bit-identical to the code it replaced, advanced in batches, a
+frozen rig, an outcome returned (not written into the test bed), pacing once per batch."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from typing import Literal
+
+import numpy as np
+import pytest
+
+from control.config import ControllerConfig, EpisodeConfig
+from control.episode import Testbed
+from control.live import LiveLink, LiveView
+from control.loop import pace, run_loop
+from control.pacing import DeadlinePacer
+from control.record import EpisodeRecord, array_fields
+from control.rig import StartState
+from control.tasks import DesiredMotion, named_task
+
+#: sha256 over (name, float64 bytes) of every record array, in array_fields() order, of 4 s
+#: triangle episodes. Computed on the code before control/ was untangled (commit 0967bf3,
+#: branch arch-moves: Testbed -> control.loop.run_loop with the whole Testbed passed in) with
+#: mujoco 4.0.1, numpy 2.4.6, scipy 1.17.1 on x86-64 (uv.lock); the same script on this code
+#: gives the same digests. A MuJoCo/numpy upgrade may change the last bits: then recompute on
+#: the old and the new version and check they agree before replacing these.
+GOLDEN = {
+    "proposed": "7a9bcc45cb35fc6fca3619ab605eda01e1a1c70322d8a07ce567a36584da616e",
+    "baseline1": "d3c1921c38f0f80bca865fc9e0f702541ddcb4b966c2a80f43ec5edd14f1a72b",
+    "baseline2": "abc1051e0fa00c544c4176a5a20cc84a848ef4e6bd8fad43d4657d6894213964",
+    "estop": "e2a97dfa8669efceb9c7125ccc1125273b1c4e7af828a1df1db1b54975037165",
+    "active_estop_b1": "d4d4ac8db41177bedbf289e477cb56345f19c202ea66300dc90c11f0acb8b96a",
+}
+#: The same runs' counters on the old code (interventions, transmissions, rate-limited steps,
+#: estopped, samples).
+GOLDEN_COUNTERS = {
+    "proposed": (2, 0, 0, False, 4001),
+    "baseline1": (0, 0, 0, False, 4001),
+    "baseline2": (2, 2, 0, False, 4001),
+    "estop": (1, 0, 1, True, 2001),
+    "active_estop_b1": (0, 0, 4, True, 2001),
+}
+GOLDEN_METHODS: tuple[Literal["proposed", "baseline1", "baseline2"], ...] = (
+    "proposed",
+    "baseline1",
+    "baseline2",
+)
+
+
+def _digest(record: EpisodeRecord) -> str:
+    h = hashlib.sha256()
+    for name in array_fields():
+        h.update(name.encode())
+        h.update(np.ascontiguousarray(getattr(record, name), dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def _counters(record: EpisodeRecord) -> tuple[int, int, int, bool, int]:
+    m = record.meta
+    limited = m.torque_rate_limited_steps
+    return m.interventions, m.transmissions, limited, m.estopped, record.n_samples
+
+
+def _estop_at_1500(k: int, _view: LiveView) -> Literal["estop"] | None:
+    return "estop" if k == 1500 else None
+
+
+@pytest.fixture(scope="module")
+def short() -> DesiredMotion:
+    return DesiredMotion(named_task("triangle").corners, duration=4.0, name="triangle")
+
+
+def test_short_episodes_are_bit_identical_to_the_code_before_the_untangling(short) -> None:  # type: ignore[no-untyped-def]
+    bed = Testbed()
+    runs = {m: bed.run_episode(short, EpisodeConfig(method=m, seed=7)) for m in GOLDEN_METHODS}
+    live = LiveLink(callback=_estop_at_1500, every=100, live_observer=True)
+    runs["estop"] = bed.run_episode(short, EpisodeConfig(seed=7), live=live)
+    active = EpisodeConfig(
+        method="baseline1", seed=7, controller=ControllerConfig(rate_limit_mode="active")
+    )
+    runs["active_estop_b1"] = bed.run_episode(
+        short, active, live=LiveLink(callback=_estop_at_1500, every=100)
+    )
+    assert {name: _digest(r) for name, r in runs.items()} == GOLDEN
+    assert {name: _counters(r) for name, r in runs.items()} == GOLDEN_COUNTERS
+
+
+def test_the_stepper_returns_after_every_batch_and_equals_an_unbroken_run(short) -> None:  # type: ignore[no-untyped-def]
+    calls: list[int] = []
+
+    def callback(k: int, _view: LiveView) -> None:
+        calls.append(k)
+
+    bed, cfg = Testbed(), EpisodeConfig(method="baseline2", seed=3)
+    # the same history for both runs: the first observer update after a restore still sees
+    # the actuator torques of the previous run's gains (a known, pre-existing imprint)
+    bed.run_episode(short, cfg)
+    whole = bed.run_episode(short, cfg, live=LiveLink(callback=callback, every=15))
+    whole_calls, calls[:] = list(calls), []
+    stepper = bed.start_episode(short, cfg, live=LiveLink(callback=callback, every=15))
+    returned = []
+    while not stepper.done:
+        returned.append(stepper.advance(7))
+    n = whole.n_samples
+    assert returned == [*range(7, n, 7), n]  # every batch, the last one short
+    batched = stepper.finish(None).record
+    assert batched is not None
+    for name in array_fields():
+        assert np.array_equal(getattr(batched, name), getattr(whole, name)), name
+    assert calls == whole_calls == list(range(0, n, 15))
+
+
+def test_a_stop_between_batches_ends_the_run_after_the_callback_step(short) -> None:  # type: ignore[no-untyped-def]
+    def stop_at_300(k: int, _view: LiveView) -> Literal["stop"] | None:
+        return "stop" if k == 300 else None
+
+    stepper = Testbed().start_episode(short, EpisodeConfig(seed=0), live=LiveLink(stop_at_300, 20))
+    assert stepper.advance(1000) == 301
+    assert stepper.done
+    assert stepper.advance(1000) == 301  # nothing more to run
+    outcome = stepper.finish(None)
+    assert outcome.meta.stopped
+    assert not outcome.meta.estopped
+    assert outcome.record is not None
+    assert outcome.record.n_samples == 301
+
+
+def test_the_loop_returns_its_outcome_instead_of_writing_into_the_testbed(short) -> None:  # type: ignore[no-untyped-def]
+    cfg = EpisodeConfig(method="proposed", seed=7)
+    bed = Testbed(cfg)
+    outcome = run_loop(bed.start_episode(short, cfg, live=LiveLink(callback=_estop_at_1500)))
+    assert outcome.record is not None
+    assert outcome.steps == outcome.record.n_samples == 2001  # e-stop at 1500 + 0.5 s hold
+    assert outcome.meta is outcome.record.meta
+    assert outcome.meta.estopped
+    assert outcome.meta.interventions == 1
+    assert (outcome.status.phase, outcome.status.step) == ("idle", 2001)
+    for attribute in ("observer", "last_forces", "_restored_residual"):
+        assert not hasattr(bed, attribute)
+    live = run_loop(
+        bed.start_episode(short, cfg, live=LiveLink(_estop_at_1500, live_observer=True))
+    )
+    # the deferred observer's final residual equals the live recursion's, to rounding
+    np.testing.assert_allclose(outcome.residual, live.residual, atol=1e-9)
+    assert outcome.residual.shape == (bed.rig.model.nv,)
+
+
+def test_the_rig_is_frozen_and_start_states_are_read_only(short) -> None:  # type: ignore[no-untyped-def]
+    bed = Testbed()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        bed.rig.dt = 0.002  # type: ignore[misc]
+    bed.prepare(short, EpisodeConfig())
+    (start,) = bed._starts.values()
+    assert isinstance(start, StartState)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        start.qpos = start.qvel  # type: ignore[misc]
+    with pytest.raises(ValueError, match="read-only"):
+        start.qpos[0] = 1.0
+    bed.run_episode(short, EpisodeConfig(seed=1))
+    start.restore(bed.rig)
+    np.testing.assert_array_equal(bed.rig.data.qpos, start.qpos)
+    np.testing.assert_array_equal(bed.rig.data.mocap_pos, start.mocap_pos)
+
+
+class _FakeClock:
+    """A clock that only moves when the pacer sleeps (steps take no time)."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+        self.sleeps: list[float] = []
+
+    def __call__(self) -> float:
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.sleeps.append(seconds)
+        self.now += seconds
+
+
+def test_real_time_runs_are_paced_once_per_batch_and_a_resync_re_anchors(short) -> None:  # type: ignore[no-untyped-def]
+    clock = _FakeClock()
+
+    def pause_at_1000(k: int, _view: LiveView) -> Literal["resync"] | None:
+        if k == 1000:
+            clock.now += 5.0  # the callback blocked for 5 s (a pause)
+            return "resync"
+        return None
+
+    cfg = EpisodeConfig(seed=0)
+    stepper = Testbed(cfg).start_episode(short, cfg, realtime=True, live=LiveLink(pause_at_1000))
+    pacer = DeadlinePacer(stepper.dt, clock=clock, sleep=clock.sleep)
+    pace(stepper, pacer, 20)
+    outcome = stepper.finish(pacer)
+    assert outcome.meta.overruns == 0  # re-anchored after the pause, not 5 s behind
+    assert len(clock.sleeps) == -(-4001 // 20) - 1  # one sleep per batch, none at the resync
+    # no drift: 5 s of pause plus one period per step, except the resync batch's 20 steps
+    assert clock.now == pytest.approx(5.0 + (4001 - 20) * stepper.dt, abs=1e-9)
+    assert outcome.meta.realtime
+    assert outcome.meta.torque_rate_limit_active
