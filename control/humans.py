@@ -45,8 +45,7 @@ class PatientDrive:
     ``noise`` holds the OU noise plus tremor [N]. Shapes (T, 2).
     """
 
-    preferred: FloatArray
-    preferred_velocity: FloatArray
+    preferred: FloatArray  # x_pref [m]
     drive: FloatArray
     noise: FloatArray
 
@@ -101,7 +100,7 @@ def patient_drive(
     if rng is not None:
         noise = noise + tremor(t, cfg, rng)
     drive = cfg.stiffness * pref + cfg.damping * vel
-    return PatientDrive(pref, vel, drive, noise)
+    return PatientDrive(pref, drive, noise)
 
 
 def band_force(x: float, y: float, band: BandConfig) -> tuple[float, float]:

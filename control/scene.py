@@ -73,7 +73,6 @@ class ArmIndex:
     motors: slice  # the 7 joint torque motors in ctrl
     impedance: slice  # the 6 Cartesian impedance actuators in ctrl
     handle_site: int
-    flange_site: int
     handle_body: int
     mocap: int  # index into data.mocap_pos / mocap_quat
 
@@ -98,7 +97,6 @@ class ArmIndex:
             motors=_contiguous(motors, "motors"),
             impedance=_contiguous(imp, "impedance actuators"),
             handle_site=_id(model, mujoco.mjtObj.mjOBJ_SITE, f"{p}handle"),
-            flange_site=_id(model, mujoco.mjtObj.mjOBJ_SITE, f"{p}flange"),
             handle_body=_id(model, mujoco.mjtObj.mjOBJ_BODY, f"{p}handle"),
             mocap=int(model.body_mocapid[target_body]),
         )
