@@ -5,7 +5,7 @@ states of its episodes. ``run_episode`` validates the reference x_r, restores th
 state, builds the episode's plan (:mod:`control.plan`) and runs it through the 1 kHz loop
 (:mod:`control.loop`), which returns the record and the loop's counters.
 
-Patient side (methods, paper Sec. IV-B):
+Patient side (methods, paper Sec. V-B):
   proposed, reproduced: track the given reference x_r with K_P, D_P (eq. (2));
   baseline1: track x_e with the variable stiffness of :class:`control.schedules.VariableStiffness`;
   baseline2: zero planar impedance; the therapist's estimated force is transmitted.

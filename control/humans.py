@@ -1,8 +1,10 @@
 """Simulated humans and the external (browser) human input.
 
-Patient (parameters: robot_spec.md section 4.1, domain_spec.md section 6; all assumed, then
-calibrated here so that with x_r = x_e the patient misses the far corners by 2-6 cm at
-Stage 1 and clearly more at Stage 2):
+Patient (parameters assumed: no endpoint-stiffness figures for an impaired arm were found, so
+K_h = 150 N/m sits below the few hundred N/m reported for healthy postural stiffness
+(Mussa-Ivaldi et al. 1985) and the lag of 0.15 s below the ~200 ms visuomotor delay reported
+in the literature; then calibrated here so that with x_r = x_e the patient misses the far
+corners by 2-6 cm at Stage 1 and clearly more at Stage 2):
 
 * preferred path x_pref(t) = LPF_tau_f(c + s (x_e(t - lag) - c)): lagged, shrunk about the
   centroid c, corner-rounded by a first-order low-pass;

@@ -3,8 +3,11 @@
 tau = J^T [K (x_d - x) + D (xdot_d - J q')] + qfrc_bias + N (k_n (q_n - q) - 2 sqrt(k_n) q'),
 then rate-limited and clipped to the joint torque limits. J is the 6x7 handle Jacobian; the
 rotational error is the rotation vector of q_d * conj(q) in the world frame (shortest path,
-the same for q_d and -q_d). Plain J^T impedance, not operational space: with it the paper's
-K, D are the stiffness and damping the human feels (robot_spec.md 3.2).
+the same for q_d and -q_d). Plain J^T impedance, not operational space: the paper's closed
+loop (Sec. IV-A, eq. (1): M_C xdd + c_C + g_C = f_cmp + f_ctrl + f_ext) is J^T impedance, and
+with it K, D are the stiffness and damping the human feels. Operational-space control would
+scale them by the apparent mass Lambda (4-14 kg over the triangle here), so the felt K_P,xy
+= 200 N/m would become 850-2750 N/m, varying with pose and direction.
 
 The episode runner evaluates the spring-damper part with MuJoCo site actuators
 (models/scene.xml) for speed; ``tests/control/test_impedance.py`` proves both give the same

@@ -2,7 +2,7 @@
 
 A plan holds, for every step, the patient arm's set-point and feed-forward, what the patient
 arm tracks (x_r, or x_e for baseline 1), the simulated patient's drive and noise, and the
-desired motion x_e (paper Sec. III-A, eq. (2): f_ctrl,P = K_P (x_r - x_P) + D_P (xdot_r -
+desired motion x_e (paper Sec. IV-A, eq. (2): f_ctrl,P = K_P (x_r - x_P) + D_P (xdot_r -
 xdot_P)). The loop reads it row by row and never changes it.
 """
 

@@ -1,13 +1,17 @@
 """The baselines' per-step schedules, run inside the 1 kHz loop.
 
-Baseline 1 (variable impedance on x_e, domain_spec.md 2.3): the error norm is low-passed,
-K*(e) = K_min + (K_max - K_min)(1 - exp(-(e/e0)^2)), K follows K* at a bounded rate and the
-damping is D = ratio sqrt(K).
+Baseline 1 (paper Sec. V-B: the desired motion as reference and a variable impedance whose
+stiffness follows the tracking error, damping from stiffness by a fixed relation): the error
+norm is low-passed, K*(e) = K_min + (K_max - K_min)(1 - exp(-(e/e0)^2)), K follows K* at a
+bounded rate and the damping is D = ratio sqrt(K). K_min = 200 N/m equals the proposed
+method's K_P,xy (a fair comparison), K_max = 1000 N/m the paper's stiffest translational gain;
+ratio 1.8 reproduces the paper's own pairs (800 -> 51, 1000 -> 57, 50 -> 13 N s/m) to 0.3.
 
-Baseline 2 (direct force transmission, domain_spec.md 2.4): the therapist-side estimated
-force is delayed by the link, low-passed, gated with hysteresis (on above 10 N, off below
-7 N), rate-limited and capped, then commanded as a Cartesian force on the patient arm,
-whose planar impedance is zero.
+Baseline 2 (paper Sec. V-B: the therapist's corrective force transmitted directly to a
+zero-impedance patient arm): the therapist-side estimated force is delayed by the link,
+low-passed, gated with hysteresis (on above 10 N, the proposed method's via-point threshold,
+off below 7 N), rate-limited and capped, then commanded as a Cartesian force on the patient
+arm, whose planar impedance is zero.
 """
 
 from __future__ import annotations

@@ -11,8 +11,8 @@ from numpy.typing import NDArray
 from control.errors import ConfigError
 
 FloatArray = NDArray[np.float64]
-#: The patient-side treatments of the paper (Sec. IV): the proposed policy, its two baselines
-#: and the PLS-reproduced policy of Stage 2.
+#: The patient-side treatments of the paper: the proposed policy (Sec. IV), its two baselines
+#: (Sec. V-B) and the PLS-reproduced policy of Stage 2 (Sec. IV-D).
 Method = Literal["proposed", "baseline1", "baseline2", "reproduced"]
 METHODS: tuple[Method, ...] = ("proposed", "baseline1", "baseline2", "reproduced")
 #: Methods in which the therapist acts: via-points (proposed) or force transmission (baseline 2).

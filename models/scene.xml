@@ -4,9 +4,11 @@
     therapist/... therapist-side arm, base at world (0, +0.6, 0): reproduces the patient arm's motion
   Each controller works in its own base frame (x_base = x_world - base offset; bases are not rotated).
   The Cartesian spring-dampers of both controllers are MuJoCo site actuators (handle site relative
-  to a mocap target site, unit gears in the target frame): force = K (ctrl - length) - D velocity,
-  so with ctrl = (D/K) * xdot_d this is exactly f = K (x_d - x) + D (xdot_d - xdot).
-  Gains are written at run time by control/ (the values below are the paper's K_P/D_P, K_Th/D_Th).
+  to a mocap target site, unit gears in the target frame), gainprm = 1, biasprm = (0, -K, -D):
+  force = ctrl - K length - D velocity, so with ctrl = D * xdot_d this is exactly
+  f = K (x_d - x) + D (xdot_d - xdot) (baseline 2 adds its transmitted force to ctrl).
+  control/scene.py (set_impedance_gains) rewrites K, D at run time in the same form; the values
+  below are the paper's K_P/D_P and K_Th/D_Th.
   Contacts are off: arm geoms have contype = conaffinity = 0.
 -->
 <mujoco model="telerehab_scene">
@@ -51,19 +53,19 @@
 
   <actuator>
     <!-- patient side: K_P = diag(200,200,1000,50,50,50), D_P = diag(10,10,57,13,13,13) -->
-    <general name="patient/imp_x"  class="impedance" site="patient/handle" refsite="patient_target" gear="1 0 0 0 0 0" gainprm="200" biasprm="0 -200 -10"/>
-    <general name="patient/imp_y"  class="impedance" site="patient/handle" refsite="patient_target" gear="0 1 0 0 0 0" gainprm="200" biasprm="0 -200 -10"/>
-    <general name="patient/imp_z"  class="impedance" site="patient/handle" refsite="patient_target" gear="0 0 1 0 0 0" gainprm="1000" biasprm="0 -1000 -57"/>
-    <general name="patient/imp_rx" class="impedance" site="patient/handle" refsite="patient_target" gear="0 0 0 1 0 0" gainprm="50" biasprm="0 -50 -13"/>
-    <general name="patient/imp_ry" class="impedance" site="patient/handle" refsite="patient_target" gear="0 0 0 0 1 0" gainprm="50" biasprm="0 -50 -13"/>
-    <general name="patient/imp_rz" class="impedance" site="patient/handle" refsite="patient_target" gear="0 0 0 0 0 1" gainprm="50" biasprm="0 -50 -13"/>
+    <general name="patient/imp_x"  class="impedance" site="patient/handle" refsite="patient_target" gear="1 0 0 0 0 0" gainprm="1" biasprm="0 -200 -10"/>
+    <general name="patient/imp_y"  class="impedance" site="patient/handle" refsite="patient_target" gear="0 1 0 0 0 0" gainprm="1" biasprm="0 -200 -10"/>
+    <general name="patient/imp_z"  class="impedance" site="patient/handle" refsite="patient_target" gear="0 0 1 0 0 0" gainprm="1" biasprm="0 -1000 -57"/>
+    <general name="patient/imp_rx" class="impedance" site="patient/handle" refsite="patient_target" gear="0 0 0 1 0 0" gainprm="1" biasprm="0 -50 -13"/>
+    <general name="patient/imp_ry" class="impedance" site="patient/handle" refsite="patient_target" gear="0 0 0 0 1 0" gainprm="1" biasprm="0 -50 -13"/>
+    <general name="patient/imp_rz" class="impedance" site="patient/handle" refsite="patient_target" gear="0 0 0 0 0 1" gainprm="1" biasprm="0 -50 -13"/>
     <!-- therapist side: K_Th = diag(800,800,800,50,50,50), D_Th = diag(51,51,51,13,13,13) -->
-    <general name="therapist/imp_x"  class="impedance" site="therapist/handle" refsite="therapist_target" gear="1 0 0 0 0 0" gainprm="800" biasprm="0 -800 -51"/>
-    <general name="therapist/imp_y"  class="impedance" site="therapist/handle" refsite="therapist_target" gear="0 1 0 0 0 0" gainprm="800" biasprm="0 -800 -51"/>
-    <general name="therapist/imp_z"  class="impedance" site="therapist/handle" refsite="therapist_target" gear="0 0 1 0 0 0" gainprm="800" biasprm="0 -800 -51"/>
-    <general name="therapist/imp_rx" class="impedance" site="therapist/handle" refsite="therapist_target" gear="0 0 0 1 0 0" gainprm="50" biasprm="0 -50 -13"/>
-    <general name="therapist/imp_ry" class="impedance" site="therapist/handle" refsite="therapist_target" gear="0 0 0 0 1 0" gainprm="50" biasprm="0 -50 -13"/>
-    <general name="therapist/imp_rz" class="impedance" site="therapist/handle" refsite="therapist_target" gear="0 0 0 0 0 1" gainprm="50" biasprm="0 -50 -13"/>
+    <general name="therapist/imp_x"  class="impedance" site="therapist/handle" refsite="therapist_target" gear="1 0 0 0 0 0" gainprm="1" biasprm="0 -800 -51"/>
+    <general name="therapist/imp_y"  class="impedance" site="therapist/handle" refsite="therapist_target" gear="0 1 0 0 0 0" gainprm="1" biasprm="0 -800 -51"/>
+    <general name="therapist/imp_z"  class="impedance" site="therapist/handle" refsite="therapist_target" gear="0 0 1 0 0 0" gainprm="1" biasprm="0 -800 -51"/>
+    <general name="therapist/imp_rx" class="impedance" site="therapist/handle" refsite="therapist_target" gear="0 0 0 1 0 0" gainprm="1" biasprm="0 -50 -13"/>
+    <general name="therapist/imp_ry" class="impedance" site="therapist/handle" refsite="therapist_target" gear="0 0 0 0 1 0" gainprm="1" biasprm="0 -50 -13"/>
+    <general name="therapist/imp_rz" class="impedance" site="therapist/handle" refsite="therapist_target" gear="0 0 0 0 0 1" gainprm="1" biasprm="0 -50 -13"/>
   </actuator>
 
   <keyframe>

@@ -104,3 +104,18 @@ def test_published_torque_limits_are_the_motor_ranges() -> None:
     ranges = model.actuator_ctrlrange[arm.motors]
     np.testing.assert_array_equal(ranges[:, 1], [87, 87, 87, 87, 12, 12, 12])
     np.testing.assert_array_equal(model.jnt_actfrcrange[:7, 1], [87, 87, 87, 87, 12, 12, 12])
+
+
+def test_scene_xml_carries_the_impedance_gains_in_the_form_control_writes() -> None:
+    from control.config import PATIENT_GAINS, THERAPIST_GAINS
+    from control.scene import set_impedance_gains
+
+    model = load_scene()
+    written = load_scene()
+    for side, gains in zip(SIDES, (PATIENT_GAINS, THERAPIST_GAINS), strict=True):
+        set_impedance_gains(written, ArmIndex.from_model(written, side), gains)
+    imp = np.flatnonzero(model.actuator_biastype == mujoco.mjtBias.mjBIAS_AFFINE)
+    assert len(imp) == 12
+    np.testing.assert_array_equal(model.actuator_gainprm[imp, 0], 1.0)
+    np.testing.assert_array_equal(model.actuator_gainprm[imp], written.actuator_gainprm[imp])
+    np.testing.assert_array_equal(model.actuator_biasprm[imp], written.actuator_biasprm[imp])
