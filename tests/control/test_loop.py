@@ -198,3 +198,15 @@ def test_real_time_runs_are_paced_once_per_batch_and_a_resync_re_anchors(short) 
     assert clock.now == pytest.approx(5.0 + (4001 - 20) * stepper.dt, abs=1e-9)
     assert outcome.meta.realtime
     assert outcome.meta.torque_rate_limit_active
+
+
+def test_the_inline_band_equals_the_reference_band_force(short) -> None:  # type: ignore[no-untyped-def]
+    from control.config import band_for_stage
+    from control.humans import band_force
+
+    cfg = EpisodeConfig(stage=2, seed=2)
+    record = Testbed(cfg).run_episode(short, cfg)
+    band = band_for_stage(2)
+    expected = [band_force(float(x), float(y), band) for x, y in record.patient_pos[::50, :2]]
+    assert np.abs(record.band_force).max() > 5.0  # the band does pull
+    np.testing.assert_array_equal(record.band_force[::50], np.array(expected))
