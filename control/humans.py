@@ -1,8 +1,10 @@
 """Simulated humans and the external (browser) human input.
 
-Patient (parameters: robot_spec.md section 4.1, domain_spec.md section 6; all assumed, then
-calibrated here so that with x_r = x_e the patient misses the far corners by 2-6 cm at
-Stage 1 and clearly more at Stage 2):
+Patient (parameters assumed: no endpoint-stiffness figures for an impaired arm were found, so
+K_h = 150 N/m sits below the few hundred N/m reported for healthy postural stiffness
+(Mussa-Ivaldi et al. 1985) and the lag of 0.15 s below the ~200 ms visuomotor delay reported
+in the literature; then calibrated here so that with x_r = x_e the patient misses the far
+corners by 2-6 cm at Stage 1 and clearly more at Stage 2):
 
 * preferred path x_pref(t) = LPF_tau_f(c + s (x_e(t - lag) - c)): lagged, shrunk about the
   centroid c, corner-rounded by a first-order low-pass;
@@ -30,13 +32,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.signal import lfilter
 
 from control.config import BandConfig, PatientConfig, TherapistConfig
 from control.tasks import DesiredMotion
-
-FloatArray = NDArray[np.float64]
+from control.types import FloatArray
 
 
 @dataclass(frozen=True)
@@ -47,8 +47,7 @@ class PatientDrive:
     ``noise`` holds the OU noise plus tremor [N]. Shapes (T, 2).
     """
 
-    preferred: FloatArray
-    preferred_velocity: FloatArray
+    preferred: FloatArray  # x_pref [m]
     drive: FloatArray
     noise: FloatArray
 
@@ -103,7 +102,7 @@ def patient_drive(
     if rng is not None:
         noise = noise + tremor(t, cfg, rng)
     drive = cfg.stiffness * pref + cfg.damping * vel
-    return PatientDrive(pref, vel, drive, noise)
+    return PatientDrive(pref, drive, noise)
 
 
 def band_force(x: float, y: float, band: BandConfig) -> tuple[float, float]:
@@ -245,3 +244,8 @@ class ExternalInput:
             s = self.max_force / norm
             return fx * s, fy * s, fz * s
         return fx, fy, fz
+
+    def add_to(self, fx: float, fy: float) -> tuple[float, float]:
+        """(fx, fy) [N] plus the planar part of :meth:`read` (one call in the 1 kHz loop)."""
+        ex, ey, _ = self.read()
+        return fx + ex, fy + ey

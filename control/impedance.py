@@ -3,8 +3,11 @@
 tau = J^T [K (x_d - x) + D (xdot_d - J q')] + qfrc_bias + N (k_n (q_n - q) - 2 sqrt(k_n) q'),
 then rate-limited and clipped to the joint torque limits. J is the 6x7 handle Jacobian; the
 rotational error is the rotation vector of q_d * conj(q) in the world frame (shortest path,
-the same for q_d and -q_d). Plain J^T impedance, not operational space: with it the paper's
-K, D are the stiffness and damping the human feels (robot_spec.md 3.2).
+the same for q_d and -q_d). Plain J^T impedance, not operational space: the paper's closed
+loop (Sec. IV-A, eq. (1): M_C xdd + c_C + g_C = f_cmp + f_ctrl + f_ext) is J^T impedance, and
+with it K, D are the stiffness and damping the human feels. Operational-space control would
+scale them by the apparent mass Lambda (4-14 kg over the triangle here), so the felt K_P,xy
+= 200 N/m would become 850-2750 N/m, varying with pose and direction.
 
 The episode runner evaluates the spring-damper part with MuJoCo site actuators
 (models/scene.xml) for speed; ``tests/control/test_impedance.py`` proves both give the same
@@ -15,12 +18,11 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
 
 from control.config import ImpedanceGains
 from control.scene import ArmIndex
+from control.types import HOME_Q, FloatArray
 
-FloatArray = NDArray[np.float64]
 TORQUE_LIMITS = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])  # [Nm]
 
 
@@ -84,7 +86,7 @@ class ImpedanceController:
         self.model, self.data, self.arm, self.gains = model, data, arm, gains
         self.k_n = nullspace_stiffness
         self.max_step = torque_rate_limit * float(model.opt.timestep)  # [Nm per step]
-        self.q_rest = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+        self.q_rest = np.array(HOME_Q)
         self.previous: FloatArray | None = None
 
     def torque(self, x_d: FloatArray, quat_d: FloatArray, twist_d: FloatArray) -> FloatArray:

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from control.dh import link_frames
-from control.scene import HOME_Q, SIDES, ArmIndex, load_scene, models_dir
+from control.scene import ArmIndex, load_scene, models_dir
+from control.types import HOME_Q, SIDES
 
 Q_MIN = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
 Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
@@ -103,3 +104,18 @@ def test_published_torque_limits_are_the_motor_ranges() -> None:
     ranges = model.actuator_ctrlrange[arm.motors]
     np.testing.assert_array_equal(ranges[:, 1], [87, 87, 87, 87, 12, 12, 12])
     np.testing.assert_array_equal(model.jnt_actfrcrange[:7, 1], [87, 87, 87, 87, 12, 12, 12])
+
+
+def test_scene_xml_carries_the_impedance_gains_in_the_form_control_writes() -> None:
+    from control.config import PATIENT_GAINS, THERAPIST_GAINS
+    from control.scene import set_impedance_gains
+
+    model = load_scene()
+    written = load_scene()
+    for side, gains in zip(SIDES, (PATIENT_GAINS, THERAPIST_GAINS), strict=True):
+        set_impedance_gains(written, ArmIndex.from_model(written, side), gains)
+    imp = np.flatnonzero(model.actuator_biastype == mujoco.mjtBias.mjBIAS_AFFINE)
+    assert len(imp) == 12
+    np.testing.assert_array_equal(model.actuator_gainprm[imp, 0], 1.0)
+    np.testing.assert_array_equal(model.actuator_gainprm[imp], written.actuator_gainprm[imp])
+    np.testing.assert_array_equal(model.actuator_biasprm[imp], written.actuator_biasprm[imp])
