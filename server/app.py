@@ -1,9 +1,10 @@
 """The FastAPI application factory.
 
 ``create_app(settings)`` wires settings, database, password/token services, the runner and
-the skill fitter onto ``app.state``. Start-up (lifespan) applies pending migrations, marks
-sessions a crash left running as ``interrupted``, then builds the runner; shut-down stops
-the runner and disposes of the engine. Nothing here runs at import time.
+the skill fitter onto ``app.state`` (an :class:`server.api.state.AppState`). Start-up
+(lifespan) applies pending migrations, marks sessions a crash left running as
+``interrupted``, then builds the runner; shut-down stops the runner and disposes of the
+engine. Nothing here runs at import time.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from server import __version__
 from server.api.errors import install_error_handlers
 from server.api.main import api_router
 from server.api.middleware import RequestContextMiddleware
+from server.api.state import AppState, app_state
 from server.db.crud.sessions import mark_running_sessions_interrupted
 from server.db.engine import make_engine, make_session_factory
 from server.db.migrate import upgrade_to_head
@@ -38,9 +40,9 @@ DESCRIPTION = (
 )
 
 
-def _start(app: FastAPI) -> None:
-    revision = upgrade_to_head(app.state.engine)
-    with app.state.session_factory() as db:
+def _start(state: AppState) -> None:
+    revision = upgrade_to_head(state.engine)
+    with state.session_factory() as db:
         interrupted = mark_running_sessions_interrupted(db)
     log.info(
         "database ready",
@@ -48,7 +50,7 @@ def _start(app: FastAPI) -> None:
             "fields": {
                 "revision": revision,
                 "interrupted_sessions": interrupted,
-                "database": app.state.engine.url.render_as_string(hide_password=True),
+                "database": state.engine.url.render_as_string(hide_password=True),
             }
         },
     )
@@ -66,18 +68,19 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        await run_in_threadpool(_start, app)
-        app.state.runner = factory(RunnerContext(settings, app.state.session_factory))
+        state = app_state(app)
+        await run_in_threadpool(_start, state)
+        state.runner = factory(RunnerContext(settings, state.session_factory))
         from server.views import attach_views  # live 3D views (issue 6)
 
-        app.state.views = attach_views(app.state.runner, app.state.session_factory)
+        state.views = attach_views(state.runner, state.session_factory)
         try:
             yield
         finally:
-            if app.state.views is not None:  # live 3D views (issue 6)
-                await run_in_threadpool(app.state.views.shutdown)
-            await run_in_threadpool(app.state.runner.shutdown)
-            app.state.engine.dispose()
+            if state.views is not None:  # live 3D views (issue 6)
+                await run_in_threadpool(state.views.shutdown)
+            await run_in_threadpool(state.runner.shutdown)
+            state.engine.dispose()
 
     app = FastAPI(
         title="telerehab",
@@ -87,15 +90,17 @@ def create_app(
         max_body_size=settings.max_request_bytes,
     )
     engine = make_engine(settings.effective_database_url)
-    app.state.settings = settings
-    app.state.engine = engine
-    app.state.session_factory = make_session_factory(engine)
-    app.state.passwords = PasswordService.from_settings(settings)
-    app.state.tokens = TokenService(load_or_create_secret_key(settings), settings.token_lifetime)
-    app.state.login_throttle = LoginThrottle(
-        settings.login_max_failures, settings.login_failure_window, settings.login_lockout
+    app.state = AppState(
+        settings=settings,
+        engine=engine,
+        session_factory=make_session_factory(engine),
+        passwords=PasswordService.from_settings(settings),
+        tokens=TokenService(load_or_create_secret_key(settings), settings.token_lifetime),
+        login_throttle=LoginThrottle(
+            settings.login_max_failures, settings.login_failure_window, settings.login_lockout
+        ),
+        skill_fitter=skill_fitter or _pls_skill_fitter,
     )
-    app.state.skill_fitter = skill_fitter or _pls_skill_fitter
     install_error_handlers(app)
     if settings.allowed_origins:
         app.add_middleware(

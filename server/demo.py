@@ -20,6 +20,7 @@ from server.db.crud.patients import code_in_use, create_patient
 from server.db.crud.users import create_user, get_user_by_username
 from server.db.models import User
 from server.security import PasswordService
+from server.vocabulary import Role
 
 DEMO_THERAPIST = "demo-therapist"
 DEMO_PATIENT = "demo-patient"
@@ -51,7 +52,7 @@ def _save(path: Path, logins: DemoLogins) -> None:
 
 
 def _account(
-    db: Session, passwords: PasswordService, username: str, role: str, password: str
+    db: Session, passwords: PasswordService, username: str, role: Role, password: str
 ) -> User:
     user = get_user_by_username(db, username)
     if user is None:

@@ -20,15 +20,49 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Literal, Protocol, runtime_checkable
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol, runtime_checkable
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from control.state import LiveFrame
+from control.types import Side
 from server.settings import Settings
 
-Side = Literal["patient", "therapist"]
-LiveState = dict[str, object]
+
+@dataclass(frozen=True)
+class LiveViaPoint:
+    """A via-point of the reference in use, as the live views list it."""
+
+    t: float  # [s] time on the reference
+    x: tuple[float, float]  # [m] planar position, patient base frame
+    source: str  # therapist | skill
+
+
+@dataclass(frozen=True)
+class LiveState:
+    """A live session's newest snapshot: the worker's latest sample and the driver's context."""
+
+    session_id: int
+    status: str  # the driver's view of the session status (running, paused, ...)
+    method: str
+    frame: LiveFrame
+    via_points: tuple[LiveViaPoint, ...] = ()
+    alive: bool = True  # whether the session's driver thread still runs
+    error: str | None = None  # why the session faulted, if it did
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object of the live socket and ``GET .../state``: the frame's fields, then
+        the session's (``status`` is the driver's)."""
+        return {
+            **self.frame.to_json(),
+            "session_id": self.session_id,
+            "status": self.status,
+            "method": self.method,
+            "via_points": [asdict(v) for v in self.via_points],
+            "alive": self.alive,
+            "error": self.error,
+        }
 
 
 class RunnerError(Exception):
@@ -61,7 +95,7 @@ class SessionRunner(Protocol):
         """A browser human's force on one handle [N], stamped with the client clock [s]."""
 
     def latest_state(self, session_id: int) -> LiveState | None:
-        """The newest live snapshot (JSON-able), or ``None`` when the session is not live."""
+        """The newest live snapshot, or ``None`` when the session is not live."""
 
     def shutdown(self) -> None:
         """Stop every worker; called once when the app shuts down."""

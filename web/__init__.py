@@ -16,7 +16,7 @@ import viser
 
 from web.identity import TICKET_HEADER, Admissions, Viewer
 from web.panels import SessionInfo
-from web.views import ROLES, Role, SessionViews, ViewCallbacks
+from web.views import SessionViews, ViewCallbacks
 
 SUBPROTOCOL = f"viser-v{viser.__version__}"  # the WebSocket subprotocol viser's client offers
 
@@ -37,11 +37,9 @@ def viser_client_index() -> Path:
 
 
 __all__ = [
-    "ROLES",
     "SUBPROTOCOL",
     "TICKET_HEADER",
     "Admissions",
-    "Role",
     "SessionInfo",
     "SessionViews",
     "ViewCallbacks",

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from control.geometry import GeomShape, SceneGeometry
+from control.types import FloatArray
 
 ROOT = "/robot"
 SIDE_TINT = {"patient": (235, 150, 80), "therapist": (80, 140, 225)}  # RGB per arm
@@ -87,7 +88,7 @@ def add_robot(scene: Any, geometry: SceneGeometry) -> list[Any]:
     return frames
 
 
-def move_bodies(frames: list[Any], poses: NDArray[np.float64]) -> None:
+def move_bodies(frames: list[Any], poses: FloatArray) -> None:
     """Set each body frame's world pose from a ``body_poses`` row (x y z qw qx qy qz)."""
     if len(poses) != len(frames):
         raise ValueError(

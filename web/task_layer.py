@@ -25,6 +25,7 @@ import numpy as np
 
 from control.geometry import SceneGeometry
 from control.state import IterationOverlay, LiveFrame
+from control.types import SIDES, Side
 from web import paths
 from web.forces import arrow_points
 
@@ -42,7 +43,7 @@ class LayerStyle:
     line: float = 0.004  # [m] world thickness of paths
     history: bool = True  # previous episodes
     model: bool = True  # GMR mean/band and via-points
-    arrows: tuple[str, ...] = ("patient", "therapist")
+    arrows: tuple[Side, ...] = SIDES
 
 
 class TaskLayer:

@@ -16,22 +16,21 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import viser
 
 from control.geometry import SceneGeometry
 from control.state import IterationOverlay, LiveFrame
+from control.types import SIDES, Side
 from web.forces import DragSpring
 from web.identity import Admissions, Viewer, handshake_ticket
 from web.panels import PatientPanel, SessionInfo, TherapistPanel
 from web.robot import add_robot, body_node, move_bodies
 from web.task_layer import ORANGE, PURPLE, LayerStyle, TaskLayer
 
-Role = Literal["patient", "therapist"]
-ROLES: tuple[Role, Role] = ("patient", "therapist")
-GRAB_NODE = {role: body_node(f"{role}/handle") + "/grab" for role in ("patient", "therapist")}
+GRAB_NODE = {side: body_node(f"{side}/handle") + "/grab" for side in SIDES}
 PROBE_NODE = "/probe"  # hidden latency probe: position.x = probe_time() at each publish
 PROBE_PERIOD = 100.0  # [s] the probe carries perf_counter() modulo this (see probe_time)
 STYLES = {
@@ -53,8 +52,8 @@ class ViewCallbacks:
     lifecycle(action, viewer) -> None | error text: pause | resume | stop | estop.
     """
 
-    submit_force: Callable[[Role, tuple[float, float], float, Viewer], None]
-    clear_force: Callable[[Role], None]
+    submit_force: Callable[[Side, tuple[float, float], float, Viewer], None]
+    clear_force: Callable[[Side], None]
     lifecycle: Callable[[str, Viewer], str | None]
 
 
@@ -69,7 +68,7 @@ def probe_time() -> float:
     return time.perf_counter() % PROBE_PERIOD
 
 
-def drag_role(view: Role) -> Role:
+def drag_role(view: Side) -> Side:
     """The role that may drag on a view: the therapist on the therapist view, the patient on
     the patient view (each pulls their own arm's handle)."""
     return view
@@ -79,7 +78,7 @@ class RoleView:
     """One viser server: robot, task layer, probe, a GUI panel and (maybe) a drag handle."""
 
     def __init__(
-        self, role: Role, geometry: SceneGeometry, info: SessionInfo, callbacks: ViewCallbacks
+        self, role: Side, geometry: SceneGeometry, info: SessionInfo, callbacks: ViewCallbacks
     ) -> None:
         self.role, self.geometry, self.info, self.callbacks = role, geometry, info, callbacks
         self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
@@ -252,9 +251,9 @@ class SessionViews:
         self, geometry: SceneGeometry, info: SessionInfo, callbacks: ViewCallbacks
     ) -> None:
         self.info = info
-        self.views: dict[Role, RoleView] = {}
+        self.views: dict[Side, RoleView] = {}
         try:
-            for role in ROLES:
+            for role in SIDES:
                 self.views[role] = RoleView(role, geometry, info, callbacks)
         except Exception:
             self.close()
@@ -287,12 +286,12 @@ class SessionViews:
 
     def _view(self, role: str) -> RoleView:
         if role not in self.views:
-            raise KeyError(f"unknown view {role!r}; known: {', '.join(ROLES)}")
+            raise KeyError(f"unknown view {role!r}; known: {', '.join(SIDES)}")
         return self.views[role]
 
 
 def _handle_world(
-    geometry: SceneGeometry, role: Role, frame: LiveFrame | None
+    geometry: SceneGeometry, role: Side, frame: LiveFrame | None
 ) -> tuple[float, float, float]:
     """World position of the role's own handle [m] (task start before the first frame)."""
     base = geometry.patient_base if role == "patient" else geometry.therapist_base
@@ -302,7 +301,7 @@ def _handle_world(
     return (base[0] + local[0], base[1] + local[1], base[2] + local[2])
 
 
-def _handle_offset(geometry: SceneGeometry, role: Role) -> tuple[float, float, float]:
+def _handle_offset(geometry: SceneGeometry, role: Side) -> tuple[float, float, float]:
     """Where the handle's sphere sits in the handle body's frame (the grab ball goes there)."""
     for body in geometry.bodies:
         if body.name == f"{role}/handle":

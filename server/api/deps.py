@@ -16,6 +16,7 @@ from fastapi.security import OAuth2PasswordBearer
 from sqlalchemy.orm import Session
 
 from server.api.errors import ApiError, not_found
+from server.api.state import app_state
 from server.db.crud.sessions import get_visible_session
 from server.db.models import TherapySession, User
 from server.runner import SessionRunner
@@ -32,38 +33,32 @@ bearer_scheme = OAuth2PasswordBearer(tokenUrl="/api/auth/token", auto_error=Fals
 
 
 def get_db(request: Request) -> Iterator[Session]:
-    with request.app.state.session_factory() as db:
+    with app_state(request.app).session_factory() as db:
         yield db
 
 
 def get_settings(request: Request) -> Settings:
-    settings: Settings = request.app.state.settings
-    return settings
+    return app_state(request.app).settings
 
 
 def get_runner(request: Request) -> SessionRunner:
-    runner: SessionRunner = request.app.state.runner
-    return runner
+    return app_state(request.app).runner
 
 
 def get_passwords(request: Request) -> PasswordService:
-    passwords: PasswordService = request.app.state.passwords
-    return passwords
+    return app_state(request.app).passwords
 
 
 def get_tokens(request: Request) -> TokenService:
-    tokens: TokenService = request.app.state.tokens
-    return tokens
+    return app_state(request.app).tokens
 
 
 def get_login_throttle(request: Request) -> LoginThrottle:
-    throttle: LoginThrottle = request.app.state.login_throttle
-    return throttle
+    return app_state(request.app).login_throttle
 
 
 def get_skill_fitter(request: Request) -> SkillFitter:
-    fitter: SkillFitter = request.app.state.skill_fitter
-    return fitter
+    return app_state(request.app).skill_fitter
 
 
 DbDep = Annotated[Session, Depends(get_db)]

@@ -61,12 +61,14 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _print_demo(app: Any, host: str, port: int) -> None:
+    from server.api.state import app_state
     from server.db.migrate import upgrade_to_head
     from server.demo import ensure_demo_accounts
 
-    upgrade_to_head(app.state.engine)
-    with app.state.session_factory() as db:
-        logins = ensure_demo_accounts(db, app.state.passwords, app.state.settings.data_dir)
+    state = app_state(app)
+    upgrade_to_head(state.engine)
+    with state.session_factory() as db:
+        logins = ensure_demo_accounts(db, state.passwords, state.settings.data_dir)
     base = f"http://{host}:{port}"
     print(
         "telerehab demo (research prototype, not for clinical use)\n"
@@ -75,6 +77,6 @@ def _print_demo(app: Any, host: str, port: int) -> None:
         f"  patient record:   {logins.patient_code} (linked to {logins.patient_username})\n"
         f"  dashboard:        {base}/app/\n"
         f"  API docs:         {base}/docs\n"
-        f"  log-ins kept in:  {app.state.settings.data_dir / 'demo_logins.json'}",
+        f"  log-ins kept in:  {state.settings.data_dir / 'demo_logins.json'}",
         flush=True,
     )

@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from control.types import METHODS
+
 
 def register(subparsers: Any) -> None:
     """Add the ``study`` sub-command."""
@@ -15,8 +17,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--tasks", default="triangle,rectangle", help="comma list: triangle,rectangle")
     p.add_argument(
         "--methods",
-        default="proposed,baseline1,baseline2,reproduced",
-        help="comma list of proposed, baseline1, baseline2, reproduced",
+        default=",".join(METHODS),
+        help=f"comma list of {', '.join(METHODS)}",
     )
     p.add_argument("--stages", default="1,2", help="comma list of 1, 2")
     p.add_argument("--iterations", type=int, default=None, help="therapy iterations I (10)")

@@ -10,6 +10,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from server.commands._common import CommandError, describe_validation_error, fail, settings_from
+from server.vocabulary import ROLES
 
 
 def register(subparsers: Any) -> None:
@@ -19,7 +20,7 @@ def register(subparsers: Any) -> None:
     actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
     add = actions.add_parser("add", help="create an account; the password is read from stdin")
     add.add_argument("--username", required=True)
-    add.add_argument("--role", required=True, choices=("admin", "therapist", "patient"))
+    add.add_argument("--role", required=True, choices=ROLES)
     add.add_argument(
         "--password-stdin",
         action="store_true",

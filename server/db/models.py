@@ -1,7 +1,7 @@
 """The persistent data model (SQLAlchemy 2, typed ``Mapped[...]``).
 
 Every schema change goes through an Alembic revision in ``server/migrations/versions``;
-``tests/server/test_migrations.py`` checks that the models and the migrations agree.
+``tests/server/test_db_migrations.py`` checks that the models and the migrations agree.
 Episodes reference their iteration by ``(session_id, iteration)`` without a foreign key,
 because a finished episode is committed before its iteration's policy update exists.
 """
@@ -24,20 +24,12 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
+from control.types import METHODS, Method
 from server.db.types import UTCDateTime, utcnow
+from server.sessions.state_machine import Status
+from server.vocabulary import PACES, ROLES, Pace, Role
 
-ROLES = ("admin", "therapist", "patient")
-SESSION_STATUSES = (
-    "created",
-    "running",
-    "paused",
-    "completed",
-    "stopped",
-    "faulted",
-    "interrupted",
-)
-METHODS = ("proposed", "baseline1", "baseline2", "reproduced")
-PACES = ("realtime", "fast")
+SESSION_STATUSES: tuple[str, ...] = tuple(status.value for status in Status)
 
 NAMING_CONVENTION = {
     "ix": "ix_%(column_0_label)s",
@@ -49,6 +41,7 @@ NAMING_CONVENTION = {
 
 
 def _one_of(column: str, values: tuple[str, ...]) -> str:
+    """The SQL of a check constraint that admits only ``values`` in ``column``."""
     return f"{column} IN ({', '.join(repr(v) for v in values)})"
 
 
@@ -71,7 +64,7 @@ class User(Base):
 
     id: Mapped[int] = mapped_column(primary_key=True)
     username: Mapped[str] = mapped_column(String(64), unique=True)
-    role: Mapped[str] = mapped_column(String(16))
+    role: Mapped[Role] = mapped_column(String(16))
     password_hash: Mapped[str] = mapped_column(String(255))
     active: Mapped[bool] = mapped_column(default=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
@@ -133,14 +126,14 @@ class TherapySession(Base):
     therapist_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="RESTRICT"))
     task: Mapped[Any] = mapped_column(JSON())
     task_key: Mapped[str] = mapped_column(Text)
-    method: Mapped[str] = mapped_column(String(16))
+    method: Mapped[Method] = mapped_column(String(16))
     stage: Mapped[int] = mapped_column()
     patient_side: Mapped[dict[str, Any]] = mapped_column()
     therapist_side: Mapped[dict[str, Any]] = mapped_column()
     skill_id: Mapped[int | None] = mapped_column(ForeignKey("skill_models.id", ondelete="RESTRICT"))
     iterations: Mapped[int] = mapped_column()
     episodes: Mapped[int] = mapped_column()
-    pace: Mapped[str] = mapped_column(String(16))
+    pace: Mapped[Pace] = mapped_column(String(16))
     seeds: Mapped[dict[str, Any]] = mapped_column()
     parameters: Mapped[dict[str, Any]] = mapped_column()
     status: Mapped[str] = mapped_column(String(16), default="created", index=True)

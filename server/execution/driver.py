@@ -12,26 +12,56 @@ import contextlib
 import logging
 import multiprocessing as mp
 import threading
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, TypeVar
 
 from control.record import EpisodeRecord
 from control.state import IterationOverlay
 from server.db.crud.sessions import get_session, set_session_status, update_progress
-from server.db.models import SkillModel
+from server.db.models import SkillModel, TherapySession
 from server.execution.persist import plan_for, restore, store_episode, store_iteration
 from server.execution.shared import SharedBlock
-from server.execution.worker import EpisodeOrder, worker_main
-from server.runner import RunnerContext
+from server.execution.worker import (
+    EpisodeDone,
+    EpisodeOrder,
+    Order,
+    Prepare,
+    Prepared,
+    Quit,
+    Ready,
+    Reply,
+    RunEpisode,
+    WorkerFailed,
+    worker_main,
+)
+from server.runner import LiveViaPoint, RunnerContext
 from server.sessions.state_machine import Status
-from server.therapy.algorithm import TherapyLoop
+from server.therapy.algorithm import EpisodeRequest, IterationResult, TherapyLoop
 
 log = logging.getLogger("telerehab.driver")
 SPAWN = mp.get_context("spawn")
 POLL = 0.05  # [s] how often the driver checks the worker while it runs an episode
+R = TypeVar("R", bound=Prepared | EpisodeDone)
 
 
 class WorkerDied(Exception):
     """The control worker process exited unexpectedly."""
+
+
+@dataclass(frozen=True)
+class BrowserSides:
+    """Which of the session's humans act through a browser (the others are simulated/none)."""
+
+    patient: bool
+    therapist: bool
+
+    @classmethod
+    def of(cls, row: TherapySession) -> BrowserSides:
+        """The browser sides of a stored session."""
+        return cls(
+            patient=row.patient_side.get("kind") == "browser",
+            therapist=row.therapist_side.get("kind") == "browser",
+        )
 
 
 class SessionDriver(threading.Thread):
@@ -46,7 +76,7 @@ class SessionDriver(threading.Thread):
         self.method = ""
         self.pace = "fast"
         self.overlay: IterationOverlay | None = None
-        self.via_points: list[dict[str, Any]] = []
+        self.via_points: tuple[LiveViaPoint, ...] = ()
         self.worker: Any = None
         self.error: str | None = None
         self._wake = threading.Event()
@@ -87,22 +117,19 @@ class SessionDriver(threading.Thread):
         finally:
             self._stop_worker()
 
-    def _setup(self) -> tuple[TherapyLoop, dict[str, bool]]:
+    def _setup(self) -> tuple[TherapyLoop, BrowserSides]:
         with self.context.session_factory() as db:
             row = get_session(db, self.session_id)
             skill = db.get(SkillModel, row.skill_id) if row.skill_id else None
             plan = plan_for(row, skill)
             self.method, self.pace = row.method, row.pace
-            sides = {
-                "patient": row.patient_side.get("kind") == "browser",
-                "therapist": row.therapist_side.get("kind") == "browser",
-            }
+            sides = BrowserSides.of(row)
             loop = TherapyLoop(plan)
             restore(db, self.session_id, loop)
         self._set_overlay(loop, None)
         return loop, sides
 
-    def _drive(self, loop: TherapyLoop, sides: dict[str, bool]) -> None:
+    def _drive(self, loop: TherapyLoop, sides: BrowserSides) -> None:
         self._prepare(loop, sides)
         while not loop.done:
             self._hold_while_paused()
@@ -128,7 +155,9 @@ class SessionDriver(threading.Thread):
         self._progress(loop.iteration, 0)
         self._report(Status.COMPLETED, None)
 
-    def _order(self, loop: TherapyLoop, request: Any, sides: dict[str, bool]) -> EpisodeOrder:
+    def _order(
+        self, loop: TherapyLoop, request: EpisodeRequest, sides: BrowserSides
+    ) -> EpisodeOrder:
         return EpisodeOrder(
             request.iteration,
             request.episode,
@@ -136,19 +165,16 @@ class SessionDriver(threading.Thread):
             request.config,
             request.reference,
             self.pace == "realtime",
-            sides["patient"],
-            sides["therapist"],
+            sides.patient,
+            sides.therapist,
         )
 
-    def _prepare(self, loop: TherapyLoop, sides: dict[str, bool]) -> None:
+    def _prepare(self, loop: TherapyLoop, sides: BrowserSides) -> None:
         """Have the worker compute the start snapshot now, before the first episode."""
         request = loop.next_episode()
         if request is None:
             return
-        self.conn.send(("prepare", self._order(loop, request, sides)))
-        kind, *rest = self._receive()
-        if kind == "error":
-            raise RuntimeError(rest[0])
+        self._ask(Prepare(self._order(loop, request, sides)), Prepared)
         self.worker_ready.set()
 
     def _hold_while_paused(self) -> None:
@@ -169,27 +195,35 @@ class SessionDriver(threading.Thread):
         self.worker = worker  # only a started process: _stop_worker may join it
         child.close()
         self.conn = parent
-        kind, *_ = self._receive()
-        if kind != "ready":
-            raise WorkerDied(f"unexpected first message {kind!r}")
+        first = self._receive()
+        if not isinstance(first, Ready):
+            raise WorkerDied(f"unexpected first message {first!r}")
 
     def _run_episode(self, order: EpisodeOrder) -> EpisodeRecord | None:
-        self.conn.send(("episode", order))
-        kind, *rest = self._receive()
-        if kind == "error":
-            raise RuntimeError(rest[0])
-        _, _, arrays, meta = rest
+        done = self._ask(RunEpisode(order), EpisodeDone)
+        arrays, meta = done.arrays, done.meta
         self.last_overruns = int(meta.get("overruns", 0))
         if meta.get("estopped") or meta.get("stopped"):
             return None
         return EpisodeRecord.from_arrays(arrays, meta)
 
-    def _receive(self) -> tuple[Any, ...]:
+    def _ask(self, order: Order, expected: type[R]) -> R:
+        """Send one order and wait for its answer (a worker-side error is raised here)."""
+        self.conn.send(order)
+        reply = self._receive()
+        if isinstance(reply, WorkerFailed):
+            raise RuntimeError(reply.message)
+        if not isinstance(reply, expected):
+            raise WorkerDied(f"expected {expected.__name__}, got {reply!r}")
+        return reply
+
+    def _receive(self) -> Reply:
         while not self.conn.poll(POLL):
             if not self.worker.is_alive():
                 raise WorkerDied(f"exit code {self.worker.exitcode}")
         try:
-            return self.conn.recv()
+            reply: Reply = self.conn.recv()
+            return reply
         except (EOFError, OSError) as exc:
             raise WorkerDied(str(exc)) from exc
 
@@ -197,7 +231,7 @@ class SessionDriver(threading.Thread):
         if self.worker is None:
             return
         with contextlib.suppress(OSError, AttributeError):
-            self.conn.send(("quit",))
+            self.conn.send(Quit())
         self.worker.join(2.0)
         if self.worker.is_alive():
             self.worker.terminate()
@@ -226,7 +260,7 @@ class SessionDriver(threading.Thread):
         except Exception:  # the session may have been stopped meanwhile
             log.exception("could not report %s for session %s", status, self.session_id)
 
-    def _set_overlay(self, loop: TherapyLoop, result: Any) -> None:
+    def _set_overlay(self, loop: TherapyLoop, result: IterationResult | None) -> None:
         import numpy as np
 
         spec = loop.spec
@@ -246,5 +280,7 @@ class SessionDriver(threading.Thread):
                 np.array([v.x for v in vias]).reshape(-1, 2),
                 np.array([v.t for v in vias]),
             )
-            self.via_points = [{"t": v.t, "x": v.x.tolist(), "source": v.source} for v in vias]
+            self.via_points = tuple(
+                LiveViaPoint(float(v.t), (float(v.x[0]), float(v.x[1])), v.source) for v in vias
+            )
         self.overlay = overlay

@@ -11,7 +11,6 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
 
 from control.state import LiveFrame
 from server.execution.driver import SessionDriver
@@ -114,21 +113,20 @@ class SessionManager:
         return driver.block.read(driver.status)
 
     def latest_state(self, session_id: int) -> LiveState | None:
-        """JSON-ready live state: the worker's latest sample plus the driver's context."""
+        """The worker's latest sample plus the driver's context."""
         driver = self.drivers.get(session_id)
         frame = self.frame(session_id)
         if driver is None or frame is None:
             return None
-        state: dict[str, Any] = frame.to_json()
-        state.update(
+        return LiveState(
             session_id=session_id,
             status=driver.status,
             method=driver.method,
+            frame=frame,
             via_points=driver.via_points,
             alive=driver.is_alive(),
             error=driver.error,
         )
-        return state
 
     def shutdown(self) -> None:
         """Stop every worker (controlled stop); called when the app shuts down."""

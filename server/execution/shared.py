@@ -3,8 +3,8 @@
 One ``multiprocessing.RawArray`` of float64, created by the web process and handed to the
 worker at spawn:
 
-* state block (worker writes at 100 Hz, seqlock: the sequence number is odd while writing),
-  latest value wins, read by the live WebSocket and the 3D views;
+* state block (the worker writes it every 20 steps, 50 Hz; seqlock: the sequence number is
+  odd while writing), latest value wins, read by the live WebSocket and the 3D views;
 * command flags (web writes): pause, stop, estop;
 * two human-input buffers (web writes): [fx, fy, fz, stamp] per side, ``stamp`` a
   ``time.monotonic()`` value; the worker applies them through
@@ -18,11 +18,10 @@ from multiprocessing.sharedctypes import RawArray
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from control.state import LiveFrame
+from control.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 PHASES = ("idle", "approach", "episode", "update", "paused")
 # state layout (float64 slots)
 _FIELDS = {

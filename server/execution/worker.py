@@ -3,11 +3,11 @@
 It is the only place that steps physics. Safety lives here: references are validated by
 ``Testbed.run_episode``; browser human forces are applied through
 :class:`control.humans.ExternalInput` (TTL 250 ms, clamp 30 N); e-stop and stop flags are
-checked every 10 ms. Messages on the pipe (tuples, first item the kind):
+checked every 20 ms. Messages on the pipe (frozen dataclasses, pickled):
 
-  web -> worker: ("prepare", EpisodeOrder) | ("episode", EpisodeOrder) | ("quit",)
-  worker -> web: ("ready", n_bodies) | ("record", iteration, episode, arrays, meta)
-                 | ("prepared",) | ("error", message)
+  web -> worker: Prepare(order) | RunEpisode(order) | Quit()
+  worker -> web: Ready(n_bodies) first, then one answer per order:
+                 Prepared() | EpisodeDone(iteration, episode, arrays, meta) | WorkerFailed(message)
 
 Real-time episodes run at a raised scheduling priority (nice -10) when the process may
 raise it (root / CAP_SYS_NICE), so the 1 kHz loops win over the web process's bursts
@@ -30,6 +30,7 @@ import numpy as np
 from control.config import EpisodeConfig
 from control.record import PlanarTrajectory
 from control.tasks import DesiredMotion
+from control.types import FloatArray
 from server.execution.shared import PHASES, SharedBlock, offsets
 
 PUBLISH_EVERY = 20  # steps between state samples and flag checks (50 Hz)
@@ -49,8 +50,62 @@ class EpisodeOrder:
     therapist_browser: bool
 
 
+@dataclass(frozen=True)
+class Prepare:
+    """Compute the start snapshot of ``order``'s task now (before the first episode)."""
+
+    order: EpisodeOrder
+
+
+@dataclass(frozen=True)
+class RunEpisode:
+    """Run one episode and answer with its record."""
+
+    order: EpisodeOrder
+
+
+@dataclass(frozen=True)
+class Quit:
+    """Leave the serving loop; the process exits."""
+
+
+Order = Prepare | RunEpisode | Quit
+
+
+@dataclass(frozen=True)
+class Ready:
+    """The worker has loaded its test bed (the scene has ``n_bodies`` visual bodies)."""
+
+    n_bodies: int
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """The start snapshot of a :class:`Prepare` order is ready."""
+
+
+@dataclass(frozen=True)
+class EpisodeDone:
+    """A finished (or stopped) episode: its 1 kHz arrays and the record's metadata."""
+
+    iteration: int
+    episode: int
+    arrays: dict[str, FloatArray]
+    meta: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class WorkerFailed:
+    """An order raised; the worker keeps serving and the driver decides."""
+
+    message: str
+
+
+Reply = Ready | Prepared | EpisodeDone | WorkerFailed
+
+
 def worker_main(conn: Connection, block: SharedBlock) -> None:
-    """Process entry point: serve episode orders until "quit" or the pipe closes."""
+    """Process entry point: serve orders until :class:`Quit` or the pipe closes."""
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = "1"
     from control.episode import Testbed
@@ -58,23 +113,28 @@ def worker_main(conn: Connection, block: SharedBlock) -> None:
 
     bed = Testbed()
     body_ids = scene_geometry(bed.model).body_ids
-    conn.send(("ready", len(body_ids)))
+    conn.send(Ready(len(body_ids)))
     while True:
         try:
-            message = conn.recv()
+            order: Order = conn.recv()
         except (EOFError, OSError):
             return
-        if message[0] not in ("episode", "prepare"):
+        if isinstance(order, Quit):
             return
         try:
-            if message[0] == "prepare":
-                bed.prepare(message[1].task, message[1].config)
-                conn.send(("prepared",))
-                continue
-            with _priority(message[1].realtime):
-                conn.send(_run(bed, message[1], block, body_ids))
+            conn.send(_serve(bed, order, block, body_ids))
         except Exception as exc:  # report, keep serving: the driver decides
-            conn.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"))
+            conn.send(WorkerFailed(f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"))
+
+
+def _serve(
+    bed: Any, order: Prepare | RunEpisode, block: SharedBlock, body_ids: tuple[int, ...]
+) -> Reply:
+    if isinstance(order, Prepare):
+        bed.prepare(order.order.task, order.order.config)
+        return Prepared()
+    with _priority(order.order.realtime):
+        return _run(bed, order.order, block, body_ids)
 
 
 @contextlib.contextmanager
@@ -98,7 +158,7 @@ def _priority(raise_it: bool, nice: int = -10) -> Iterator[None]:
 
 def _run(
     bed: Any, order: EpisodeOrder, block: SharedBlock, body_ids: tuple[int, ...]
-) -> tuple[Any, ...]:
+) -> EpisodeDone:
     from control.episode import LiveLink
     from control.humans import ExternalInput
 
@@ -119,7 +179,7 @@ def _run(
         order.task, order.config, order.reference, realtime=order.realtime, live=live
     )
     block.write_phase("idle", order.iteration, order.episode)
-    return ("record", order.iteration, order.episode, record.arrays(), record.meta)
+    return EpisodeDone(order.iteration, order.episode, record.arrays(), record.meta)
 
 
 class _Publisher:

@@ -17,17 +17,15 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Discriminator, Field, Tag, field_validator, model_validator
 
+from control.types import Method
 from server.schemas.common import Id, PagePublic, PublicModel, StrictModel
 from server.sessions import tasks
+from server.sessions.state_machine import Status
+from server.vocabulary import Pace
 
 Seed = Annotated[int, Field(ge=0, le=2**32 - 1, description="numpy Generator seed")]
 Coordinate = Annotated[float, Field(ge=-10.0, le=10.0)]  # [m]; box check below
 Corner = Annotated[list[Coordinate], Field(min_length=2, max_length=2, description="[x, y] [m]")]
-Method = Literal["proposed", "baseline1", "baseline2", "reproduced"]
-Pace = Literal["realtime", "fast"]
-StatusName = Literal[
-    "created", "running", "paused", "completed", "stopped", "faulted", "interrupted"
-]
 
 
 class CustomTask(StrictModel):
@@ -217,7 +215,7 @@ class SessionPublic(PublicModel):
     pace: Pace
     seeds: dict[str, int | None]
     parameters: dict[str, float | int]
-    status: StatusName
+    status: Status
     status_reason: str | None
     iteration: int
     episode: int
@@ -237,5 +235,5 @@ class LiveStatePublic(PublicModel):
     """The runner's newest snapshot (``state`` is null while the session is not live)."""
 
     session_id: int
-    status: StatusName
+    status: Status
     state: dict[str, Any] | None

@@ -8,8 +8,8 @@ from typing import Annotated, Literal
 from pydantic import Field
 
 from server.schemas.common import NAME_PATTERN, PagePublic, PublicModel, StrictModel
+from server.vocabulary import Role
 
-Role = Literal["admin", "therapist", "patient"]
 Username = Annotated[str, Field(pattern=NAME_PATTERN, description="3-64 of A-Z a-z 0-9 . _ -")]
 Password = Annotated[str, Field(min_length=8, max_length=256)]
 

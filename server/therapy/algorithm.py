@@ -32,9 +32,14 @@ import policy
 from control.config import EpisodeConfig
 from control.record import EpisodeRecord, PlanarTrajectory
 from control.tasks import DesiredMotion
+from control.types import Method
+from policy.update import ViaMode
 from server.therapy.bridge import demonstration, episode_metrics, task_spec, to_control, to_policy
 
-REFERENCE_METHODS = ("proposed", "reproduced")  # methods whose reference is learned
+#: Methods whose reference is learned (the baselines keep x_e).
+REFERENCE_METHODS: tuple[Method, ...] = ("proposed", "reproduced")
+#: Where each method's via-points come from (the baselines have none).
+VIA_SOURCES: dict[Method, ViaMode] = {"proposed": "therapist", "reproduced": "skill"}
 
 
 def episode_seed(seed: int, stage: int, iteration: int, episode: int) -> int:
@@ -52,7 +57,7 @@ class TherapyPlan:
     """Everything one therapy run needs (a session or one study arm)."""
 
     task: DesiredMotion
-    method: str
+    method: Method
     stage: int = 1
     iterations: int = 10
     episodes: int = 5
@@ -86,12 +91,23 @@ class EpisodeRequest:
     reference: PlanarTrajectory
 
 
+@dataclass(frozen=True)
+class UpdateOutcome:
+    """What one policy update yields: the update itself (None when it failed before the
+    preference model existed), the reference the next iteration runs on, and why a new
+    reference was rejected (None when it was used)."""
+
+    update: policy.PolicyUpdate | None
+    next_reference: PlanarTrajectory
+    rejected: str | None = None
+
+
 @dataclass
 class IterationResult:
     """One finished iteration: its episodes' metrics and the policy update that followed."""
 
     index: int
-    method: str
+    method: Method
     reference: PlanarTrajectory  # x_r^i the episodes ran on
     metrics: list[dict[str, Any]]
     update: policy.PolicyUpdate | None  # None for iterations without an update
@@ -194,32 +210,30 @@ class TherapyLoop:
         """Policy update after the J episodes of this iteration (CPU-bound, ~50 ms)."""
         if self.episode < self.plan.episodes:
             raise RuntimeError(f"iteration {self.iteration} has only {self.episode} episodes")
-        update, next_ref, rejected = self._update(self._demos)
+        outcome = self._update(self._demos)
         result = IterationResult(
             index=self.iteration,
             method=self.plan.method,
             reference=self.reference,
             metrics=self._metrics,
-            update=update,
-            next_reference=next_ref,
-            rejected=rejected,
+            update=outcome.update,
+            next_reference=outcome.next_reference,
+            rejected=outcome.rejected,
             records=self._records,
         )
-        if update is not None:
-            self.previous_gmm = update.gmm
+        if outcome.update is not None:
+            self.previous_gmm = outcome.update.gmm
             if self.plan.method == "proposed":
-                self.skill_samples.append(update.skill_sample)
+                self.skill_samples.append(outcome.update.skill_sample)
         self.results.append(result)
-        self.reference = next_ref
+        self.reference = outcome.next_reference
         self.iteration += 1
         self._records, self._metrics, self._demos = [], [], []
         return result
 
-    def _update(
-        self, demos: list[policy.Demonstration]
-    ) -> tuple[policy.PolicyUpdate | None, PlanarTrajectory, str | None]:
+    def _update(self, demos: list[policy.Demonstration]) -> UpdateOutcome:
         method = self.plan.method
-        source = {"proposed": "therapist", "reproduced": "skill"}.get(method, "none")
+        source: ViaMode = VIA_SOURCES.get(method, "none")
         try:
             update = policy.update_policy(
                 demos,
@@ -227,16 +241,16 @@ class TherapyLoop:
                 to_policy(self.reference),
                 self.plan.policy_config,
                 previous_gmm=self.previous_gmm,
-                via_source=source,  # type: ignore[arg-type]
+                via_source=source,
                 skill_model=self.plan.skill_model,
             )
         except policy.ReferenceRejected as exc:
             # keep the last valid reference; the preference model and skill row stay usable
             partial = exc.update if isinstance(exc.update, policy.PolicyUpdate) else None
-            return partial, self.reference, str(exc)
+            return UpdateOutcome(partial, self.reference, str(exc))
         if method not in REFERENCE_METHODS:
-            return update, self.reference, None
-        return update, to_control(update.reference), None
+            return UpdateOutcome(update, self.reference)
+        return UpdateOutcome(update, to_control(update.reference))
 
     # ------------------------------------------------------------------ restart
     def resume(

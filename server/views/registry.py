@@ -23,6 +23,7 @@ from typing import Any
 from sqlalchemy.orm import Session, sessionmaker
 
 from control.geometry import SceneGeometry
+from control.types import SIDES
 from server.db.crud.sessions import get_session
 from server.db.models import TherapySession
 from server.views.actions import session_callbacks
@@ -134,7 +135,7 @@ class LiveViews(threading.Thread):
         return latest if latest is not None else overlay
 
     def _teardown(self, views: SessionViews) -> None:
-        for side in ("patient", "therapist"):
+        for side in SIDES:
             with contextlib.suppress(Exception):
                 self.manager.clear_human_input(self.session_id, side)
         views.close()

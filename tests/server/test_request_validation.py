@@ -188,12 +188,16 @@ def test_illegal_transition_answers_409_with_allowed_actions(
 
 
 def test_unexpected_error_is_a_logged_500_without_internals(
-    module_live: LiveServer, therapist: tuple[httpx.Client, int]
+    module_live: LiveServer, therapist: tuple[httpx.Client, int], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     client, patient_id = therapist
     session_id = client.post("/api/sessions", json=session_body(patient_id)).json()["id"]
     assert isinstance(module_live.runner, NullRunner)
-    module_live.runner.states[session_id] = {"bad": object()}  # not JSON-able: the route fails
+
+    def broken(_session_id: int) -> None:
+        raise RuntimeError("<object internals>")  # a fault inside the runner: the route fails
+
+    monkeypatch.setattr(module_live.runner, "latest_state", broken)
     response = client.get(f"/api/sessions/{session_id}/state")
     assert response.status_code == 500
     assert set(response.json()) == {"detail"}

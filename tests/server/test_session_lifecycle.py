@@ -6,8 +6,9 @@ import httpx
 import pytest
 from server_testkit import LiveServer, session_body
 
+from control.state import LiveFrame
 from server.db.crud.sessions import set_session_status, update_progress
-from server.runner import NullRunner
+from server.runner import LiveState, LiveViaPoint, NullRunner
 from server.sessions.state_machine import IllegalTransitionError
 
 
@@ -125,9 +126,31 @@ def test_live_state_is_null_until_the_runner_has_a_snapshot(
 ) -> None:
     client, session_id, runner = setup
     assert client.get(f"/api/sessions/{session_id}/state").json()["state"] is None
-    runner.states[session_id] = {"t": 1.5, "x_e": [0.5, 0.0], "force": float("nan")}
+    frame = LiveFrame(
+        time=1.5,
+        iteration=0,
+        episode=1,
+        status="running",
+        phase="episode",
+        x_e=(0.5, 0.0),
+        x_r=(0.5, 0.01),
+        patient=(0.49, 0.0, 0.0),
+        therapist=(0.5, 0.0, 0.0),
+        corrective_force=(float("nan"), 0.0),  # NaN is sent as null, never as invalid JSON
+        patient_force=(0.0, 0.0),
+        therapist_force=(0.0, 0.0),
+        f_ext_therapist=(0.0, 0.0),
+    )
+    via = LiveViaPoint(t=2.0, x=(0.55, 0.05), source="therapist")
+    runner.states[session_id] = LiveState(session_id, "running", "proposed", frame, (via,))
     state = client.get(f"/api/sessions/{session_id}/state").json()["state"]
-    assert state == {"t": 1.5, "x_e": [0.5, 0.0], "force": None}
+    assert (state["time"], state["x_e"], state["corrective_force"]) == (
+        1.5,
+        [0.5, 0.0],
+        [None, 0.0],
+    )
+    assert (state["session_id"], state["method"], state["alive"]) == (session_id, "proposed", True)
+    assert state["via_points"] == [{"t": 2.0, "x": [0.55, 0.05], "source": "therapist"}]
 
 
 def test_seeds_are_stored_so_a_run_can_be_repeated(

@@ -165,8 +165,10 @@ async def _send_states(websocket: WebSocket, app: Any, session_id: int, rate: fl
     last: Any = None
     next_due = time.monotonic()
     while True:
-        state = app.state.runner.latest_state(session_id)
-        if state is None:
+        snapshot = app.state.runner.latest_state(session_id)
+        if snapshot is not None:
+            state = snapshot.to_json()
+        else:
             state = await run_in_threadpool(_stored_state, app, session_id)
         key = (state.get("time"), state.get("status"), state.get("episode"), state.get("phase"))
         if key != last:

@@ -35,12 +35,12 @@ from server.schemas.sessions import (
     SessionParameters,
     SessionPublic,
     SessionsPublic,
-    StatusName,
 )
+from server.sessions.state_machine import Status
 from server.sessions.tasks import task_key
 
 router = APIRouter(tags=["sessions"], responses=ERROR_RESPONSES)
-EDITABLE_PARAMETERS = ("created", "paused", "interrupted")
+EDITABLE_PARAMETERS = (Status.CREATED, Status.PAUSED, Status.INTERRUPTED)
 
 
 def _seed(value: int | None) -> int:
@@ -125,7 +125,7 @@ def sessions(
     db: DbDep,
     limit: Limit = 50,
     offset: Offset = 0,
-    status: StatusName | None = None,
+    status: Status | None = None,
     patient_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
 ) -> SessionsPublic:
     """Sessions you may see, newest first; filter by ``status`` or ``patient_id``."""
@@ -174,6 +174,6 @@ def live_state(row: VisibleSession, runner: RunnerDep) -> LiveStatePublic:
         {
             "session_id": row.id,
             "status": row.status,
-            "state": json_safe(state) if state is not None else None,
+            "state": json_safe(state.to_json()) if state is not None else None,
         }
     )

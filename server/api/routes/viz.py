@@ -31,7 +31,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import time
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 import websockets
 from fastapi import APIRouter, Path, Request, WebSocket
@@ -39,6 +39,7 @@ from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Redirect
 from starlette.concurrency import run_in_threadpool
 from starlette.websockets import WebSocketDisconnect
 
+from control.types import SIDES, Side
 from server.api.deps import SESSION_COOKIE
 from server.db.crud.sessions import get_visible_session
 from server.db.models import User
@@ -47,7 +48,7 @@ from web import SUBPROTOCOL, TICKET_HEADER, Viewer, viser_client_index
 
 router = APIRouter(tags=["live views"])
 log = get_logger("viz")
-ViewRole = Literal["patient", "therapist"]
+ViewRole = Side  # one view per side of the testbed
 SessionIdPath = Annotated[int, Path(ge=1, le=2**31 - 1)]
 REFUSED = (
     "not authorised for this view: log in as the session's therapist "
@@ -64,7 +65,7 @@ WAIT_FOR_VIEWS = 10.0  # [s] a just-started session's views may still be startin
 # ---------------------------------------------------------------- access rules (pure)
 def admitted_roles(user_role: str) -> tuple[str, ...]:
     """Views an account of ``user_role`` may open on a session it can see."""
-    return {"therapist": ("patient", "therapist"), "patient": ("patient",)}.get(user_role, ())
+    return {"therapist": SIDES, "patient": ("patient",)}.get(user_role, ())
 
 
 def origin_allowed(origin: str | None, own: str, allowed: list[str]) -> bool:

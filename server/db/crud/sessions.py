@@ -9,6 +9,7 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from control.types import Method
 from server.db.audit import append_audit
 from server.db.crud.access import visible_sessions
 from server.db.crud.pagination import page
@@ -23,6 +24,7 @@ from server.sessions.state_machine import (
     next_status,
     transition_to,
 )
+from server.vocabulary import Pace
 
 
 class SessionNotFoundError(LookupError):
@@ -35,14 +37,14 @@ class SessionSpec:
 
     task: Any
     task_key: str
-    method: str
+    method: Method
     stage: int
     patient_side: dict[str, Any]
     therapist_side: dict[str, Any]
     skill_id: int | None
     iterations: int
     episodes: int
-    pace: str
+    pace: Pace
     seeds: dict[str, Any]
     parameters: dict[str, Any]
 

@@ -10,13 +10,14 @@ from sqlalchemy.orm import Session
 
 from server.db.crud.pagination import page
 from server.db.models import User
+from server.vocabulary import Role
 
 
 class UsernameTakenError(Exception):
     """Another account already has this username."""
 
 
-def create_user(db: Session, username: str, role: str, password_hash: str) -> User:
+def create_user(db: Session, username: str, role: Role, password_hash: str) -> User:
     """Add an account (flushes; the caller commits). Raises ``UsernameTakenError``."""
     user = User(username=username, role=role, password_hash=password_hash, active=True)
     try:

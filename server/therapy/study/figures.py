@@ -19,7 +19,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-STYLE = {
+from control.types import Method
+
+#: Colour and marker of each method (tests check that every method of METHODS has one).
+STYLE: dict[Method, tuple[str, str]] = {
     "proposed": ("tab:blue", "o"),
     "baseline1": ("tab:orange", "s"),
     "baseline2": ("tab:purple", "^"),

@@ -14,13 +14,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from control.config import EpisodeConfig, PlantConfig
 from control.record import PlanarTrajectory
 from control.tasks import DesiredMotion
+from control.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 TRACE_STEP = 20  # decimation of plotted traces: 1 kHz -> 50 Hz
 _BEDS: dict[PlantConfig, Any] = {}
 

@@ -20,11 +20,11 @@ from dataclasses import dataclass, field
 import policy
 from control.config import EpisodeConfig
 from control.tasks import NAMED_TASKS, named_task
+from control.types import METHODS, Method
 from server.therapy.algorithm import TherapyPlan
 
-ALL_METHODS = ("proposed", "baseline1", "baseline2", "reproduced")
-STAGE1_METHODS = ("proposed", "baseline1", "baseline2")
-STAGE2_METHODS = ("reproduced", "baseline1")
+STAGE1_METHODS: tuple[Method, ...] = ("proposed", "baseline1", "baseline2")
+STAGE2_METHODS: tuple[Method, ...] = ("reproduced", "baseline1")
 VARIANTS = ("default", "paper_literal")
 QUICK_ITERATIONS, QUICK_EPISODES = 3, 2
 
@@ -34,7 +34,7 @@ class StudyConfig:
     """Parameters of one study (all in one place; written to results.json)."""
 
     tasks: tuple[str, ...] = ("triangle", "rectangle")
-    methods: tuple[str, ...] = ALL_METHODS
+    methods: tuple[Method, ...] = METHODS
     stages: tuple[int, ...] = (1, 2)
     iterations: int = 10
     episodes: int = 5
@@ -46,7 +46,7 @@ class StudyConfig:
 
     def __post_init__(self) -> None:
         _check_subset("task", self.tasks, tuple(NAMED_TASKS))
-        _check_subset("method", self.methods, ALL_METHODS)
+        _check_subset("method", self.methods, METHODS)
         _check_subset("stage", self.stages, (1, 2))
         if "reproduced" in self.methods and 2 in self.stages:
             if "proposed" not in self.methods or 1 not in self.stages:
@@ -99,7 +99,7 @@ class RunSpec:
     """One arm of the study: a task, a method, a stage and a policy variant."""
 
     task: str
-    method: str
+    method: Method
     stage: int
     variant: str = "default"
 

@@ -1,0 +1,18 @@
+"""The service's closed vocabularies, each spelled once.
+
+The API schemas, the database's check constraints and the CLI take their values from here;
+the testbed's vocabulary (methods, sides) is :mod:`control.types`'s and the session statuses
+are the state machine's (:class:`server.sessions.state_machine.Status`).
+"""
+
+from __future__ import annotations
+
+from typing import Literal, get_args
+
+#: Account roles: admin manages accounts, therapist runs sessions, patient follows their own.
+Role = Literal["admin", "therapist", "patient"]
+ROLES: tuple[Role, ...] = get_args(Role)
+#: How a session is paced: ``realtime`` (1 kHz deadlines, browser humans may act) or ``fast``
+#: (as fast as the worker can step; simulated humans only).
+Pace = Literal["realtime", "fast"]
+PACES: tuple[Pace, ...] = get_args(Pace)
