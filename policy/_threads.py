@@ -1,7 +1,7 @@
 """BLAS/OpenMP thread pinning for policy computations.
 
 On a loaded 2-core machine multi-threaded OpenBLAS on these small matrices was measured to be
-catastrophically slower (a GMM fit 2.06 s instead of 0.055 s, policy_spec.md section 0), so every
+catastrophically slower (a GMM fit 2.06 s instead of 0.055 s, docs/decisions.md §2), so every
 public entry point that does heavy linear algebra runs inside :func:`single_blas_thread`.
 
 ``threadpool_limits(1)`` rescans the loaded libraries on every call (~1.3 ms here, a tenth of a

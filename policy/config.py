@@ -3,24 +3,24 @@
 Two named configurations exist:
 
 * :meth:`PolicyConfig.study_default` -- the configuration that worked in the closed-loop
-  feasibility run (``research/feasibility.md``): via-point covariance ``1e-3 * Sigma_hat``,
+  feasibility run (docs/decisions.md §3): via-point covariance ``1e-3 * Sigma_hat``,
   prior points cleared within +-0.3 s of each therapist via-point and within 0.5 s of the start
   and end, projection rule, and the ILC accumulation bounded (:class:`AccumulationBound`).
 * :meth:`PolicyConfig.paper_literal` -- the paper as printed: ``Sigma_v = Sigma_hat_GMR(t')``,
   no clearing, no clamps, no accumulation bound.
 
-Decisions on the paper's ambiguities (``policy_spec.md`` section 9), and why:
+Decisions on the paper's ambiguities, and why (the measurements: docs/decisions.md §3):
 
 1. ``varrho = 2`` is a kernel *precision* in s^-2 on time in seconds,
    ``k(t, t') = exp(-2 (t - t')^2)`` (length scale 0.5 s).  It is the only reading that reproduces
-   the GMR mean (0.23 mm RMS vs 2-14 mm for the other readings, spec 2.4).  A duration rescaling
+   the GMR mean (0.23 mm RMS vs 2-14 mm for the other readings, §3.3).  A duration rescaling
    ``rho * (T0 / dT)^2`` is available through ``KMPConfig.kernel_rho_ref_duration`` (off).
 2. ``Sigma_w(t')`` is read as the GMR covariance ``Sigma_hat(t')`` (``cov_mode='paper'``); the KMP
    covariance reading is ``'paper_kmp'``.  Both pull weakly (14 % / 0.6 %), so the study default
-   uses ``'scaled'`` with gamma = 1e-3 (pull 99.4 %, spec 3.3).
+   uses ``'scaled'`` with gamma = 1e-3 (pull 99.4 %, §3.1).
 3. The vector product in the via-point rule is the projection onto the force direction,
    ``beta * f_hat f_hat^T (x_e - mu_w)``: rotation-equivariant and sign-preserving; the
-   element-wise reading discards the error's sign and diverged in a toy loop (spec 3.2).
+   element-wise reading discards the error's sign and diverged in a toy loop (§3.2).
    ``'elementwise'`` and ``'full'`` remain selectable.
 4. ``x_r(t')`` is the reference of the iteration being corrected (an ILC update) and
    ``x_r^0 = x_e``.  Because this accumulates, the study default bounds it (see
@@ -156,8 +156,9 @@ class AccumulationBound:
 
     The paper's via-point mean is ``x_r^i(t') + Delta`` with ``Delta = beta P (x_e - mu_w)(t')``,
     an integrator: wherever part of the patient's error cannot be removed by moving the
-    reference (phase lag, smoothing of narrow bumps), the carried offset winds up (feasibility:
-    reference peak speed 0.17 -> 0.58 m/s in 10 iterations).  Three standard ILC/anti-windup
+    reference (phase lag, smoothing of narrow bumps), the carried offset winds up (the
+    feasibility run, docs/decisions.md §3.5: reference peak speed 0.17 -> 0.58 m/s in 10
+    iterations).  Three standard ILC/anti-windup
     remedies, applied in this order:
 
     1. leak: ``mu_v = x_e + carry_gain (x_r^i - x_e) + Delta``; ``carry_gain = 1`` is the paper,

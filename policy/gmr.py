@@ -1,4 +1,5 @@
-"""Gaussian mixture regression of x on t, vectorised over query times (``policy_spec.md`` 1.3).
+"""Gaussian mixture regression of x on t, vectorised over query times (paper Sec. IV-B:
+the conditional mean mu_hat_n and covariance Sigma_hat_n of the patient's motion preference).
 
 For component c with blocks (t, x):
 

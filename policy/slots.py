@@ -1,11 +1,14 @@
-"""Fixed-length PLS targets: one slot per interior key point (``policy_spec.md`` 4.2).
+"""Fixed-length PLS targets: one slot per interior key point (the paper's L via-points minus the
+two deterministic ends, so the target has a fixed length K (1 + d) whether or not the therapist
+pushed at every corner).
 
 Slot k (key time tau_k) holds (t' - tau_k, v) with v, per ``PLSConfig.target``:
 
 * 'absolute'  v = x_v                (the paper's via-point position; default)
 * 'rel_mean'  v = x_v - mu_w(t')     (relative to the patient's mean; also worked)
 * 'increment' v = x_v - x_r(t')      (the ILC step; under-corrected a more impaired Stage-2
-  patient in the feasibility run because it learns "larger drift -> smaller step")
+  patient in the feasibility run because it learns "larger drift -> smaller step",
+  docs/decisions.md §3.6)
 
 Each interior via-point goes to the nearest key point within the slot window (default
 dT / (2 (K + 1)), half a segment of the closed polygon); if two land in one slot the one closer

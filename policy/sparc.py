@@ -1,6 +1,7 @@
 """Spectral arc length (SPARC), the M2 smoothness metric (Balasubramanian et al., JNER 2015).
 
-Algorithm (``policy_spec.md`` section 7), for a speed profile v sampled at fs:
+Algorithm (as in the authors' reference code, siva82kb/SPARC), for a speed profile v sampled
+at fs:
 
 1. n_fft = 2^(ceil(log2 len(v)) + padlevel) (zero padding);
 2. V(f_k) = |FFT(v, n_fft)|_k, normalised by its maximum;

@@ -4,10 +4,10 @@ This is not a human model (the simulated humans live in ``control/``); it produc
 right shape, scale and failure modes: a patient that lags and cuts corners, smooth noise, time
 jitter, and a therapist who pushes toward the interior corners the patient misses.
 
-Toy patient (the closed-loop model of ``policy_spec.md`` 3.3, with lag):
-``x = pref + gain * (lowpass_tau(x_r) - pref) + noise``, where ``pref`` is x_e lagged by
-``lag`` seconds, shrunk by ``shrink`` about the centroid of the task's vertices and low-passed
-with ``pref_tau`` (the feasibility run's patient intent, ``research/feasibility.md`` section 1).
+Toy patient (a closed loop in which the patient follows a fraction ``gain`` of a reference
+shift, with lag): ``x = pref + gain * (lowpass_tau(x_r) - pref) + noise``, where ``pref`` is x_e
+lagged by ``lag`` seconds, shrunk by ``shrink`` about the centroid of the task's vertices and
+low-passed with ``pref_tau`` (the feasibility run's patient intent, docs/decisions.md §3).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from scipy.signal import lfilter, lfilter_zi
 from policy._arrays import FloatArray, interp_rows
 from policy.data import Demonstration, Reference, TaskSpec
 
-TRIANGLE = ((0.40, -0.15), (0.65, 0.0), (0.40, 0.15))  # [m], feasibility.md section 1
+TRIANGLE = ((0.40, -0.15), (0.65, 0.0), (0.40, 0.15))  # [m], docs/decisions.md §3
 RECTANGLE = ((0.40, -0.15), (0.60, -0.15), (0.60, 0.15), (0.40, 0.15))  # [m]
 
 

@@ -17,7 +17,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Discriminator, Field, Tag, field_validator, model_validator
 
-from control.types import Method
+from control.types import THERAPIST_METHODS, Method
 from server.schemas.common import Id, PagePublic, PublicModel, StrictModel
 from server.sessions import tasks
 from server.sessions.state_machine import Status
@@ -168,7 +168,7 @@ def _method_problems(body: SessionCreate) -> list[str]:
         if body.skill_id is None
         else [f"skill_id: only method 'reproduced' uses a skill model, not {body.method!r}"]
     )
-    if body.method in ("proposed", "baseline2") and kind == "none":
+    if body.method in THERAPIST_METHODS and kind == "none":
         problems.append(f"therapist.kind: method {body.method!r} needs 'simulated' or 'browser'")
     return problems
 

@@ -20,7 +20,7 @@ WORKSPACE_X = control_tasks.TASK_X_RANGE  # [m] planar workspace box, robot-base
 WORKSPACE_Y = control_tasks.TASK_Y_RANGE  # [m]
 MIN_EDGE = control_tasks.MIN_SIDE  # [m] shortest edge between consecutive corners
 MIN_AREA = 1e-4  # [m^2] smallest enclosed area (1 cm^2): corners must not lie on one line
-MAX_MEAN_SPEED = 0.25  # [m/s] reference speed bound of the safety layer (domain spec 4.3)
+MAX_MEAN_SPEED = 0.25  # [m/s] reference speed bound (docs/decisions.md §4)
 MIN_DURATION, MAX_DURATION = control_tasks.DURATION_RANGE  # [s]
 MIN_CORNERS, MAX_CORNERS = 3, 32
 

@@ -18,7 +18,7 @@ Per method:
   baseline1/2 -- the reference stays x_e; the preference model (GMR) is still computed for the
                 figures and the state s_i.
 A new reference that fails validation is not used: the loop keeps the last valid one and
-records why (domain_spec.md 4.3).
+records why (the reference safety layer, docs/decisions.md §4).
 """
 
 from __future__ import annotations

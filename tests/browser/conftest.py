@@ -1,7 +1,7 @@
 """Real headless Chromium (Debian ``chromium``, driven by the playwright pip package; never
 ``playwright install``) against a live server with the real session manager.
 
-Rules from research/web_spec.md section 6: software WebGL (``--enable-unsafe-swiftshader``),
+Rules (docs/decisions.md §5): software WebGL (``--enable-unsafe-swiftshader``),
 one viser page at a time, small viewports, generous timeouts. Screenshots go to
 ``test-artifacts/`` (gitignored).
 """

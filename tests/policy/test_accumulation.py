@@ -1,4 +1,4 @@
-"""The accumulation bound on a toy closed loop (issue 3 item 3, feasibility.md section 4.3).
+"""The accumulation bound on a toy closed loop (issue 3 item 3, docs/decisions.md §3.5).
 
 Toy patient: x = pref + g (lowpass_0.25s(x_r) - pref) + noise, g = 0.5, pref = x_e lagged 0.15 s
 and shrunk 0.8 about the centroid; the therapist pushes at both interior corners in every

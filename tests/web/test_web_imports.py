@@ -1,4 +1,4 @@
-"""web/ depends on viser, numpy and control's pure data modules only (architecture.md)."""
+"""web/ depends on viser, numpy and control's pure data modules only (docs/architecture.md)."""
 
 from __future__ import annotations
 
