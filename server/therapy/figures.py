@@ -1,4 +1,5 @@
-"""Matplotlib figures (headless Agg backend): single episodes and, later, the study's plots."""
+"""Matplotlib figure of one episode (headless Agg backend); the study's figures are in
+:mod:`server.therapy.study.figures`."""
 
 from __future__ import annotations
 
