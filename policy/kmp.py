@@ -129,7 +129,7 @@ class KMPModel:
     lambda_cov : float
         lambda_c of the covariance.
     config : KMPConfig
-        Settings it was fitted with (used by :meth:`with_points`).
+        Settings it was fitted with.
     duration : float
         Episode duration dT it was fitted for [s].
     mean_factor : ndarray, shape (Md, Md)
@@ -163,15 +163,6 @@ class KMPModel:
         """Mean (Q, d) [m] and velocity (Q, d) [m/s] in one pass over the kernel."""
         tq = np.asarray(tq, dtype=float)
         return predict_batch(self.database.t, self.rho, [self.alpha], tq, self.offset)[0]
-
-    def with_points(self, t: FloatArray, mean: FloatArray, cov: FloatArray) -> KMPModel:
-        """A new model with via-points (t (L,), mean (L, d), cov (L, d, d)) inserted and refitted.
-
-        Points closer than ``config.replace_tol`` to a database time replace it; this model is
-        unchanged.
-        """
-        database = self.database.insert(t, mean, cov, self.config.replace_tol)
-        return fit_kmp(database, self.config, self.duration, covariance=self.cov_factor is not None)
 
     def solve_means(self, means: FloatArray) -> FloatArray:
         """Coefficients alpha (M, d) for other database means (M, d) [m], same factorisation.

@@ -22,7 +22,6 @@ from policy._arrays import FloatArray, interp_rows
 from policy.data import Demonstration, Reference, TaskSpec
 
 TRIANGLE = ((0.40, -0.15), (0.65, 0.0), (0.40, 0.15))  # [m], docs/decisions.md §3
-RECTANGLE = ((0.40, -0.15), (0.60, -0.15), (0.60, 0.15), (0.40, 0.15))  # [m]
 
 
 def minimum_jerk(s: FloatArray) -> FloatArray:
@@ -59,11 +58,6 @@ def polygon_task(
 def triangle_task(duration: float = 10.0, rate: float = 1000.0) -> TaskSpec:
     """The triangle A(0.40,-0.15) -> B(0.65,0) -> C(0.40,0.15) -> A of the feasibility run."""
     return polygon_task(TRIANGLE, duration, rate)
-
-
-def rectangle_task(duration: float = 10.0, rate: float = 1000.0) -> TaskSpec:
-    """The rectangle A -> B(0.60,-0.15) -> C(0.60,0.15) -> D(0.40,0.15) -> A."""
-    return polygon_task(RECTANGLE, duration, rate)
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,10 @@
 """The seam between the REST layer and session execution.
 
 The web process validates a lifecycle request, commits the new status, then calls the
-runner held on ``app.state.runner``. The real runner (session manager + control worker
-processes) plugs in through ``create_app(settings, runner_factory=...)``; until then
-``NullRunner`` records the calls and moves nothing.
+runner held on ``app.state.runner``. The real runner is the session manager with its control
+worker processes (``server.execution.manager.SessionManager``, the default of ``create_app``);
+``create_app(settings, runner_factory=...)`` replaces it, e.g. with ``NullRunner``, which
+records the calls and moves nothing (the REST tests).
 
 Contract for implementations:
 
@@ -120,7 +121,6 @@ class NullRunner:
     states: dict[int, LiveState] = field(default_factory=dict)
     inputs: list[tuple[int, Side, tuple[float, float], float]] = field(default_factory=list)
     fail_on: set[str] = field(default_factory=set)
-    shut_down: bool = False
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def _record(self, name: str, session_id: int) -> None:
@@ -155,9 +155,4 @@ class NullRunner:
             return self.states.get(session_id)
 
     def shutdown(self) -> None:
-        self.shut_down = True
-
-
-def null_runner_factory(_context: RunnerContext) -> SessionRunner:
-    """The default factory: a fresh ``NullRunner``."""
-    return NullRunner()
+        """Nothing to stop."""

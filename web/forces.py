@@ -75,10 +75,6 @@ class DragSpring:
     def active(self) -> bool:
         return self._grip is not None
 
-    def owner_client(self) -> int | None:
-        grip = self._grip
-        return None if grip is None else grip.client_id
-
     def grab(self, client_id: int, owner: object, grab: Vec3, pointer: Vec3, handle: Vec3) -> bool:
         """Start a drag; False if another client already holds this handle."""
         with self._lock:

@@ -81,7 +81,7 @@ class TherapistPanel:
         self.progress = gui.add_progress_bar(0.0, color="blue")
         self.buttons = self._add_buttons(gui, press)
         with gui.add_folder("Your force (drag the purple ball)"):
-            self.force_help = gui.add_markdown(self._force_help())
+            gui.add_markdown(self._force_help())
             self.gain = gui.add_slider(
                 "Spring gain [N/m]", GAIN_RANGE[0], GAIN_RANGE[1], 10.0, DEFAULT_GAIN
             )

@@ -25,10 +25,9 @@ _DECOMPRESSOR = zstandard.ZstdDecompressor()
 
 @dataclass(frozen=True)
 class Window:
-    """One decoded message window: its messages, server send time and raw size."""
+    """One decoded message window: its messages, raw size and binary buffers."""
 
     messages: list[dict[str, Any]]
-    timestamp: float  # the server's time.perf_counter() when it serialized the window [s]
     size: int  # bytes on the wire
     buffers: list[memoryview]
 
@@ -46,7 +45,7 @@ def decode_window(raw: bytes) -> Window:
         offset += (8 - offset % 8) % 8
         buffers.append(view[offset : offset + length])
         offset += length
-    return Window(list(payload["messages"]), float(payload["timestampSec"]), len(raw), buffers)
+    return Window(list(payload["messages"]), len(raw), buffers)
 
 
 def positions(window: Window, name: str) -> list[tuple[float, float, float]]:
@@ -56,8 +55,3 @@ def positions(window: Window, name: str) -> list[tuple[float, float, float]]:
         for m in window.messages
         if m.get("type") == "SetPositionMessage" and m.get("name") == name
     ]
-
-
-def encode_client_message(message: dict[str, Any]) -> bytes:
-    """A client -> server message (plain msgpack with a ``type`` key)."""
-    return msgspec.msgpack.encode(message)

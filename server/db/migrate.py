@@ -52,9 +52,3 @@ def upgrade_to_head(engine: Engine) -> str | None:
             )
         command.upgrade(alembic_config(connection), "head")
         return current_revision(connection)
-
-
-def is_current(engine: Engine) -> bool:
-    """True when the database is at the newest revision."""
-    with engine.connect() as connection:
-        return current_revision(connection) == head_revision()

@@ -135,8 +135,3 @@ class SessionManager:
                 driver.block.set_flag("stop", True)
         for driver in list(self.drivers.values()):
             driver.join(5.0)
-
-
-def session_manager_factory(context: RunnerContext) -> SessionManager:
-    """RunnerFactory for ``create_app``."""
-    return SessionManager(context)

@@ -14,7 +14,7 @@ from control.record import RECORD_UNITS, EpisodeRecord, PlanarTrajectory
 from control.tasks import DesiredMotion, named_task
 from server.db.crud import records as crud
 from server.db.models import SkillModel, TherapySession
-from server.therapy.algorithm import IterationResult, TherapyLoop, TherapyPlan
+from server.therapy.algorithm import IterationResult, TherapyLoop, TherapyPlan, policy_config
 
 
 def desired_motion(task: Any) -> DesiredMotion:
@@ -29,12 +29,7 @@ def plan_for(row: TherapySession, skill: SkillModel | None) -> TherapyPlan:
     """The TherapyPlan of a stored session."""
     therapist = TherapistConfig() if row.therapist_side.get("kind") == "simulated" else None
     seed = int(row.patient_side.get("seed", row.seeds.get("patient", 0)) or 0)
-    variant = str(row.parameters.get("policy_variant", "default"))
-    config = (
-        policy.PolicyConfig.paper_literal()
-        if variant == "paper_literal"
-        else policy.PolicyConfig.study_default()
-    )
+    config = policy_config(str(row.parameters.get("policy_variant", "default")))
     skill_model = policy.SkillModel.from_dict(skill.model["pls"]) if skill is not None else None
     return TherapyPlan(
         task=desired_motion(row.task),

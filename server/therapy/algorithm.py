@@ -42,6 +42,19 @@ REFERENCE_METHODS: tuple[Method, ...] = ("proposed", "reproduced")
 VIA_SOURCES: dict[Method, ViaMode] = {"proposed": "therapist", "reproduced": "skill"}
 
 
+#: Policy variants: the study default (docs/decisions.md §3) and the paper as printed.
+VARIANTS = ("default", "paper_literal")
+
+
+def policy_config(variant: str) -> policy.PolicyConfig:
+    """The policy configuration of a variant (``VARIANTS``)."""
+    if variant == "default":
+        return policy.PolicyConfig.study_default()
+    if variant == "paper_literal":
+        return policy.PolicyConfig.paper_literal()
+    raise ValueError(f"unknown policy variant {variant!r}; known: {', '.join(VARIANTS)}")
+
+
 def episode_seed(seed: int, stage: int, iteration: int, episode: int) -> int:
     """Seed of one episode's patient noise: independent of run order and of the method.
 

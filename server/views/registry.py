@@ -76,8 +76,6 @@ class LiveViews(threading.Thread):
         self.views: SessionViews | None = None
         self.ready = threading.Event()
         self.error: str | None = None
-        self.published = 0
-        self.late = 0  # ticks that started more than one period late
         self._halt = threading.Event()
 
     def stop(self) -> None:
@@ -117,8 +115,7 @@ class LiveViews(threading.Thread):
                 return
             due += self.period
             delay = due - time.monotonic()
-            if delay < -self.period:
-                self.late += 1
+            if delay < -self.period:  # more than one period late: re-anchor, do not catch up
                 due = time.monotonic()
             self._halt.wait(max(0.0, delay))
 
@@ -126,7 +123,6 @@ class LiveViews(threading.Thread):
         frame = self.manager.frame(self.session_id)
         if frame is not None and frame.wall_time > 0:
             views.publish(frame)
-            self.published += 1
         else:
             views.heartbeat()
         latest = self.driver.overlay

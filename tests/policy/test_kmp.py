@@ -130,16 +130,6 @@ def test_covariance_needs_a_model_fitted_with_covariance(fitted: Fitted) -> None
         model.covariance(fitted.grid)
 
 
-def test_with_points_returns_a_new_model_and_leaves_the_old_one(fitted: Fitted) -> None:
-    model = fit_kmp(_prior(fitted), KMPConfig(), 10.0)
-    target = np.array([[0.70, 0.02]])
-    moved = model.with_points(np.array([3.5]), target, 1e-9 * np.eye(2)[None])
-    assert moved is not model
-    assert moved.database.size == model.database.size + 1
-    assert np.linalg.norm(moved.mean(np.array([3.5]))[0] - target[0]) < 1e-3
-    assert np.linalg.norm(model.mean(np.array([3.5]))[0] - target[0]) > 0.01
-
-
 def test_batch_prediction_handles_unsorted_and_sparse_queries(fitted: Fitted) -> None:
     model = fit_kmp(_prior(fitted), KMPConfig(), 10.0, covariance=False)
     tq = np.array([9.7, 0.0, 5.2, 5.2, 2.5, 10.0, 0.3])

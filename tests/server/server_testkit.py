@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 import uuid
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,14 +24,22 @@ from sqlalchemy.orm import Session
 from server.app import create_app
 from server.bench.local import serve_in_thread
 from server.db.crud.users import create_user
-from server.db.models import User
+from server.db.models import TherapySession, User
 from server.runner import NullRunner, SessionRunner
 from server.settings import Settings
-from server.skill_fit import SkillFitter, unavailable_skill_fitter
+from server.skill_fit import SkillFitError, SkillFitter
 
 POSTGRES_ENV = "TELEREHAB_TEST_POSTGRES_URL"
 PASSWORD = "correct-horse-battery"
 CHEAP_ARGON2 = {"argon2_time_cost": 1, "argon2_memory_cost": 1024, "argon2_parallelism": 1}
+
+
+def unavailable_skill_fitter(sessions: Sequence[TherapySession]) -> dict[str, Any]:
+    """The REST tests' skill fitter: refuses, so no test fits PLS by accident."""
+    raise SkillFitError(
+        f"found {len(sessions)} usable session(s), but skill fitting is not configured in this "
+        "server (start it with a skill_fitter, e.g. the policy package's PLS fit)"
+    )
 
 
 def make_settings(data_dir: Path, database_url: str | None, **overrides: Any) -> Settings:

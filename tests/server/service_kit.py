@@ -13,7 +13,7 @@ from server_testkit import session_body as base_session_body
 
 from server.app import create_app
 from server.bench.local import serve_in_thread
-from server.execution.manager import SessionManager, session_manager_factory
+from server.execution.manager import SessionManager
 from server.execution.skill_fitting import fit_skill_from_sessions
 from server.settings import Settings
 
@@ -24,9 +24,7 @@ FINAL = ("completed", "stopped", "faulted")
 @contextmanager
 def run_service(settings: Settings) -> Iterator[LiveServer]:
     """``create_app`` with the real session manager and skill fitter, under uvicorn."""
-    app = create_app(
-        settings, runner_factory=session_manager_factory, skill_fitter=fit_skill_from_sessions
-    )
+    app = create_app(settings, runner_factory=SessionManager, skill_fitter=fit_skill_from_sessions)
     with serve_in_thread(app, name="uvicorn-service") as base:
         yield LiveServer(base_url=base, app=app, runner=app.state.runner)
 

@@ -12,7 +12,7 @@ from alembic.runtime.migration import MigrationContext
 from sqlalchemy import text
 
 from server.db.engine import make_engine, make_session_factory
-from server.db.migrate import head_revision, is_current, upgrade_to_head
+from server.db.migrate import current_revision, head_revision, upgrade_to_head
 from server.db.models import Base, User
 
 
@@ -30,10 +30,12 @@ def test_upgrade_is_idempotent_and_works_from_another_directory(
 ) -> None:
     monkeypatch.chdir(tmp_path)
     engine = make_engine(database_url)
-    assert not is_current(engine)
+    with engine.connect() as connection:
+        assert current_revision(connection) is None
     assert upgrade_to_head(engine) == head_revision()
     assert upgrade_to_head(engine) == head_revision()
-    assert is_current(engine)
+    with engine.connect() as connection:
+        assert current_revision(connection) == head_revision()
     engine.dispose()
 
 

@@ -12,7 +12,7 @@ from typing import Any
 import tests.web.fakes  # noqa: F401  (puts tests/server on sys.path for server_testkit)
 from server.app import create_app
 from server.bench.local import serve_in_thread
-from server.execution.manager import session_manager_factory
+from server.execution.manager import SessionManager
 from server.execution.skill_fitting import fit_skill_from_sessions
 
 SHORT_TASK = {"corners": [[0.4, -0.15], [0.65, 0.0], [0.4, 0.15]], "duration": 4.0}
@@ -25,7 +25,7 @@ def real_server(data_dir: Path) -> Iterator[Any]:
 
     app = create_app(
         make_settings(data_dir, None),
-        runner_factory=session_manager_factory,
+        runner_factory=SessionManager,
         skill_fitter=fit_skill_from_sessions,
     )
     with serve_in_thread(app, name="uvicorn-web-test") as base:

@@ -9,12 +9,18 @@ import threading
 from collections.abc import Awaitable, Callable
 from typing import Any, TypeVar
 
+import msgspec
 import websockets
 
-from server.bench.wire import decode_window, encode_client_message
+from server.bench.wire import decode_window
 from web import SUBPROTOCOL
 
 T = TypeVar("T")
+
+
+def encode_client_message(message: dict[str, Any]) -> bytes:
+    """A client -> server message of viser's protocol (plain msgpack with a ``type`` key)."""
+    return msgspec.msgpack.encode(message)
 
 
 def in_thread(make: Callable[[], Awaitable[T]], timeout: float = 60.0) -> T:

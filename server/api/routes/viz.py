@@ -59,7 +59,6 @@ FOREIGN_ORIGIN = (
     "add the origin to TELEREHAB_ALLOWED_ORIGINS"
 )
 EXPIRED_CODE = 4401  # close code when the credential that opened the socket expires
-WAIT_FOR_VIEWS = 10.0  # [s] a just-started session's views may still be starting
 
 
 # ---------------------------------------------------------------- access rules (pure)

@@ -21,11 +21,10 @@ import policy
 from control.config import EpisodeConfig
 from control.tasks import NAMED_TASKS, named_task
 from control.types import METHODS, Method
-from server.therapy.algorithm import TherapyPlan
+from server.therapy.algorithm import TherapyPlan, policy_config
 
 STAGE1_METHODS: tuple[Method, ...] = ("proposed", "baseline1", "baseline2")
 STAGE2_METHODS: tuple[Method, ...] = ("reproduced", "baseline1")
-VARIANTS = ("default", "paper_literal")
 QUICK_ITERATIONS, QUICK_EPISODES = 3, 2
 
 
@@ -127,13 +126,6 @@ def study_runs(config: StudyConfig) -> list[RunSpec]:
         if 2 in config.stages:
             runs += [RunSpec(task, m, 2) for m in STAGE2_METHODS if m in config.methods]
     return runs
-
-
-def policy_config(variant: str) -> policy.PolicyConfig:
-    """The policy configuration of a variant: the study default or the paper as printed."""
-    if variant == "paper_literal":
-        return policy.PolicyConfig.paper_literal()
-    return policy.PolicyConfig.study_default()
 
 
 def therapy_plan(

@@ -11,7 +11,8 @@ from typing import Any
 import numpy as np
 
 from control.config import EpisodeConfig
-from server.therapy.study.protocol import StudyConfig, policy_config
+from server.therapy.algorithm import policy_config
+from server.therapy.study.protocol import StudyConfig
 from server.therapy.study.scheduler import StudyOutcome
 from server.therapy.study.traces import METRIC_KEYS
 

@@ -36,7 +36,6 @@ class _Run:
     iterations: list[dict[str, Any]] = field(default_factory=list)
     traces: list[list[dict[str, Any]]] = field(default_factory=list)
     skill_model: policy.SkillModel | None = None
-    skill_loo: list[float] = field(default_factory=list)
 
 
 @dataclass

@@ -1,0 +1,68 @@
+"""Names vulture (the dead-code check of ``tests/runner.py``) cannot see being used.
+
+Each entry is used through reflection or by a library, never by a call vulture can follow.
+Route functions, pydantic validators and ``model_config`` are ignored by pattern in
+``pyproject.toml`` (``[tool.vulture]``), and ``server/schemas/`` (the API contract: every
+field is read by clients) and ``server/migrations/`` are not scanned. This file is read by
+vulture, never run.
+"""
+
+
+class _Names:
+    """Answers any attribute: the lines below only name things."""
+
+    def __getattr__(self, name: str) -> None:
+        return None
+
+
+_ = _Names()
+
+# Used by server/schemas/sessions.py, which is not scanned.
+_.outside_workspace
+_.polygon_problems
+
+# Dataclass fields read through dataclasses.asdict / fields() (to_dict, arrays(), CSV export).
+_.keypoint_errors_at_time  # policy.metrics.EpisodeMetrics
+_.peak_acceleration  # policy.reference.ReferenceCheck
+_.n_force_events  # policy.update.UpdateDiagnostics ...
+_.n_interior_via_points
+_.deformation_scale
+_.gmm_iterations
+_.gmm_converged
+_.kmp_points
+_.kmp_jitter
+_.reference_check
+_.xd_r  # control.record.EpisodeRecord array fields ...
+_.therapist_vel
+_.band_force
+_.f_ext_therapist_true
+_.f_ext_patient
+_.f_ext_patient_true
+_.q_patient
+_.q_therapist
+
+# Protocols of libraries: SQLAlchemy declarative base and TypeDecorator, the DB-API
+# connection, Starlette responses, uvicorn, rich, viser GUI and scene handles.
+_.metadata
+_.type_annotation_map
+_.impl
+_.cache_ok
+_.process_bind_param
+_.process_result_value
+_.isolation_level
+_.iteration_rows  # relationship, named by back_populates="iteration_rows"
+_.media_type
+_.should_exit
+_.quiet
+_.content
+_.disabled
+_.visible
+_.wxyz
+_.up
+_.__doc__  # the generated lifecycle routes' OpenAPI description
+
+# The OAuth2 password form's grant_type field: validated by FastAPI, not read.
+_.grant_type
+
+# The REST tests' runner (tests/server/server_testkit.py) and the contract's reference double.
+_.NullRunner
