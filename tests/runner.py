@@ -22,9 +22,9 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ["control", "policy", "server", "web"]
 
 
-def _run(cmd: list[str], **kw: object) -> int:
+def _run(cmd: list[str], env: dict[str, str] | None = None) -> int:
     print("+", " ".join(cmd), flush=True)
-    return subprocess.call(cmd, cwd=ROOT, **kw)  # type: ignore[call-overload,no-any-return]
+    return subprocess.call(cmd, cwd=ROOT, env=env)
 
 
 def _can_provision() -> bool:

@@ -89,6 +89,8 @@ def test_with_the_bound_the_corner_error_still_shrinks(bounded: dict[str, np.nda
 def test_without_the_bound_offsets_and_reference_speed_grow(
     bounded: dict[str, np.ndarray], unbounded: dict[str, np.ndarray]
 ) -> None:
-    assert unbounded["offset"].max() > 2 * PolicyConfig.study_default().via.accumulation.max_offset  # type: ignore[operator]
+    max_offset = PolicyConfig.study_default().via.accumulation.max_offset
+    assert max_offset is not None
+    assert unbounded["offset"].max() > 2 * max_offset
     assert unbounded["speed"][-5:].mean() > 2.5 * unbounded["speed"][0]
     assert unbounded["speed"][-5:].mean() > 1.4 * bounded["speed"][-5:].mean()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import pytest
 
 from policy import AccumulationBound, PolicyConfig, PolicyError, ReferenceBounds, ViaPointConfig
@@ -51,9 +53,11 @@ def test_paper_literal_uses_the_gmr_covariance_without_clearing_or_bounds() -> N
         (lambda: PolicyConfig(n_waypoints=1), "PolicyConfig.n_waypoints must be an integer >= 2"),
     ],
 )
-def test_config_errors_name_the_field_and_the_valid_range(build: object, message: str) -> None:
+def test_config_errors_name_the_field_and_the_valid_range(
+    build: Callable[[], object], message: str
+) -> None:
     with pytest.raises(PolicyError, match=message):
-        build()  # type: ignore[operator]
+        build()
 
 
 def test_kernel_rho_can_be_rescaled_for_the_episode_duration() -> None:

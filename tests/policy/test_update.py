@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 import pytest
@@ -23,9 +24,9 @@ from policy.synthetic import ToyTherapist, toy_demonstrations
 
 
 def _update(
-    task: TaskSpec, demos: list[Demonstration], config: PolicyConfig, **kw: object
+    task: TaskSpec, demos: list[Demonstration], config: PolicyConfig, **kw: Any
 ) -> PolicyUpdate:
-    return update_policy(demos, task, reference_from_desired(task), config, **kw)  # type: ignore[arg-type]
+    return update_policy(demos, task, reference_from_desired(task), config, **kw)
 
 
 def _interior(update: PolicyUpdate) -> list:

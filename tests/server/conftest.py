@@ -8,7 +8,14 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from server_testkit import POSTGRES_ENV, LiveServer, fresh_database, make_settings, run_server
+
+from tests.server.server_testkit import (
+    POSTGRES_ENV,
+    LiveServer,
+    fresh_database,
+    make_settings,
+    run_server,
+)
 
 BACKENDS = [
     pytest.param("sqlite", id="sqlite"),

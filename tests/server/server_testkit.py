@@ -1,8 +1,7 @@
 """Helpers for the server tests: a real uvicorn server on loopback, fresh databases, seeds.
 
-(Named ``server_testkit`` rather than ``helpers`` so it cannot collide with other test
-directories' modules; ``tests/server`` has no ``__init__.py`` on purpose, because a package
-named ``server`` there would shadow the real ``server`` package.)
+Imported as ``tests.server.server_testkit`` (``tests/server`` is a package inside ``tests``, so
+it never shadows the real ``server`` package).
 """
 
 from __future__ import annotations

@@ -3,19 +3,19 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
 import httpx
-from server_testkit import LiveServer
-from server_testkit import session_body as base_session_body
 
 from server.app import create_app
 from server.bench.local import serve_in_thread
 from server.execution.manager import SessionManager
 from server.execution.skill_fitting import fit_skill_from_sessions
 from server.settings import Settings
+from tests.server.server_testkit import LiveServer
+from tests.server.server_testkit import session_body as base_session_body
 
 SHORT_TRIANGLE = {"corners": [[0.40, -0.15], [0.65, 0.0], [0.40, 0.15]], "duration": 4.0}
 FINAL = ("completed", "stopped", "faulted")
@@ -60,14 +60,17 @@ def create_and_start(client: httpx.Client, body: dict[str, Any]) -> int:
 
 
 def wait_for(
-    client: httpx.Client, session_id: int, predicate: Any, timeout: float = 180.0
+    client: httpx.Client,
+    session_id: int,
+    predicate: Callable[[dict[str, Any]], bool],
+    timeout: float = 180.0,
 ) -> dict[str, Any]:
     """Poll the session until ``predicate(session_json)`` holds; returns the last JSON."""
     deadline = time.monotonic() + timeout
     while True:
-        state = client.get(f"/api/sessions/{session_id}").json()
+        state: dict[str, Any] = client.get(f"/api/sessions/{session_id}").json()
         if predicate(state):
-            return state  # type: ignore[no-any-return]
+            return state
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out; last state {state}")
         time.sleep(0.25)

@@ -5,9 +5,9 @@ from __future__ import annotations
 from datetime import timedelta
 
 import jwt
-from server_testkit import PASSWORD, LiveServer
 
 from server.db.types import utcnow
+from tests.server.server_testkit import PASSWORD, LiveServer
 
 
 def test_admin_creates_lists_and_deactivates_accounts(live: LiveServer) -> None:

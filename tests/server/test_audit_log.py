@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import pytest
-from server_testkit import PASSWORD, LiveServer, session_body
 from sqlalchemy import select, text, update
 from sqlalchemy.exc import DatabaseError
 
 from server.db.audit import AuditLogImmutableError, verify_chain
 from server.db.models import AuditEntry
+from tests.server.server_testkit import PASSWORD, LiveServer, session_body
 
 
 @pytest.fixture

@@ -16,7 +16,11 @@ from typing import Any
 
 import httpx
 import pytest
-from server_testkit import (
+
+from server.db.crud.records import add_episode, add_iteration
+from server.db.crud.skills import create_skill
+from server.db.crud.users import get_user_by_username
+from tests.server.server_testkit import (
     PASSWORD,
     RECORD_UNITS,
     LiveServer,
@@ -27,10 +31,6 @@ from server_testkit import (
     sample_record,
     session_body,
 )
-
-from server.db.crud.records import add_episode, add_iteration
-from server.db.crud.skills import create_skill
-from server.db.crud.users import get_user_by_username
 
 ACTORS = ("anonymous", "patient-a", "patient-b", "therapist-a", "therapist-b", "admin")
 MISSING = 999_999

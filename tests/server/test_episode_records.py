@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from server_testkit import RECORD_UNITS, LiveServer, sample_metrics, sample_record, session_body
 from sqlalchemy import update
 
 from server.db.arrays import RecordCorruptError, RecordShapeError, sha256_hex
@@ -18,6 +17,13 @@ from server.db.crud.records import (
     load_episode_record,
 )
 from server.db.models import Episode
+from tests.server.server_testkit import (
+    RECORD_UNITS,
+    LiveServer,
+    sample_metrics,
+    sample_record,
+    session_body,
+)
 
 
 @pytest.fixture

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from server_testkit import PASSWORD, LiveServer
+from tests.server.server_testkit import PASSWORD, LiveServer
 
 
 def test_health_answers_ok_without_login(live: LiveServer) -> None:

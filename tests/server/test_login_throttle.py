@@ -6,9 +6,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from server_testkit import PASSWORD, LiveServer, make_settings, run_server
 
 from server.throttle import LoginThrottle
+from tests.server.server_testkit import PASSWORD, LiveServer, make_settings, run_server
 
 LOCKOUT = 1.5  # [s], short so the test can wait it out
 

@@ -16,9 +16,9 @@ import schemathesis
 from hypothesis import HealthCheck, given, settings
 from hypothesis.errors import Unsatisfiable
 from schemathesis import GenerationMode
-from server_testkit import LiveServer, sample_metrics, sample_record, session_body
 
 from server.db.crud.records import add_episode, add_iteration
+from tests.server.server_testkit import LiveServer, sample_metrics, sample_record, session_body
 
 EXAMPLES = int(os.environ.get("TELEREHAB_FUZZ_EXAMPLES", "20"))
 

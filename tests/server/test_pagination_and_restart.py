@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from server_testkit import LiveServer, make_settings, run_server, session_body
-
 from server.db.crud.sessions import get_session
+from tests.server.server_testkit import LiveServer, make_settings, run_server, session_body
 
 
 def _therapist_with_sessions(live: LiveServer, count: int) -> tuple[list[int], int]:

@@ -8,9 +8,9 @@ from typing import Any
 
 import httpx
 import pytest
-from server_testkit import LiveServer, session_body
 
 from server.runner import NullRunner
+from tests.server.server_testkit import LiveServer, session_body
 
 
 @pytest.fixture(scope="module")

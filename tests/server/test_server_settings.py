@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 from pydantic import ValidationError
@@ -13,9 +14,9 @@ from server.settings import Settings
 STRONG_KEY = "k3y-" + "abcdefghijklmnopqrstuvwxyz0123456789"
 
 
-def _errors(**values: object) -> str:
+def _errors(**values: Any) -> str:
     with pytest.raises(ValidationError) as caught:
-        Settings(**values)  # type: ignore[arg-type]
+        Settings(**values)
     return str(caught.value)
 
 

@@ -14,9 +14,10 @@ from pathlib import Path
 
 import httpx
 import pytest
-from server_testkit import CHEAP_ARGON2, PASSWORD, fresh_database
-from service_kit import FINAL, session_body
 from sqlalchemy import create_engine, text
+
+from tests.server.server_testkit import CHEAP_ARGON2, PASSWORD, fresh_database
+from tests.server.service_kit import FINAL, session_body
 
 
 def _free_port() -> int:

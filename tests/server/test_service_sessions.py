@@ -16,8 +16,9 @@ from typing import Any
 import numpy as np
 import pytest
 import websockets
-from server_testkit import LiveServer, make_settings
-from service_kit import (
+
+from tests.server.server_testkit import LiveServer, make_settings
+from tests.server.service_kit import (
     FINAL,
     create_and_start,
     manager,
@@ -30,7 +31,7 @@ from service_kit import (
 
 @pytest.fixture(scope="module")
 def service(backend: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    from server_testkit import fresh_database
+    from tests.server.server_testkit import fresh_database
 
     tmp = tmp_path_factory.mktemp(f"service-{backend}")
     with fresh_database(backend, tmp) as url, run_service(make_settings(tmp, url)) as live:
@@ -40,7 +41,7 @@ def service(backend: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
         yield live
 
 
-def test_fast_session_runs_two_iterations_and_its_data_is_retrievable(service) -> None:  # type: ignore[no-untyped-def]
+def test_fast_session_runs_two_iterations_and_its_data_is_retrievable(service: LiveServer) -> None:
     client = service.as_user("ther-a")
     patient = new_patient(client, "E2E-1")
     sid = create_and_start(client, session_body(patient))
@@ -102,7 +103,7 @@ def _ws_url(live: LiveServer, sid: int, token: str) -> str:
     return live.base_url.replace("http", "ws") + f"/api/sessions/{sid}/live?token={token}"
 
 
-def test_live_stream_delivers_at_least_30hz_during_a_realtime_episode(service) -> None:  # type: ignore[no-untyped-def]
+def test_live_stream_delivers_at_least_30hz_during_a_realtime_episode(service: LiveServer) -> None:
     client = service.as_user("ther-a")
     patient = new_patient(client, "E2E-LIVE")
     sid = create_and_start(client, session_body(patient, pace="realtime", iterations=1, episodes=1))
@@ -136,7 +137,7 @@ def test_live_stream_delivers_at_least_30hz_during_a_realtime_episode(service) -
     wait_for(client, sid, lambda s: s["status"] in FINAL)
 
 
-def test_browser_input_reaches_the_worker_and_expires_after_the_ttl(service) -> None:  # type: ignore[no-untyped-def]
+def test_browser_input_reaches_the_worker_and_expires_after_the_ttl(service: LiveServer) -> None:
     client = service.as_user("ther-a")
     patient = new_patient(client, "E2E-INPUT", username="pat-a")
     body = session_body(
@@ -166,7 +167,7 @@ def test_browser_input_reaches_the_worker_and_expires_after_the_ttl(service) -> 
     wait_for(client, sid, lambda s: s["status"] in FINAL)
 
 
-def test_live_socket_refuses_bad_tokens_and_foreign_sessions(service) -> None:  # type: ignore[no-untyped-def]
+def test_live_socket_refuses_bad_tokens_and_foreign_sessions(service: LiveServer) -> None:
     client = service.as_user("ther-a")
     patient = new_patient(client, "E2E-AUTH")
     sid = int(client.post("/api/sessions", json=session_body(patient)).json()["id"])
@@ -194,7 +195,7 @@ def test_live_socket_refuses_bad_tokens_and_foreign_sessions(service) -> None:  
     assert codes["foreign"] == codes["missing"] == 4404  # no leak whether it exists
 
 
-def test_killing_a_worker_faults_only_its_session(service) -> None:  # type: ignore[no-untyped-def]
+def test_killing_a_worker_faults_only_its_session(service: LiveServer) -> None:
     client = service.as_user("ther-a")
     patient = new_patient(client, "E2E-KILL")
     victim = create_and_start(client, session_body(patient, iterations=3, episodes=2))
@@ -212,7 +213,9 @@ def test_killing_a_worker_faults_only_its_session(service) -> None:  # type: ign
     assert client.get("/api/health").status_code == 200
 
 
-def test_browser_side_sessions_need_realtime_pace_or_are_rejected_clearly(service) -> None:  # type: ignore[no-untyped-def]
+def test_browser_side_sessions_need_realtime_pace_or_are_rejected_clearly(
+    service: LiveServer,
+) -> None:
     client = service.as_user("ther-a")
     patient = new_patient(client, "E2E-PACE")
     response = client.post(
@@ -228,7 +231,9 @@ def _unused(path: Path) -> None:
     del path
 
 
-def test_a_fitted_skill_model_treats_a_new_patient_without_the_therapist(service) -> None:  # type: ignore[no-untyped-def]
+def test_a_fitted_skill_model_treats_a_new_patient_without_the_therapist(
+    service: LiveServer,
+) -> None:
     client = service.as_user("ther-a")
     first = new_patient(client, "E2E-SKILL-1")
     source = create_and_start(
@@ -262,8 +267,8 @@ def test_a_fitted_skill_model_treats_a_new_patient_without_the_therapist(service
 
 
 def test_estop_mid_episode_stops_the_session_keeps_no_partial_episode_and_is_audited(
-    service,
-) -> None:  # type: ignore[no-untyped-def]
+    service: LiveServer,
+) -> None:
     client = service.as_user("ther-a")
     patient = new_patient(client, "E2E-ESTOP")
     sid = create_and_start(client, session_body(patient, pace="realtime", iterations=1, episodes=2))

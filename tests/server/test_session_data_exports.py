@@ -10,9 +10,15 @@ import statistics
 
 import numpy as np
 import pytest
-from server_testkit import RECORD_UNITS, LiveServer, sample_metrics, sample_record, session_body
 
 from server.db.crud.records import add_episode, add_iteration
+from tests.server.server_testkit import (
+    RECORD_UNITS,
+    LiveServer,
+    sample_metrics,
+    sample_record,
+    session_body,
+)
 
 N_SAMPLES = 400
 

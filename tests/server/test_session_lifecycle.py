@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import httpx
 import pytest
-from server_testkit import LiveServer, session_body
 
 from control.state import LiveFrame
 from server.db.crud.sessions import set_session_status, update_progress
 from server.runner import LiveState, LiveViaPoint, NullRunner
 from server.sessions.state_machine import IllegalTransitionError
+from tests.server.server_testkit import LiveServer, session_body
 
 
 @pytest.fixture

@@ -8,10 +8,10 @@ from typing import Any
 
 import httpx
 import pytest
-from server_testkit import LiveServer, make_settings, run_server, session_body
 
 from server.db.crud.sessions import set_session_status
 from server.db.models import TherapySession
+from tests.server.server_testkit import LiveServer, make_settings, run_server, session_body
 
 
 def fake_fitter(sessions: Sequence[TherapySession]) -> dict[str, Any]:

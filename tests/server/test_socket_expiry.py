@@ -9,7 +9,8 @@ import time
 from typing import Any
 
 import websockets
-from server_testkit import LiveServer, session_body
+
+from tests.server.server_testkit import LiveServer, session_body
 
 SHORT = 2  # [s] token lifetime for these tests
 

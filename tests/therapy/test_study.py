@@ -6,7 +6,7 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import pytest
 
@@ -24,13 +24,20 @@ def _study(config: StudyConfig, out: Path) -> dict[str, Any]:
     return results
 
 
+class QuickStudy(NamedTuple):
+    """The quick protocol's results.json (as a dict) and its output folder."""
+
+    results: dict[str, Any]
+    out: Path
+
+
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
+def quick(tmp_path_factory: pytest.TempPathFactory) -> QuickStudy:
     out = tmp_path_factory.mktemp("quick_study")
-    return _study(StudyConfig.quick(workers=2), out), out
+    return QuickStudy(_study(StudyConfig.quick(workers=2), out), out)
 
 
-def test_quick_protocol_runs_every_method_and_stage(quick) -> None:  # type: ignore[no-untyped-def]
+def test_quick_protocol_runs_every_method_and_stage(quick: QuickStudy) -> None:
     results, _ = quick
     keys = {run["key"] for run in results["runs"]}
     for task in ("triangle", "rectangle"):
@@ -47,7 +54,7 @@ def test_quick_protocol_runs_every_method_and_stage(quick) -> None:  # type: ign
 
 
 @pytest.mark.parametrize("task", ["triangle", "rectangle"])
-def test_quick_protocol_supports_the_papers_claims(quick, task: str) -> None:  # type: ignore[no-untyped-def]
+def test_quick_protocol_supports_the_papers_claims(quick: QuickStudy, task: str) -> None:
     results, _ = quick
     claims = [c for c in check_claims(results) if c.task == task]
     assert len(claims) == 8
@@ -55,7 +62,7 @@ def test_quick_protocol_supports_the_papers_claims(quick, task: str) -> None:  #
     assert not failed, failed
 
 
-def test_results_json_follows_the_schema_and_csv_has_every_episode(quick) -> None:  # type: ignore[no-untyped-def]
+def test_results_json_follows_the_schema_and_csv_has_every_episode(quick: QuickStudy) -> None:
     _results, out = quick
     data = json.loads((out / "results.json").read_text())
     assert set(data) >= {"config", "runs", "summary"}
@@ -109,7 +116,7 @@ def test_results_json_follows_the_schema_and_csv_has_every_episode(quick) -> Non
     } <= set(rows[0])
 
 
-def test_figures_regenerate_from_results_json_alone(quick, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_figures_regenerate_from_results_json_alone(quick: QuickStudy, tmp_path: Path) -> None:
     _, out = quick
     results = json.loads((out / "results.json").read_text())
     paths = render_all(results, tmp_path)
@@ -121,15 +128,15 @@ def test_figures_regenerate_from_results_json_alone(quick, tmp_path: Path) -> No
 
 
 def test_results_do_not_depend_on_parallelism(tmp_path: Path) -> None:
-    base = {
+    base: dict[str, Any] = {
         "tasks": ("triangle",),
         "methods": ("proposed", "baseline2", "reproduced"),
         "iterations": 3,
         "episodes": 2,
         "ablation": False,
     }
-    serial = _study(StudyConfig(**base, workers=1), tmp_path / "serial")  # type: ignore[arg-type]
-    parallel = _study(StudyConfig(**base, workers=2), tmp_path / "parallel")  # type: ignore[arg-type]
+    serial = _study(StudyConfig(**base, workers=1), tmp_path / "serial")
+    parallel = _study(StudyConfig(**base, workers=2), tmp_path / "parallel")
     assert serial["runs"] == parallel["runs"]
     assert serial["summary"] == parallel["summary"]
 

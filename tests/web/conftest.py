@@ -52,11 +52,11 @@ class World:
 
 @pytest.fixture(scope="module")
 def world(tmp_path_factory: pytest.TempPathFactory, poses: np.ndarray) -> Iterator[World]:
-    from server_testkit import make_settings, run_server
+    from tests.server.server_testkit import make_settings, run_server
 
     manager = FakeManager(poses)
     tmp: Path = tmp_path_factory.mktemp("web")
-    with run_server(make_settings(tmp, None), runner=manager) as live:  # type: ignore[arg-type]
+    with run_server(make_settings(tmp, None), runner=manager) as live:
         live.add_user("ther", "therapist")
         live.add_user("ther2", "therapist")
         live.add_user("pat", "patient")

@@ -8,18 +8,16 @@ and produces a moving synthetic :class:`LiveFrame` (home pose of the real scene)
 from __future__ import annotations
 
 import math
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from control.state import IterationOverlay, LiveFrame
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "server"))
+from control.types import Side
+from server.runner import LiveState
 
 
 def home_poses() -> np.ndarray:
@@ -93,12 +91,12 @@ class FakeManager:
         self._command("estop", session_id, "stopped")
 
     def submit_human_input(
-        self, session_id: int, side: str, force_xy: tuple[float, float], client_time: float
+        self, session_id: int, side: Side, force_xy: tuple[float, float], client_time: float
     ) -> None:
         with self._lock:
             self.inputs.append((session_id, side, (float(force_xy[0]), float(force_xy[1]))))
 
-    def clear_human_input(self, session_id: int, side: str) -> None:
+    def clear_human_input(self, session_id: int, side: Side) -> None:
         with self._lock:
             self.clears.append((session_id, side))
 
@@ -126,9 +124,9 @@ class FakeManager:
             wall_time=t,
         )
 
-    def latest_state(self, session_id: int) -> dict[str, Any] | None:
+    def latest_state(self, session_id: int) -> LiveState | None:
         frame = self.frame(session_id)
-        return None if frame is None else {**frame.to_json(), "session_id": session_id}
+        return None if frame is None else LiveState(session_id, frame.status, "proposed", frame)
 
     def shutdown(self) -> None:
         for driver in self.drivers.values():

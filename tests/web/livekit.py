@@ -9,7 +9,6 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-import tests.web.fakes  # noqa: F401  (puts tests/server on sys.path for server_testkit)
 from server.app import create_app
 from server.bench.local import serve_in_thread
 from server.execution.manager import SessionManager
@@ -21,7 +20,7 @@ SHORT_TASK = {"corners": [[0.4, -0.15], [0.65, 0.0], [0.4, 0.15]], "duration": 4
 @contextmanager
 def real_server(data_dir: Path) -> Iterator[Any]:
     """``LiveServer`` (see tests/server/server_testkit.py) over the real SessionManager."""
-    from server_testkit import LiveServer, make_settings
+    from tests.server.server_testkit import LiveServer, make_settings
 
     app = create_app(
         make_settings(data_dir, None),
@@ -34,7 +33,7 @@ def real_server(data_dir: Path) -> Iterator[Any]:
 
 def session_body(patient_id: int, **changes: Any) -> dict[str, Any]:
     """A short real-time session (4 s per episode) with simulated humans."""
-    from server_testkit import session_body as base_session_body
+    from tests.server.server_testkit import session_body as base_session_body
 
     short = {
         "task": SHORT_TASK,

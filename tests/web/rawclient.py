@@ -6,11 +6,12 @@ from __future__ import annotations
 import asyncio
 import json
 import threading
-from collections.abc import Awaitable, Callable
+from collections.abc import Callable, Coroutine
 from typing import Any, TypeVar
 
 import msgspec
 import websockets
+from websockets.typing import Origin, Subprotocol
 
 from server.bench.wire import decode_window
 from web import SUBPROTOCOL
@@ -23,31 +24,32 @@ def encode_client_message(message: dict[str, Any]) -> bytes:
     return msgspec.msgpack.encode(message)
 
 
-def in_thread(make: Callable[[], Awaitable[T]], timeout: float = 60.0) -> T:
+def in_thread(make: Callable[[], Coroutine[Any, Any, T]], timeout: float = 60.0) -> T:
     """Run ``asyncio.run(make())`` in a fresh thread and return its result (or raise)."""
-    box: dict[str, Any] = {}
+    results: list[T] = []
+    errors: list[BaseException] = []
 
     def target() -> None:
         try:
-            box["value"] = asyncio.run(make())  # type: ignore[arg-type]
+            results.append(asyncio.run(make()))
         except BaseException as exc:
-            box["error"] = exc
+            errors.append(exc)
 
     thread = threading.Thread(target=target, daemon=True)
     thread.start()
     thread.join(timeout)
     if thread.is_alive():
         raise TimeoutError(f"async client still running after {timeout} s")
-    if "error" in box:
-        raise box["error"]
-    return box["value"]  # type: ignore[no-any-return]
+    if errors:
+        raise errors[0]
+    return results[0]
 
 
 def connect(url: str, origin: str | None = None, headers: dict[str, str] | None = None) -> Any:
     return websockets.connect(
         url,
-        subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
-        origin=origin,  # type: ignore[arg-type]
+        subprotocols=[Subprotocol(SUBPROTOCOL)],
+        origin=None if origin is None else Origin(origin),
         additional_headers=headers or {},
         max_size=None,
         open_timeout=15,

@@ -15,6 +15,7 @@ import pytest
 
 from control.geometry import SceneGeometry
 from control.state import IterationOverlay, LiveFrame
+from control.types import Side
 from tests.web.rawclient import in_thread  # own event loop: Playwright may hold the main one
 from web import SessionInfo, SessionViews, ViewCallbacks, Viewer
 from web.panels import progress_percent, progress_text
@@ -71,8 +72,8 @@ def frame(poses: np.ndarray, **changes: Any) -> LiveFrame:
     return replace(base, **changes)
 
 
-def nodes(views: SessionViews, role: str) -> dict[str, Any]:
-    return dict(views.views[role].server.scene._handle_from_node_name)  # type: ignore[index]
+def nodes(views: SessionViews, role: Side) -> dict[str, Any]:
+    return dict(views.views[role].server.scene._handle_from_node_name)
 
 
 def test_capsule_mesh_is_closed_and_spans_its_length() -> None:
