@@ -121,6 +121,15 @@ def test_the_service_never_loads_the_benchmarks() -> None:
     assert not {m for m in loaded if m.startswith("server.bench")}
 
 
+def test_the_cli_loads_the_benchmarks_only_when_a_bench_command_runs() -> None:
+    code = (
+        "import sys, server.cli; server.cli.build_parser(); "
+        "print(' '.join(m for m in sys.modules if m.startswith('server.bench')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == []
+
+
 def test_only_the_bench_command_imports_the_benchmarks() -> None:
     for path in (ROOT / "server").rglob("*.py"):
         rel = path.relative_to(ROOT).as_posix()

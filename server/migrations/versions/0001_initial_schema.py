@@ -46,6 +46,19 @@ def _fk(table: str, column: str, target: str, ondelete: str) -> sa.ForeignKeyCon
 
 
 def upgrade() -> None:
+    _create_audit_log()
+    _create_users()
+    _create_patients()
+    _create_skill_models()
+    _create_sessions()
+    _create_episodes()
+    _create_iterations()
+    triggers = POSTGRES_TRIGGERS if op.get_bind().dialect.name == "postgresql" else SQLITE_TRIGGERS
+    for statement in triggers:
+        op.execute(statement)
+
+
+def _create_audit_log() -> None:
     op.create_table(
         "audit_log",
         sa.Column("id", sa.Integer(), nullable=False),
@@ -62,6 +75,8 @@ def upgrade() -> None:
     op.create_index(op.f("ix_audit_log_action"), "audit_log", ["action"])
     op.create_index(op.f("ix_audit_log_time"), "audit_log", ["time"])
 
+
+def _create_users() -> None:
     op.create_table(
         "users",
         sa.Column("id", sa.Integer(), nullable=False),
@@ -75,6 +90,8 @@ def upgrade() -> None:
         sa.UniqueConstraint("username", name=op.f("uq_users_username")),
     )
 
+
+def _create_patients() -> None:
     op.create_table(
         "patients",
         sa.Column("id", sa.Integer(), nullable=False),
@@ -90,6 +107,8 @@ def upgrade() -> None:
     )
     op.create_index(op.f("ix_patients_therapist_id"), "patients", ["therapist_id"])
 
+
+def _create_skill_models() -> None:
     op.create_table(
         "skill_models",
         sa.Column("id", sa.Integer(), nullable=False),
@@ -105,6 +124,8 @@ def upgrade() -> None:
     )
     op.create_index(op.f("ix_skill_models_owner_id"), "skill_models", ["owner_id"])
 
+
+def _create_sessions() -> None:
     op.create_table(
         "sessions",
         sa.Column("id", sa.Integer(), nullable=False),
@@ -149,6 +170,8 @@ def upgrade() -> None:
     op.create_index(op.f("ix_sessions_patient_id"), "sessions", ["patient_id"])
     op.create_index(op.f("ix_sessions_status"), "sessions", ["status"])
 
+
+def _create_episodes() -> None:
     op.create_table(
         "episodes",
         sa.Column("id", sa.Integer(), nullable=False),
@@ -168,6 +191,8 @@ def upgrade() -> None:
         ),
     )
 
+
+def _create_iterations() -> None:
     op.create_table(
         "iterations",
         sa.Column("id", sa.Integer(), nullable=False),
@@ -184,10 +209,6 @@ def upgrade() -> None:
         _pk("iterations"),
         sa.UniqueConstraint("session_id", "index", name=op.f("uq_iterations_session_id_index")),
     )
-
-    triggers = POSTGRES_TRIGGERS if op.get_bind().dialect.name == "postgresql" else SQLITE_TRIGGERS
-    for statement in triggers:
-        op.execute(statement)
 
 
 def downgrade() -> None:
