@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from control.types import Method
+
 
 @dataclass(frozen=True)
 class Claim:
@@ -21,7 +23,7 @@ class Claim:
 
 
 def _run(
-    results: dict[str, Any], task: str, method: str, stage: int, variant: str = "default"
+    results: dict[str, Any], task: str, method: Method, stage: int, variant: str = "default"
 ) -> dict[str, Any] | None:
     for run in results["runs"]:
         if (run["task"], run["method"], run["stage"], run["variant"]) == (
