@@ -108,7 +108,7 @@ def list_visible_sessions(
 ) -> tuple[Sequence[TherapySession], int]:
     query = visible_sessions(viewer)
     if status is not None:
-        query = query.where(TherapySession.status == status)
+        query = query.where(TherapySession.status == Status(status).value)  # a plain str
     if patient_id is not None:
         query = query.where(TherapySession.patient_id == patient_id)
     return page(db, query, limit=limit, offset=offset, order_by=TherapySession.id.desc())
