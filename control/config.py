@@ -285,9 +285,3 @@ class EpisodeConfig:
 def damping_from_stiffness(stiffness: float, ratio: float) -> float:
     """Baseline-1 damping law D = ratio * sqrt(K) [N s/m] (ratio 1.8 fits the paper's pairs)."""
     return ratio * math.sqrt(max(stiffness, 0.0))
-
-
-#: A passive hand: no intent, no noise (tracking tests; "no human").
-PASSIVE_PATIENT = PatientConfig(stiffness=0.0, damping=0.0, max_force=0.0, noise_std=0.0)
-#: No elastic band.
-NO_BAND = BandConfig(force_100=0.0, force_200=0.0)

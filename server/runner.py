@@ -1,9 +1,10 @@
 """The seam between the REST layer and session execution.
 
 The web process validates a lifecycle request, commits the new status, then calls the
-runner held on ``app.state.runner``. The real runner (session manager + control worker
-processes) plugs in through ``create_app(settings, runner_factory=...)``; until then
-``NullRunner`` records the calls and moves nothing.
+runner held on ``app.state.runner``. The real runner is the session manager with its control
+worker processes (``server.execution.manager.SessionManager``, the default of ``create_app``);
+``create_app(settings, runner_factory=...)`` replaces it, e.g. with ``NullRunner``, which
+records the calls and moves nothing (the REST tests).
 
 Contract for implementations:
 
@@ -20,15 +21,49 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Literal, Protocol, runtime_checkable
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol, runtime_checkable
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from control.state import LiveFrame
+from control.types import Side
 from server.settings import Settings
 
-Side = Literal["patient", "therapist"]
-LiveState = dict[str, object]
+
+@dataclass(frozen=True)
+class LiveViaPoint:
+    """A via-point of the reference in use, as the live views list it."""
+
+    t: float  # [s] time on the reference
+    x: tuple[float, float]  # [m] planar position, patient base frame
+    source: str  # therapist | skill
+
+
+@dataclass(frozen=True)
+class LiveState:
+    """A live session's newest snapshot: the worker's latest sample and the driver's context."""
+
+    session_id: int
+    status: str  # the driver's view of the session status (running, paused, ...)
+    method: str
+    frame: LiveFrame
+    via_points: tuple[LiveViaPoint, ...] = ()
+    alive: bool = True  # whether the session's driver thread still runs
+    error: str | None = None  # why the session faulted, if it did
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object of the live socket and ``GET .../state``: the frame's fields, then
+        the session's (``status`` is the driver's)."""
+        return {
+            **self.frame.to_json(),
+            "session_id": self.session_id,
+            "status": self.status,
+            "method": self.method,
+            "via_points": [asdict(v) for v in self.via_points],
+            "alive": self.alive,
+            "error": self.error,
+        }
 
 
 class RunnerError(Exception):
@@ -61,7 +96,7 @@ class SessionRunner(Protocol):
         """A browser human's force on one handle [N], stamped with the client clock [s]."""
 
     def latest_state(self, session_id: int) -> LiveState | None:
-        """The newest live snapshot (JSON-able), or ``None`` when the session is not live."""
+        """The newest live snapshot, or ``None`` when the session is not live."""
 
     def shutdown(self) -> None:
         """Stop every worker; called once when the app shuts down."""
@@ -86,7 +121,6 @@ class NullRunner:
     states: dict[int, LiveState] = field(default_factory=dict)
     inputs: list[tuple[int, Side, tuple[float, float], float]] = field(default_factory=list)
     fail_on: set[str] = field(default_factory=set)
-    shut_down: bool = False
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def _record(self, name: str, session_id: int) -> None:
@@ -121,9 +155,4 @@ class NullRunner:
             return self.states.get(session_id)
 
     def shutdown(self) -> None:
-        self.shut_down = True
-
-
-def null_runner_factory(_context: RunnerContext) -> SessionRunner:
-    """The default factory: a fresh ``NullRunner``."""
-    return NullRunner()
+        """Nothing to stop."""

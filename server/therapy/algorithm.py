@@ -18,7 +18,7 @@ Per method:
   baseline1/2 -- the reference stays x_e; the preference model (GMR) is still computed for the
                 figures and the state s_i.
 A new reference that fails validation is not used: the loop keeps the last valid one and
-records why (domain_spec.md 4.3).
+records why (the reference safety layer, docs/decisions.md §4).
 """
 
 from __future__ import annotations
@@ -32,10 +32,27 @@ import policy
 from control.config import EpisodeConfig
 from control.record import EpisodeRecord, PlanarTrajectory
 from control.tasks import DesiredMotion
-from control.types import as_method
+from control.types import Method, as_method
+from policy.update import ViaMode
 from server.therapy.bridge import demonstration, episode_metrics, task_spec, to_control, to_policy
 
-REFERENCE_METHODS = ("proposed", "reproduced")  # methods whose reference is learned
+#: Methods whose reference is learned (the baselines keep x_e).
+REFERENCE_METHODS: tuple[Method, ...] = ("proposed", "reproduced")
+#: Where each method's via-points come from (the baselines have none).
+VIA_SOURCES: dict[Method, ViaMode] = {"proposed": "therapist", "reproduced": "skill"}
+
+
+#: Policy variants: the study default (docs/decisions.md §3) and the paper as printed.
+VARIANTS = ("default", "paper_literal")
+
+
+def policy_config(variant: str) -> policy.PolicyConfig:
+    """The policy configuration of a variant (``VARIANTS``)."""
+    if variant == "default":
+        return policy.PolicyConfig.study_default()
+    if variant == "paper_literal":
+        return policy.PolicyConfig.paper_literal()
+    raise ValueError(f"unknown policy variant {variant!r}; known: {', '.join(VARIANTS)}")
 
 
 def episode_seed(seed: int, stage: int, iteration: int, episode: int) -> int:
@@ -53,7 +70,7 @@ class TherapyPlan:
     """Everything one therapy run needs (a session or one study arm)."""
 
     task: DesiredMotion
-    method: str
+    method: Method
     stage: int = 1
     iterations: int = 10
     episodes: int = 5
@@ -88,12 +105,23 @@ class EpisodeRequest:
     reference: PlanarTrajectory
 
 
+@dataclass(frozen=True)
+class UpdateOutcome:
+    """What one policy update yields: the update itself (None when it failed before the
+    preference model existed), the reference the next iteration runs on, and why a new
+    reference was rejected (None when it was used)."""
+
+    update: policy.PolicyUpdate | None
+    next_reference: PlanarTrajectory
+    rejected: str | None = None
+
+
 @dataclass
 class IterationResult:
     """One finished iteration: its episodes' metrics and the policy update that followed."""
 
     index: int
-    method: str
+    method: Method
     reference: PlanarTrajectory  # x_r^i the episodes ran on
     metrics: list[dict[str, Any]]
     update: policy.PolicyUpdate | None  # None for iterations without an update
@@ -196,32 +224,30 @@ class TherapyLoop:
         """Policy update after the J episodes of this iteration (CPU-bound, ~50 ms)."""
         if self.episode < self.plan.episodes:
             raise RuntimeError(f"iteration {self.iteration} has only {self.episode} episodes")
-        update, next_ref, rejected = self._update(self._demos)
+        outcome = self._update(self._demos)
         result = IterationResult(
             index=self.iteration,
             method=self.plan.method,
             reference=self.reference,
             metrics=self._metrics,
-            update=update,
-            next_reference=next_ref,
-            rejected=rejected,
+            update=outcome.update,
+            next_reference=outcome.next_reference,
+            rejected=outcome.rejected,
             records=self._records,
         )
-        if update is not None:
-            self.previous_gmm = update.gmm
+        if outcome.update is not None:
+            self.previous_gmm = outcome.update.gmm
             if self.plan.method == "proposed":
-                self.skill_samples.append(update.skill_sample)
+                self.skill_samples.append(outcome.update.skill_sample)
         self.results.append(result)
-        self.reference = next_ref
+        self.reference = outcome.next_reference
         self.iteration += 1
         self._records, self._metrics, self._demos = [], [], []
         return result
 
-    def _update(
-        self, demos: list[policy.Demonstration]
-    ) -> tuple[policy.PolicyUpdate | None, PlanarTrajectory, str | None]:
+    def _update(self, demos: list[policy.Demonstration]) -> UpdateOutcome:
         method = self.plan.method
-        source = {"proposed": "therapist", "reproduced": "skill"}.get(method, "none")
+        source: ViaMode = VIA_SOURCES.get(method, "none")
         try:
             update = policy.update_policy(
                 demos,
@@ -229,16 +255,16 @@ class TherapyLoop:
                 to_policy(self.reference),
                 self.plan.policy_config,
                 previous_gmm=self.previous_gmm,
-                via_source=source,  # type: ignore[arg-type]
+                via_source=source,
                 skill_model=self.plan.skill_model,
             )
         except policy.ReferenceRejected as exc:
             # keep the last valid reference; the preference model and skill row stay usable
             partial = exc.update if isinstance(exc.update, policy.PolicyUpdate) else None
-            return partial, self.reference, str(exc)
+            return UpdateOutcome(partial, self.reference, str(exc))
         if method not in REFERENCE_METHODS:
-            return update, self.reference, None
-        return update, to_control(update.reference), None
+            return UpdateOutcome(update, self.reference)
+        return UpdateOutcome(update, to_control(update.reference))
 
     # ------------------------------------------------------------------ restart
     def resume(

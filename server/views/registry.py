@@ -23,6 +23,7 @@ from typing import Any
 from sqlalchemy.orm import Session, sessionmaker
 
 from control.geometry import SceneGeometry
+from control.types import SIDES
 from server.db.crud.sessions import get_session
 from server.db.models import TherapySession
 from server.views.actions import session_callbacks
@@ -74,8 +75,6 @@ class LiveViews(threading.Thread):
         self.views: SessionViews | None = None
         self.ready = threading.Event()
         self.error: str | None = None
-        self.published = 0
-        self.late = 0  # ticks that started more than one period late
         self._halt = threading.Event()
 
     def stop(self) -> None:
@@ -115,8 +114,7 @@ class LiveViews(threading.Thread):
                 return
             due += self.period
             delay = due - time.monotonic()
-            if delay < -self.period:
-                self.late += 1
+            if delay < -self.period:  # more than one period late: re-anchor, do not catch up
                 due = time.monotonic()
             self._halt.wait(max(0.0, delay))
 
@@ -124,7 +122,6 @@ class LiveViews(threading.Thread):
         frame = self.manager.frame(self.session_id)
         if frame is not None and frame.wall_time > 0:
             views.publish(frame)
-            self.published += 1
         else:
             views.heartbeat()
         latest = self.driver.overlay
@@ -133,7 +130,7 @@ class LiveViews(threading.Thread):
         return latest if latest is not None else overlay
 
     def _teardown(self, views: SessionViews) -> None:
-        for side in ("patient", "therapist"):
+        for side in SIDES:
             with contextlib.suppress(Exception):
                 self.manager.clear_human_input(self.session_id, side)
         views.close()

@@ -9,13 +9,18 @@ from typing import Literal
 import numpy as np
 import pytest
 
-from control.config import NO_BAND, PASSIVE_PATIENT, EpisodeConfig
+from control.config import BandConfig, EpisodeConfig, PatientConfig
 from control.episode import Testbed, desired_reference
 from control.errors import ConfigError
 from control.humans import ExternalInput
 from control.live import LiveLink, LiveView
 from control.record import EpisodeRecord, PlanarTrajectory, array_fields
 from control.tasks import DesiredMotion
+
+#: A passive hand: no intent, no noise (tracking tests; "no human").
+PASSIVE_PATIENT = PatientConfig(stiffness=0.0, damping=0.0, max_force=0.0, noise_std=0.0)
+#: No elastic band.
+NO_BAND = BandConfig(force_100=0.0, force_200=0.0)
 
 
 def _rms(x: np.ndarray) -> float:

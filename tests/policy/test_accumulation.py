@@ -1,4 +1,4 @@
-"""The accumulation bound on a toy closed loop (issue 3 item 3, feasibility.md section 4.3).
+"""The accumulation bound on a toy closed loop (issue 3 item 3, docs/decisions.md §3.5).
 
 Toy patient: x = pref + g (lowpass_0.25s(x_r) - pref) + noise, g = 0.5, pref = x_e lagged 0.15 s
 and shrunk 0.8 about the centroid; the therapist pushes at both interior corners in every
@@ -89,6 +89,8 @@ def test_with_the_bound_the_corner_error_still_shrinks(bounded: dict[str, np.nda
 def test_without_the_bound_offsets_and_reference_speed_grow(
     bounded: dict[str, np.ndarray], unbounded: dict[str, np.ndarray]
 ) -> None:
-    assert unbounded["offset"].max() > 2 * PolicyConfig.study_default().via.accumulation.max_offset  # type: ignore[operator]
+    max_offset = PolicyConfig.study_default().via.accumulation.max_offset
+    assert max_offset is not None
+    assert unbounded["offset"].max() > 2 * max_offset
     assert unbounded["speed"][-5:].mean() > 2.5 * unbounded["speed"][0]
     assert unbounded["speed"][-5:].mean() > 1.4 * bounded["speed"][-5:].mean()

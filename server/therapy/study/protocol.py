@@ -20,12 +20,11 @@ from dataclasses import dataclass, field
 import policy
 from control.config import EpisodeConfig
 from control.tasks import NAMED_TASKS, named_task
-from server.therapy.algorithm import TherapyPlan
+from control.types import METHODS, Method
+from server.therapy.algorithm import TherapyPlan, policy_config
 
-ALL_METHODS = ("proposed", "baseline1", "baseline2", "reproduced")
-STAGE1_METHODS = ("proposed", "baseline1", "baseline2")
-STAGE2_METHODS = ("reproduced", "baseline1")
-VARIANTS = ("default", "paper_literal")
+STAGE1_METHODS: tuple[Method, ...] = ("proposed", "baseline1", "baseline2")
+STAGE2_METHODS: tuple[Method, ...] = ("reproduced", "baseline1")
 QUICK_ITERATIONS, QUICK_EPISODES = 3, 2
 
 
@@ -34,7 +33,7 @@ class StudyConfig:
     """Parameters of one study (all in one place; written to results.json)."""
 
     tasks: tuple[str, ...] = ("triangle", "rectangle")
-    methods: tuple[str, ...] = ALL_METHODS
+    methods: tuple[Method, ...] = METHODS
     stages: tuple[int, ...] = (1, 2)
     iterations: int = 10
     episodes: int = 5
@@ -46,7 +45,7 @@ class StudyConfig:
 
     def __post_init__(self) -> None:
         _check_subset("task", self.tasks, tuple(NAMED_TASKS))
-        _check_subset("method", self.methods, ALL_METHODS)
+        _check_subset("method", self.methods, METHODS)
         _check_subset("stage", self.stages, (1, 2))
         if "reproduced" in self.methods and 2 in self.stages:
             if "proposed" not in self.methods or 1 not in self.stages:
@@ -99,7 +98,7 @@ class RunSpec:
     """One arm of the study: a task, a method, a stage and a policy variant."""
 
     task: str
-    method: str
+    method: Method
     stage: int
     variant: str = "default"
 
@@ -127,13 +126,6 @@ def study_runs(config: StudyConfig) -> list[RunSpec]:
         if 2 in config.stages:
             runs += [RunSpec(task, m, 2) for m in STAGE2_METHODS if m in config.methods]
     return runs
-
-
-def policy_config(variant: str) -> policy.PolicyConfig:
-    """The policy configuration of a variant: the study default or the paper as printed."""
-    if variant == "paper_literal":
-        return policy.PolicyConfig.paper_literal()
-    return policy.PolicyConfig.study_default()
 
 
 def therapy_plan(
