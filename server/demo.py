@@ -16,7 +16,7 @@ from pathlib import Path
 from sqlalchemy.orm import Session
 
 from server.db.audit import append_audit
-from server.db.crud.patients import code_in_use, create_patient
+from server.db.crud.patients import account_linked, code_in_use, create_patient, link_account
 from server.db.crud.users import create_user, get_user_by_username
 from server.db.models import User
 from server.security import PasswordService
@@ -85,13 +85,15 @@ def ensure_demo_accounts(db: Session, passwords: PasswordService, data_dir: Path
     patient = _account(db, passwords, logins.patient_username, "patient", logins.patient_password)
     db.flush()
     if not code_in_use(db, therapist, logins.patient_code):
-        record = create_patient(db, logins.patient_code, therapist, patient)
+        record = create_patient(db, logins.patient_code, therapist)
         append_audit(
             db,
             "patient.create",
             target=f"patient:{record.id}",
             details={"code": record.code, "via": "demo"},
         )
+        if not account_linked(db, patient):
+            link_account(db, record, patient, None, how="demo")
     db.commit()
     _save(path, logins)
     return logins

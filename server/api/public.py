@@ -42,12 +42,20 @@ def session_public(row: TherapySession) -> SessionPublic:
 
 
 def patient_public(row: Patient) -> PatientPublic:
+    account = row.user
     return PatientPublic(
         id=row.id,
         code=row.code,
         therapist_id=row.therapist_id,
+        affected_side=row.affected_side,  # type: ignore[arg-type]  # CHECK-constrained
+        notes=row.notes,
+        notes_updated_at=row.notes_updated_at,
+        notes_updated_by=row.notes_updated_by,
+        archived=row.archived_at is not None,
+        archived_at=row.archived_at,
         user_id=row.user_id,
-        username=row.user.username if row.user is not None else None,
+        username=account.username if account is not None else None,
+        account_active=account.active if account is not None else None,
         created_at=row.created_at,
     )
 

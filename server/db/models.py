@@ -38,6 +38,7 @@ SESSION_STATUSES = (
 )
 METHODS = ("proposed", "baseline1", "baseline2", "reproduced")
 PACES = ("realtime", "fast")
+AFFECTED_SIDES = ("left", "right", "both")  # the patient's impaired arm(s)
 
 NAMING_CONVENTION = {
     "ix": "ix_%(column_0_label)s",
@@ -81,11 +82,19 @@ class Patient(Base):
     """A patient record under a pseudonymous code, owned by one therapist.
 
     Codes are unique per therapist, so creating a record never reveals another therapist's
-    codes.
+    codes. ``user_id`` is the patient's own log-in: created from the record, or linked by an
+    invitation the patient accepted, or by an admin (never claimed by a therapist). An
+    archived record (``archived_at`` set) is hidden from lists; nothing of it is deleted.
     """
 
     __tablename__ = "patients"
-    __table_args__ = (UniqueConstraint("therapist_id", "code"),)
+    __table_args__ = (
+        UniqueConstraint("therapist_id", "code"),
+        CheckConstraint(
+            f"affected_side IS NULL OR {_one_of('affected_side', AFFECTED_SIDES)}",
+            name="affected_side",
+        ),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     code: Mapped[str] = mapped_column(String(64))
@@ -95,10 +104,38 @@ class Patient(Base):
     user_id: Mapped[int | None] = mapped_column(
         ForeignKey("users.id", ondelete="SET NULL"), unique=True
     )
+    affected_side: Mapped[str | None] = mapped_column(String(8))
+    notes: Mapped[str] = mapped_column(Text, default="", server_default="")
+    notes_updated_at: Mapped[datetime | None] = mapped_column()
+    notes_updated_by: Mapped[str | None] = mapped_column(String(64))  # username, as in audit
+    archived_at: Mapped[datetime | None] = mapped_column()
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
     therapist: Mapped[User] = relationship(foreign_keys=[therapist_id])
     user: Mapped[User | None] = relationship(foreign_keys=[user_id])
+
+
+class PatientInvitation(Base):
+    """A one-time code that lets a patient link their existing account to a record.
+
+    Only the SHA-256 of the code is stored; the code is shown once to the therapist who made
+    it. It is used up by ``accepted_at``, dead after ``expires_at`` or ``revoked_at`` (a newer
+    invitation for the same record revokes the older one).
+    """
+
+    __tablename__ = "patient_invitations"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    patient_id: Mapped[int] = mapped_column(
+        ForeignKey("patients.id", ondelete="CASCADE"), index=True
+    )
+    code_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    created_by_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="RESTRICT"))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    expires_at: Mapped[datetime] = mapped_column()
+    accepted_at: Mapped[datetime | None] = mapped_column()
+    accepted_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    revoked_at: Mapped[datetime | None] = mapped_column()
 
 
 class SkillModel(Base):

@@ -28,6 +28,7 @@ Pace = Literal["realtime", "fast"]
 StatusName = Literal[
     "created", "running", "paused", "completed", "stopped", "faulted", "interrupted"
 ]
+TaskFilter = Literal["triangle", "rectangle", "custom"]  # "custom": any custom polygon
 
 
 class CustomTask(StrictModel):

@@ -80,9 +80,8 @@ def live(browser: Any, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any
         server.add_user("ther", "therapist", PASSWORD)
         for name in ("pat", "pat2"):
             server.add_user(name, "patient", PASSWORD)
-        ther = server.as_user("ther")
         server.patients = {
-            code: ther.post("/api/patients", json={"code": code, "username": user}).json()["id"]
+            code: server.add_patient("ther", code, user)
             for code, user in (("P-1", "pat"), ("P-2", "pat2"))
         }
         yield server

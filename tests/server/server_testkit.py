@@ -23,7 +23,8 @@ from sqlalchemy.orm import Session
 
 from server.app import create_app
 from server.bench.local import serve_in_thread
-from server.db.crud.users import create_user
+from server.db.crud.patients import get_patient, link_account
+from server.db.crud.users import create_user, get_user_by_username
 from server.db.models import User
 from server.runner import NullRunner, SessionRunner
 from server.settings import Settings
@@ -109,6 +110,24 @@ class LiveServer:
 
     def as_user(self, username: str) -> httpx.Client:
         return self.client(self.tokens.get(username) or self.login(username))
+
+    def add_patient(self, therapist: str, code: str, account: str | None = None) -> int:
+        """A record of ``therapist`` (API), linked to patient ``account`` as an admin would."""
+        response = self.as_user(therapist).post("/api/patients", json={"code": code})
+        assert response.status_code == 201, response.text
+        patient_id: int = response.json()["id"]
+        if account is not None:
+            self.link(patient_id, account)
+        return patient_id
+
+    def link(self, patient_id: int, username: str) -> None:
+        """Link an existing patient account to a record directly in the database."""
+        with self.db() as db:
+            patient, user = get_patient(db, patient_id), get_user_by_username(db, username)
+            assert patient is not None
+            assert user is not None
+            link_account(db, patient, user, None, how="test")
+            db.commit()
 
 
 @contextmanager

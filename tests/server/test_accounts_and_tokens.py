@@ -51,20 +51,34 @@ def test_admin_sees_no_clinical_data(live: LiveServer) -> None:
     assert "therapist or patient" in response.json()["detail"]
 
 
-def test_patient_record_links_only_an_unlinked_patient_account(live: LiveServer) -> None:
+def test_therapist_cannot_claim_a_patient_account_by_its_username(live: LiveServer) -> None:
+    """Issue 11 item 7: a therapist linked ANY unlinked patient account by naming it, and
+    the 201 told them the username exists. Naming an account is no longer a way to link
+    one: the answer is the same refusal for a real, an unknown and a therapist's username,
+    and the account stays unlinked (links come from the record, an invitation or an admin).
+    """
     live.add_user("therapist-a", "therapist")
     live.add_user("therapist-b", "therapist")
     live.add_user("patient-a", "patient")
+    b = live.as_user("therapist-b")
+    claims = [
+        b.post("/api/patients", json={"code": "p-0009", "username": name})
+        for name in ("patient-a", "nobody-here", "therapist-a")
+    ]
+    assert {r.status_code for r in claims} == {422}
+    assert claims[0].content == claims[1].content == claims[2].content
+    assert live.as_user("patient-a").get("/api/me").json()["patient_ids"] == []
+    assert b.get("/api/patients").json()["total"] == 0
+
+
+def test_patient_codes_are_unique_per_therapist(live: LiveServer) -> None:
+    live.add_user("therapist-a", "therapist")
+    live.add_user("therapist-b", "therapist")
     a, b = live.as_user("therapist-a"), live.as_user("therapist-b")
-    created = a.post("/api/patients", json={"code": "p-0001", "username": "patient-a"})
+    created = a.post("/api/patients", json={"code": "p-0001"})
     assert created.status_code == 201
-    assert created.json()["username"] == "patient-a"
     assert created.json()["code"] == "p-0001"
-    again = b.post("/api/patients", json={"code": "p-0009", "username": "patient-a"})
-    unknown = b.post("/api/patients", json={"code": "p-0009", "username": "nobody-here"})
-    therapist = b.post("/api/patients", json={"code": "p-0009", "username": "therapist-a"})
-    assert again.status_code == unknown.status_code == therapist.status_code == 422
-    assert again.json() == unknown.json() == therapist.json()
+    assert created.json()["username"] is None
     assert a.post("/api/patients", json={"code": "p-0001"}).status_code == 409
     assert b.post("/api/patients", json={"code": "p-0001"}).status_code == 201
 

@@ -56,6 +56,14 @@ class World:
     def fresh_user(self) -> int:
         return self.live.add_user(f"u-{uuid.uuid4().hex[:8]}", "patient").id
 
+    def fresh_patient(self, *, with_login: bool = False) -> int:
+        """A new record of therapist A (with its own log-in when asked)."""
+        patient_id = self.live.add_patient("therapist-a", f"f-{uuid.uuid4().hex[:8]}")
+        if with_login:
+            created = self.live.as_user("therapist-a").post(f"/api/patients/{patient_id}/account")
+            assert created.status_code == 201, created.text
+        return patient_id
+
 
 def _seed(live: LiveServer) -> dict[str, int]:
     for name, role in (
@@ -69,11 +77,7 @@ def _seed(live: LiveServer) -> dict[str, int]:
     ids: dict[str, int] = {}
     for side in ("a", "b"):
         therapist = live.as_user(f"therapist-{side}")
-        patient = therapist.post(
-            "/api/patients", json={"code": f"p-{side}", "username": f"patient-{side}"}
-        )
-        assert patient.status_code == 201, patient.text
-        ids[f"p{side}"] = patient.json()["id"]
+        ids[f"p{side}"] = live.add_patient(f"therapist-{side}", f"p-{side}", f"patient-{side}")
         session = therapist.post("/api/sessions", json=session_body(ids[f"p{side}"]))
         ids[f"s{side}"] = session.json()["id"]
     with live.db() as db:
@@ -117,7 +121,8 @@ Expect = Callable[[str], str | int]
 @dataclass(frozen=True)
 class Route:
     method: str
-    path: str  # placeholders: {sa} seeded session, {fresh} new session, {pa}, {ka}, {user}
+    path: str  # placeholders: {sa} seeded session, {fresh} new session, {pa}, {ka}, {user},
+    # {freshp} new record of therapist A, {freshl} new record with its own log-in
     expect: Expect
     body: Callable[[World], dict[str, Any]] | None = None
     form: dict[str, str] | None = None
@@ -163,6 +168,10 @@ def therapist_action(actor: str) -> str | int:
     return {"anonymous": 401, "admin": 403, "therapist-a": OK, "patient-a": 403}.get(actor, 404)
 
 
+def patient_only(actor: str) -> str | int:
+    return {"anonymous": 401, "patient-a": OK, "patient-b": OK}.get(actor, 403)
+
+
 def patient_may(actor: str) -> str | int:
     """pause/estop: therapist A and patient A."""
     return clinical_read(actor)
@@ -200,9 +209,29 @@ ROUTES = [
         body=lambda w: {"code": f"c-{uuid.uuid4().hex[:8]}"},
     ),
     Route("GET", "/api/patients", clinical_list),
+    Route("GET", "/api/patients", clinical_list, query="?include_archived=true"),
     Route("GET", "/api/patients/{pa}", clinical_read),
+    Route("PATCH", "/api/patients/{pa}", therapists_own, body=lambda w: {"notes": "ok"}),
+    Route("POST", "/api/patients/{freshp}/archive", therapists_own),
+    Route("POST", "/api/patients/{freshp}/unarchive", therapists_own),
+    Route("GET", "/api/patients/{pa}/progress", clinical_read),
+    Route("POST", "/api/patients/{freshp}/account", therapists_own),
+    Route("POST", "/api/patients/{freshl}/account/password", therapists_own),
+    Route("POST", "/api/patients/{freshl}/account/deactivate", therapists_own),
+    Route("POST", "/api/patients/{freshl}/account/activate", therapists_own),
+    Route("POST", "/api/patients/{freshp}/invitations", therapists_own),
+    Route(
+        "POST", "/api/invitations/accept", patient_only, body=lambda w: {"code": "AAAA-BBBB-CCCC"}
+    ),
+    Route(
+        "POST",
+        "/api/users/{user}/link-patient",
+        admin_only,
+        body=lambda w: {"patient_id": w.ids["pa"]},
+    ),
     Route("POST", "/api/sessions", therapists_own, body=_session_create),
     Route("GET", "/api/sessions", clinical_list),
+    Route("GET", "/api/sessions", clinical_list, query="?task=custom&status=completed"),
     Route("GET", "/api/sessions/{sa}", clinical_read),
     Route(
         "PATCH",
@@ -233,6 +262,8 @@ ROUTES = [
     ),
     Route("GET", "/api/sessions/{sa}/summary", clinical_read),
     Route("GET", "/api/sessions/{sa}/export", clinical_read, query="?format=fhir"),
+    Route("GET", "/api/sessions/{sa}/report", clinical_read),
+    Route("GET", "/api/sessions/{sa}/report.pdf", clinical_read),
     Route("POST", "/api/skills", therapist_only, body=lambda w: {"task": "triangle"}),
     Route("GET", "/api/skills", therapist_only),
     Route("GET", "/api/skills/{ka}", therapists_own),
@@ -251,6 +282,10 @@ def _ids(world: World, route: Route, *, missing: bool) -> dict[str, int]:
         ids["fresh"] = MISSING if missing else world.fresh_session()
     if "{user}" in route.path:
         ids["user"] = MISSING if missing else world.fresh_user()
+    if "{freshp}" in route.path:
+        ids["freshp"] = MISSING if missing else world.fresh_patient()
+    if "{freshl}" in route.path:
+        ids["freshl"] = MISSING if missing else world.fresh_patient(with_login=True)
     return ids
 
 
@@ -274,6 +309,8 @@ def test_matrix_covers_every_api_route(world: World) -> None:
             r.path.replace("{sa}", "{session_id}")
             .replace("{fresh}", "{session_id}")
             .replace("{pa}", "{patient_id}")
+            .replace("{freshp}", "{patient_id}")
+            .replace("{freshl}", "{patient_id}")
             .replace("{ka}", "{skill_id}")
             .replace("{user}", "{user_id}")
             .replace("/iterations/0/episodes/0", "/iterations/{index}/episodes/{episode}")

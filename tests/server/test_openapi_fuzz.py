@@ -27,7 +27,7 @@ def _seed(live: LiveServer) -> dict[str, Any]:
     live.add_user("therapist-a", "therapist")
     live.add_user("patient-a", "patient")
     client = live.as_user("therapist-a")
-    patient = client.post("/api/patients", json={"code": "p-1", "username": "patient-a"}).json()
+    patient = {"id": live.add_patient("therapist-a", "p-1", "patient-a")}
     session_id = client.post("/api/sessions", json=session_body(patient["id"])).json()["id"]
     with live.db() as db:
         add_episode(db, session_id, 0, 0, sample_metrics(0, 0), sample_record(200))

@@ -165,8 +165,8 @@ def test_summary_reports_progress_and_trends(live: LiveServer, stored: int) -> N
 def test_patient_can_read_and_export_their_own_session(live: LiveServer, stored: int) -> None:
     live.add_user("patient-x", "patient")
     therapist = live.as_user("therapist-a")
-    linked = therapist.post("/api/patients", json={"code": "p-0043", "username": "patient-x"})
-    own = therapist.post("/api/sessions", json=session_body(linked.json()["id"])).json()["id"]
+    linked = live.add_patient("therapist-a", "p-0043", "patient-x")
+    own = therapist.post("/api/sessions", json=session_body(linked)).json()["id"]
     patient = live.as_user("patient-x")
     assert patient.get(f"/api/sessions/{own}/export").status_code == 200
     assert patient.get(f"/api/sessions/{stored}/export").status_code == 404

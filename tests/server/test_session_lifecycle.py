@@ -16,8 +16,8 @@ def setup(live: LiveServer) -> tuple[httpx.Client, int, NullRunner]:
     live.add_user("therapist-a", "therapist")
     live.add_user("patient-a", "patient")
     client = live.as_user("therapist-a")
-    patient = client.post("/api/patients", json={"code": "p-1", "username": "patient-a"}).json()
-    session_id = client.post("/api/sessions", json=session_body(patient["id"])).json()["id"]
+    patient_id = live.add_patient("therapist-a", "p-1", "patient-a")
+    session_id = client.post("/api/sessions", json=session_body(patient_id)).json()["id"]
     assert isinstance(live.runner, NullRunner)
     return client, session_id, live.runner
 

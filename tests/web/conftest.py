@@ -62,8 +62,8 @@ def world(tmp_path_factory: pytest.TempPathFactory, poses: np.ndarray) -> Iterat
         live.add_user("pat", "patient")
         live.add_user("pat2", "patient")
         ther = live.as_user("ther")
-        p1 = ther.post("/api/patients", json={"code": "P-1", "username": "pat"}).json()
-        p2 = ther.post("/api/patients", json={"code": "P-2", "username": "pat2"}).json()
+        p1 = {"id": live.add_patient("ther", "P-1", "pat")}
+        p2 = {"id": live.add_patient("ther", "P-2", "pat2")}
         body = {
             "task": "triangle",
             "method": "proposed",

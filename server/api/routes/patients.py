@@ -1,60 +1,84 @@
-"""Patient records: therapists create and see their own; a patient sees their linked record."""
+"""Patient records: therapists create, edit, archive and follow their own; a patient sees their
+linked record. Log-ins and invitations for a record are in ``patient_accounts.py``."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Query
 
 from server.api.deps import ClinicalUser, DbDep, TherapistUser
-from server.api.errors import ApiError, field_error, not_found
+from server.api.errors import ApiError, not_found
 from server.api.public import patient_public
 from server.db.audit import append_audit
 from server.db.crud.patients import (
     PatientConflictError,
-    account_linked,
     code_in_use,
     create_patient,
     get_visible_patient,
     list_visible_patients,
+    set_archived,
+    update_patient,
 )
-from server.db.crud.users import get_user_by_username
-from server.db.models import User
+from server.db.crud.records import list_episodes_of_sessions
+from server.db.crud.sessions import sessions_of_patient
+from server.db.models import Patient
+from server.export.progress import progress_by_task
 from server.schemas.common import ERROR_RESPONSES, IdPath, Limit, Offset
-from server.schemas.patients import PatientCreate, PatientPublic, PatientsPublic
+from server.schemas.patients import (
+    PatientCreate,
+    PatientProgressPublic,
+    PatientPublic,
+    PatientsPublic,
+    PatientUpdate,
+    SessionProgressPublic,
+    TaskProgressPublic,
+)
 
 router = APIRouter(tags=["patients"], responses=ERROR_RESPONSES)
+HINT = "list yours with GET /api/patients (archived ones with ?include_archived=true)"
 
 
-UNLINKABLE = "no active, unlinked patient account with this username"
+def visible_patient(patient_id: IdPath, user: ClinicalUser, db: DbDep) -> Patient:
+    """The record in the path if the caller may see it (404 otherwise, same for unknown)."""
+    row = get_visible_patient(db, patient_id, user)
+    if row is None:
+        raise not_found("patient", HINT)
+    return row
 
 
-def _linkable_account(db: DbDep, username: str) -> User:
-    account = get_user_by_username(db, username)
-    # one message for unknown, wrong-role, inactive and already-linked accounts alike
-    if account is None or account.role != "patient" or not account.active:
-        raise field_error(422, ("body", "username"), UNLINKABLE)
-    if account_linked(db, account):
-        raise field_error(422, ("body", "username"), UNLINKABLE)
-    return account
+def own_patient(patient_id: IdPath, therapist: TherapistUser, db: DbDep) -> Patient:
+    """The record in the path, locked, if the calling therapist owns it (role first: 403)."""
+    row = get_visible_patient(db, patient_id, therapist, for_update=True)
+    if row is None:
+        raise not_found("patient", HINT)
+    return row
+
+
+VisiblePatient = Annotated[Patient, Depends(visible_patient)]
+OwnPatient = Annotated[Patient, Depends(own_patient)]
 
 
 @router.post("/api/patients", status_code=201)
 def add_patient(body: PatientCreate, therapist: TherapistUser, db: DbDep) -> PatientPublic:
-    """Create a record you own; ``username`` links an existing patient account to it."""
+    """Create a record you own; then create its log-in (``POST .../account``) or invite
+    the patient's existing account (``POST .../invitations``)."""
     if code_in_use(db, therapist, body.code):
         raise ApiError(
             409, f"you already have a patient with code {body.code!r}; choose another code"
         )
-    account = _linkable_account(db, body.username) if body.username is not None else None
     try:
-        patient = create_patient(db, body.code, therapist, account)
+        patient = create_patient(
+            db, body.code, therapist, affected_side=body.affected_side, notes=body.notes
+        )
     except PatientConflictError as exc:  # lost a race with a concurrent request
-        raise ApiError(409, f"{exc}; try again") from None
+        raise ApiError(409, f"{exc}; choose another code") from None
     append_audit(
         db,
         "patient.create",
         actor=therapist,
         target=f"patient:{patient.id}",
-        details={"code": patient.code, "linked_user_id": patient.user_id},
+        details={"code": patient.code, "affected_side": patient.affected_side},
     )
     db.commit()
     db.refresh(patient)
@@ -63,18 +87,67 @@ def add_patient(body: PatientCreate, therapist: TherapistUser, db: DbDep) -> Pat
 
 @router.get("/api/patients")
 def patients(
-    user: ClinicalUser, db: DbDep, limit: Limit = 50, offset: Offset = 0
+    user: ClinicalUser,
+    db: DbDep,
+    limit: Limit = 50,
+    offset: Offset = 0,
+    include_archived: Annotated[bool, Query(description="also list archived records")] = False,
 ) -> PatientsPublic:
-    """Your patients (therapist) or your own record (patient)."""
-    rows, total = list_visible_patients(db, user, limit=limit, offset=offset)
+    """Your patients (therapist) or your own record (patient); archived ones are hidden."""
+    rows, total = list_visible_patients(
+        db, user, limit=limit, offset=offset, include_archived=include_archived
+    )
     return PatientsPublic(
         items=[patient_public(r) for r in rows], total=total, limit=limit, offset=offset
     )
 
 
 @router.get("/api/patients/{patient_id}")
-def patient(patient_id: IdPath, user: ClinicalUser, db: DbDep) -> PatientPublic:
-    row = get_visible_patient(db, patient_id, user)
-    if row is None:
-        raise not_found("patient", "list yours with GET /api/patients")
+def patient(row: VisiblePatient) -> PatientPublic:
     return patient_public(row)
+
+
+@router.patch("/api/patients/{patient_id}")
+def change_patient(
+    body: PatientUpdate, row: OwnPatient, therapist: TherapistUser, db: DbDep
+) -> PatientPublic:
+    """Edit the affected side and the notes (audited: who, when, which fields)."""
+    update_patient(db, row, body.model_dump(include=body.model_fields_set), therapist)
+    db.commit()
+    return patient_public(row)
+
+
+@router.post("/api/patients/{patient_id}/archive")
+def archive(row: OwnPatient, therapist: TherapistUser, db: DbDep) -> PatientPublic:
+    """Hide the record from lists and from new sessions; all its data is kept."""
+    set_archived(db, row, True, therapist)
+    db.commit()
+    return patient_public(row)
+
+
+@router.post("/api/patients/{patient_id}/unarchive")
+def unarchive(row: OwnPatient, therapist: TherapistUser, db: DbDep) -> PatientPublic:
+    set_archived(db, row, False, therapist)
+    db.commit()
+    return patient_public(row)
+
+
+@router.get("/api/patients/{patient_id}/progress")
+def progress(row: VisiblePatient, db: DbDep) -> PatientProgressPublic:
+    """Per task, one point per started session: assistance (M1 [N]), smoothness (SPARC),
+    corner error [m] and therapist interventions, each over the session's repetitions."""
+    sessions = sessions_of_patient(db, row.id)
+    episodes = list_episodes_of_sessions(db, [s.id for s in sessions])
+    groups = progress_by_task(sessions, episodes)
+    return PatientProgressPublic(
+        patient_id=row.id,
+        tasks=[
+            TaskProgressPublic(
+                task=g.task,
+                task_key=g.task_key,
+                label=g.label,
+                sessions=[SessionProgressPublic.model_validate(p) for p in g.sessions],
+            )
+            for g in groups
+        ],
+    )

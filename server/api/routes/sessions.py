@@ -36,6 +36,7 @@ from server.schemas.sessions import (
     SessionPublic,
     SessionsPublic,
     StatusName,
+    TaskFilter,
 )
 from server.sessions.tasks import task_key
 
@@ -98,6 +99,13 @@ def add_session(body: SessionCreate, therapist: TherapistUser, db: DbDep) -> Ses
             ("body", "patient_id"),
             "patient not found (or not yours); list yours with GET /api/patients",
         )
+    if patient.archived_at is not None:
+        raise field_error(
+            409,
+            ("body", "patient_id"),
+            f"patient {patient.code} is archived; restore the record "
+            f"(POST /api/patients/{patient.id}/unarchive) before starting sessions",
+        )
     spec = _spec(body)
     if body.skill_id is not None:
         _check_skill(db, therapist, body.skill_id, spec.task_key)
@@ -127,10 +135,14 @@ def sessions(
     offset: Offset = 0,
     status: StatusName | None = None,
     patient_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
+    task: Annotated[
+        TaskFilter | None,
+        Query(description="a named task, or 'custom' for every custom polygon"),
+    ] = None,
 ) -> SessionsPublic:
-    """Sessions you may see, newest first; filter by ``status`` or ``patient_id``."""
+    """Sessions you may see, newest first; filter by ``status``, ``patient_id``, ``task``."""
     rows, total = list_visible_sessions(
-        db, user, limit=limit, offset=offset, status=status, patient_id=patient_id
+        db, user, limit=limit, offset=offset, status=status, patient_id=patient_id, task=task
     )
     return SessionsPublic(
         items=[session_public(r) for r in rows], total=total, limit=limit, offset=offset

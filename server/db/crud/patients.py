@@ -1,32 +1,50 @@
-"""Patient records (pseudonymous codes, one owning therapist)."""
+"""Patient records (pseudonymous codes, one owning therapist): create, edit, archive, link.
+
+Audit entries name the changed fields but never carry the notes' text: the admin reads the
+audit log and sees no clinical data (the notes' SHA-256 is kept instead, so an edit can be
+matched to a later copy of the text).
+"""
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
+from typing import Any
 
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from server.db.audit import append_audit
 from server.db.crud.access import visible_patients
 from server.db.crud.pagination import page
 from server.db.models import Patient, User
+from server.db.types import utcnow
 
 
 class PatientConflictError(Exception):
     """The code is taken, or the patient account is already linked to a record."""
 
 
-def create_patient(db: Session, code: str, therapist: User, user: User | None = None) -> Patient:
-    """Add a record owned by ``therapist``, optionally linked to a patient account."""
-    patient = Patient(code=code, therapist_id=therapist.id, user_id=user.id if user else None)
+def create_patient(
+    db: Session,
+    code: str,
+    therapist: User,
+    *,
+    affected_side: str | None = None,
+    notes: str = "",
+) -> Patient:
+    """Add a record owned by ``therapist`` (flushes; the caller audits and commits)."""
+    patient = Patient(
+        code=code, therapist_id=therapist.id, affected_side=affected_side, notes=notes
+    )
+    if notes:
+        patient.notes_updated_at, patient.notes_updated_by = utcnow(), therapist.username
     try:
         with db.begin_nested():
             db.add(patient)
     except IntegrityError:
-        raise PatientConflictError(
-            f"you already have a patient with code {code!r}, or the account is already linked"
-        ) from None
+        raise PatientConflictError(f"you already have a patient with code {code!r}") from None
     return patient
 
 
@@ -41,19 +59,99 @@ def account_linked(db: Session, account: User) -> bool:
     return db.scalar(select(Patient.id).where(Patient.user_id == account.id)) is not None
 
 
-def get_visible_patient(db: Session, patient_id: int, viewer: User) -> Patient | None:
+def get_visible_patient(
+    db: Session, patient_id: int, viewer: User, *, for_update: bool = False
+) -> Patient | None:
     """The record if ``viewer`` may see it; ``None`` for unknown and foreign ids alike."""
-    return db.scalar(visible_patients(viewer).where(Patient.id == patient_id))
+    query = visible_patients(viewer).where(Patient.id == patient_id)
+    if for_update:  # fresh values, not the identity map's copy from before the lock
+        query = query.with_for_update(of=Patient).execution_options(populate_existing=True)
+    return db.scalar(query)
+
+
+def get_patient(db: Session, patient_id: int, *, for_update: bool = False) -> Patient | None:
+    """A record by id without access checks (admin linking, invitations)."""
+    query = select(Patient).where(Patient.id == patient_id)
+    if for_update:
+        query = query.with_for_update(of=Patient).execution_options(populate_existing=True)
+    return db.scalar(query)
 
 
 def list_visible_patients(
-    db: Session, viewer: User, *, limit: int, offset: int
+    db: Session, viewer: User, *, limit: int, offset: int, include_archived: bool = False
 ) -> tuple[Sequence[Patient], int]:
-    return page(db, visible_patients(viewer), limit=limit, offset=offset, order_by=Patient.id)
+    """Visible records by id; archived ones only with ``include_archived``."""
+    query = visible_patients(viewer)
+    if not include_archived:
+        query = query.where(Patient.archived_at.is_(None))
+    return page(db, query, limit=limit, offset=offset, order_by=Patient.id)
 
 
 def patient_ids_of_user(db: Session, user: User) -> list[int]:
     """The patient records linked to a patient account (at most one today)."""
     return (
         [p.id for p in db.scalars(visible_patients(user)).all()] if user.role == "patient" else []
+    )
+
+
+def notes_digest(notes: str) -> str:
+    return hashlib.sha256(notes.encode()).hexdigest()
+
+
+def update_patient(
+    db: Session, patient: Patient, changes: dict[str, Any], actor: User
+) -> list[str]:
+    """Apply ``changes`` (``affected_side``, ``notes``); audit the changed field names.
+
+    Returns the fields that really changed (an unchanged value writes nothing).
+    """
+    changed = [k for k, v in changes.items() if getattr(patient, k) != v]
+    for key in changed:
+        setattr(patient, key, changes[key])
+    if "notes" in changed:
+        patient.notes_updated_at, patient.notes_updated_by = utcnow(), actor.username
+    if changed:
+        details: dict[str, Any] = {"fields": changed}
+        if "notes" in changed:
+            details["notes_sha256"] = notes_digest(patient.notes)
+        if "affected_side" in changed:
+            details["affected_side"] = patient.affected_side
+        target = f"patient:{patient.id}"
+        append_audit(db, "patient.update", actor=actor, target=target, details=details)
+    db.flush()
+    return changed
+
+
+def set_archived(db: Session, patient: Patient, archived: bool, actor: User) -> Patient:
+    """Archive (hide from lists; keep everything) or restore a record; audited."""
+    if (patient.archived_at is not None) != archived:
+        patient.archived_at = utcnow() if archived else None
+        action = "patient.archive" if archived else "patient.unarchive"
+        append_audit(db, action, actor=actor, target=f"patient:{patient.id}")
+    db.flush()
+    return patient
+
+
+def link_account(
+    db: Session, patient: Patient, account: User, actor: User | None, how: str
+) -> None:
+    """Link a patient-role ``account`` to ``patient``; audited with ``how`` it happened.
+
+    Raises ``PatientConflictError`` when the record already has a log-in or the account is
+    already linked to another record.
+    """
+    if patient.user_id is not None or account_linked(db, account):
+        raise PatientConflictError("the record already has a log-in, or the account is linked")
+    patient.user_id = account.id
+    try:
+        with db.begin_nested():
+            db.flush()
+    except IntegrityError:  # a concurrent link won the unique constraint
+        raise PatientConflictError("the account was linked concurrently") from None
+    append_audit(
+        db,
+        "patient.link",
+        actor=actor,
+        target=f"patient:{patient.id}",
+        details={"user_id": account.id, "how": how},
     )

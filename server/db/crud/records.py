@@ -121,6 +121,19 @@ def list_episodes(db: Session, session_id: int, iteration: int | None = None) ->
     return db.scalars(query.order_by(Episode.iteration, Episode.index)).all()
 
 
+def list_episodes_of_sessions(db: Session, session_ids: Sequence[int]) -> Sequence[Episode]:
+    """Episodes (blobs deferred) of several sessions, in (session, iteration, index) order."""
+    if not session_ids:
+        return []
+    query = (
+        select(Episode)
+        .options(defer(Episode.record))
+        .where(Episode.session_id.in_(list(session_ids)))
+        .order_by(Episode.session_id, Episode.iteration, Episode.index)
+    )
+    return db.scalars(query).all()
+
+
 def episode_record(row: Episode) -> ArrayDict:
     """Decode a row's record after verifying its checksum (``RecordCorruptError``)."""
     return decode_arrays(row.record, row.record_sha256)

@@ -13,7 +13,7 @@ from server.db.audit import append_audit
 from server.db.crud.access import visible_sessions
 from server.db.crud.pagination import page
 from server.db.jsonsafe import json_safe
-from server.db.models import Patient, TherapySession, User
+from server.db.models import Episode, Patient, TherapySession, User
 from server.db.types import utcnow
 from server.sessions.state_machine import (
     FINAL,
@@ -23,6 +23,9 @@ from server.sessions.state_machine import (
     next_status,
     transition_to,
 )
+from server.sessions.tasks import NAMED_TASKS
+
+CUSTOM_TASKS = "custom"  # the session-list filter value for any custom polygon
 
 
 class SessionNotFoundError(LookupError):
@@ -103,13 +106,42 @@ def list_visible_sessions(
     offset: int,
     status: str | None = None,
     patient_id: int | None = None,
+    task: str | None = None,
 ) -> tuple[Sequence[TherapySession], int]:
+    """Visible sessions, newest first; ``task`` is a named task or ``"custom"`` (any polygon)."""
     query = visible_sessions(viewer)
     if status is not None:
         query = query.where(TherapySession.status == status)
     if patient_id is not None:
         query = query.where(TherapySession.patient_id == patient_id)
+    if task == CUSTOM_TASKS:
+        query = query.where(TherapySession.task_key.not_in(NAMED_TASKS))
+    elif task is not None:
+        query = query.where(TherapySession.task_key == task)
     return page(db, query, limit=limit, offset=offset, order_by=TherapySession.id.desc())
+
+
+def sessions_of_patient(db: Session, patient_id: int) -> Sequence[TherapySession]:
+    """Every session of one record (the caller has checked visibility), oldest first."""
+    query = select(TherapySession).where(TherapySession.patient_id == patient_id)
+    return db.scalars(query.order_by(TherapySession.id)).all()
+
+
+def previous_session(db: Session, row: TherapySession) -> TherapySession | None:
+    """The patient's newest earlier session of the same task that stored repetitions."""
+    has_episodes = select(Episode.id).where(Episode.session_id == TherapySession.id).exists()
+    query = (
+        select(TherapySession)
+        .where(
+            TherapySession.patient_id == row.patient_id,
+            TherapySession.task_key == row.task_key,
+            TherapySession.id < row.id,
+            has_episodes,
+        )
+        .order_by(TherapySession.id.desc())
+        .limit(1)
+    )
+    return db.scalar(query)
 
 
 def apply_transition(

@@ -1,0 +1,100 @@
+"""The session report of an ended session: JSON for the printable page, and a PDF built on
+the server. Both have the same content (``server.export.report``)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from fastapi import APIRouter, Response
+from sqlalchemy.orm import Session
+
+from server.api.deps import ClinicalUser, DbDep, VisibleSession
+from server.api.errors import ApiError
+from server.db.arrays import RecordCorruptError
+from server.db.audit import append_audit
+from server.db.crud.lifecycle_log import roles_of, session_lifecycle_entries
+from server.db.crud.records import episode_record, get_episode, get_iteration, list_episodes
+from server.db.crud.sessions import previous_session
+from server.db.models import Episode, TherapySession
+from server.db.types import utcnow
+from server.export.report import Overlay, SessionReport, overlay, session_report
+from server.export.report_pdf import report_pdf
+from server.export.safety import ENDS_PAUSE, LIFECYCLE_KINDS, lifecycle_incidents
+from server.schemas.common import ERROR_RESPONSES
+from server.schemas.reports import SessionReportPublic
+
+router = APIRouter(tags=["session report"], responses=ERROR_RESPONSES)
+REPORTABLE = ("completed", "stopped", "faulted")
+PDF_CONTENT: dict[int | str, dict[str, object]] = {
+    200: {
+        "content": {"application/pdf": {"schema": {"type": "string", "format": "binary"}}},
+        "description": "the report as a PDF document",
+    },
+}
+
+
+def session_incidents(db: Session, row: TherapySession) -> list[dict[str, object]]:
+    """The session's safety incidents in the incidents-API shape; from the lifecycle audit
+    entries until the incident store is part of the service (see ``server.export.safety``)."""
+    entries = session_lifecycle_entries(db, row.id, [*LIFECYCLE_KINDS, ENDS_PAUSE])
+    roles = roles_of(db, [e.actor_id for e in entries if e.actor_id is not None])
+    return lifecycle_incidents(entries, roles, row.started_at)
+
+
+def _last_block(db: Session, row: TherapySession, episodes: Sequence[Episode]) -> Overlay | None:
+    if not episodes:
+        return None
+    last = max(e.iteration for e in episodes)
+    records = []
+    for ep in (e for e in episodes if e.iteration == last):
+        stored = get_episode(db, row.id, ep.iteration, ep.index)
+        try:
+            records.append(episode_record(stored)) if stored is not None else None
+        except RecordCorruptError:
+            continue  # drawn without it; the record download reports the corruption
+    update = get_iteration(db, row.id, last)
+    return overlay(row.task, last + 1, records, update.via_points if update else [])
+
+
+def build_report(db: Session, row: TherapySession) -> SessionReport:
+    """The report of an ended session (409 while it can still run)."""
+    if row.status not in REPORTABLE:
+        raise ApiError(
+            409,
+            f"the report is ready once the session has ended ({', '.join(REPORTABLE)}); "
+            f"it is {row.status}",
+        )
+    episodes = list_episodes(db, row.id)
+    prior = previous_session(db, row)
+    return session_report(
+        row,
+        episodes,
+        previous=(prior, list_episodes(db, prior.id)) if prior else None,
+        incidents=session_incidents(db, row),
+        safety_source="audit",
+        overlay=_last_block(db, row, episodes),
+        now=utcnow(),
+    )
+
+
+@router.get("/api/sessions/{session_id}/report")
+def report(row: VisibleSession, db: DbDep) -> SessionReportPublic:
+    """The report's content: blocks with the previous session's values, safety events and
+    the last block's top view (for ``/app/report?session=<id>``)."""
+    return SessionReportPublic.model_validate(build_report(db, row))
+
+
+@router.get("/api/sessions/{session_id}/report.pdf", response_class=Response, responses=PDF_CONTENT)
+def report_document(row: VisibleSession, user: ClinicalUser, db: DbDep) -> Response:
+    """The report as a PDF download (audited like every export)."""
+    content = build_report(db, row)
+    append_audit(db, "session.report", actor=user, target=f"session:{row.id}")
+    db.commit()  # end the transaction before the (slower) layout
+    return Response(
+        report_pdf(content),
+        media_type="application/pdf",
+        headers={
+            "Content-Disposition": f'attachment; filename="session{row.id}_report.pdf"',
+            "Cache-Control": "no-store",
+        },
+    )
