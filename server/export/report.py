@@ -71,6 +71,7 @@ class PreviousSession:
 class SessionReport:
     session_id: int
     patient_code: str
+    therapist: str  # username of the session's therapist
     date: datetime
     task: str
     method: str
@@ -188,6 +189,7 @@ def session_report(
     session: TherapySession,
     episodes: Sequence[Episode],
     *,
+    therapist: str,
     previous: tuple[TherapySession, Sequence[Episode]] | None,
     incidents: Sequence[Mapping[str, Any]],
     safety_source: str,
@@ -200,6 +202,7 @@ def session_report(
     return SessionReport(
         session_id=session.id,
         patient_code=session.patient.code,
+        therapist=therapist,
         date=session.started_at or session.created_at,
         task=task_label(session.task),
         method=session.method,

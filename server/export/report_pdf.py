@@ -33,6 +33,7 @@ TITLE = "Therapy session report"
 DISCLAIMER = "Research prototype, not for clinical use."
 HEADER = FontFace(emphasis="BOLD", fill_color=(228, 233, 240))
 CM = 100.0  # [cm/m]
+KEEP_TOGETHER = 60  # [mm] room a section needs below its heading, else a new page
 SAFETY_NOTE = {
     "incidents": "Source: the session's incident record.",
     "audit": "Source: the session's lifecycle audit log (who paused, stopped or e-stopped, "
@@ -127,6 +128,7 @@ def _facts(report: SessionReport) -> list[tuple[str, str]]:
     per_block = report.repetitions_planned // max(report.blocks_planned, 1)
     return [
         ("Patient", report.patient_code),
+        ("Therapist", report.therapist),
         ("Date", clock(report.date)),
         ("Task", report.task),
         ("Method", report.method),
@@ -282,14 +284,20 @@ def _figure(pdf: FPDF, report: SessionReport) -> None:
     if report.overlay is None:
         return
     _heading(pdf, f"Last block (block {report.overlay.block})")
-    pdf.image(io.BytesIO(overlay_svg(report.overlay)), w=150)
+    if pdf.get_y() > pdf.h - 110:
+        pdf.add_page()
+    pdf.image(io.BytesIO(overlay_svg(report.overlay)), w=135)
 
 
 def _safety(pdf: FPDF, report: SessionReport) -> None:
+    if pdf.get_y() > pdf.h - KEEP_TOGETHER:
+        pdf.add_page()  # never a lone heading at the foot of a page
     pdf.ln(4)
     pdf.set_draw_color(198, 40, 40)
     pdf.set_line_width(0.6)
     pdf.line(pdf.l_margin, pdf.get_y(), pdf.w - pdf.r_margin, pdf.get_y())
+    pdf.set_draw_color(0, 0, 0)
+    pdf.set_line_width(0.2)
     _heading(pdf, "Safety events")
     if report.safety_events:
         head = ("Time (UTC)", "Session [s]", "Event", "Who", "Where", "Lasted", "Reason")

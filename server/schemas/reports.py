@@ -68,6 +68,7 @@ class OverlayPublic(PublicModel):
 class SessionReportPublic(PublicModel):
     session_id: int
     patient_code: str
+    therapist: str = Field(description="username of the session's therapist")
     date: datetime
     task: str
     method: str

@@ -15,6 +15,7 @@ from server.db.audit import append_audit
 from server.db.crud.lifecycle_log import roles_of, session_lifecycle_entries
 from server.db.crud.records import episode_record, get_episode, get_iteration, list_episodes
 from server.db.crud.sessions import previous_session
+from server.db.crud.users import get_user
 from server.db.models import Episode, TherapySession
 from server.db.types import utcnow
 from server.export.report import Overlay, SessionReport, overlay, session_report
@@ -66,9 +67,11 @@ def build_report(db: Session, row: TherapySession) -> SessionReport:
         )
     episodes = list_episodes(db, row.id)
     prior = previous_session(db, row)
+    therapist = get_user(db, row.therapist_id)
     return session_report(
         row,
         episodes,
+        therapist=therapist.username if therapist is not None else f"user {row.therapist_id}",
         previous=(prior, list_episodes(db, prior.id)) if prior else None,
         incidents=session_incidents(db, row),
         safety_source="audit",

@@ -26,4 +26,5 @@ def roles_of(db: Session, user_ids: Iterable[int]) -> dict[int, str]:
     ids = sorted(set(user_ids))
     if not ids:
         return {}
-    return dict(db.execute(select(User.id, User.role).where(User.id.in_(ids))).tuples().all())
+    rows = db.execute(select(User.id, User.role).where(User.id.in_(ids)))
+    return {row.id: row.role for row in rows}
