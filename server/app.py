@@ -85,6 +85,8 @@ def create_app(
         description=DESCRIPTION,
         lifespan=lifespan,
         max_body_size=settings.max_request_bytes,
+        docs_url=None,  # served offline by server/api/routes/docs.py
+        redoc_url=None,
     )
     engine = make_engine(settings.effective_database_url)
     app.state.settings = settings

@@ -7,6 +7,7 @@ from fastapi import APIRouter
 from server.api.routes import (
     audit,
     auth,
+    docs,
     health,
     lifecycle,
     live,
@@ -37,5 +38,5 @@ for module in (
     live,
 ):
     api_router.include_router(module.router)
-for module in (viz, pages):  # browser views and pages (issue 6)
+for module in (viz, pages, docs):  # browser views, pages and the offline API docs
     api_router.include_router(module.router)

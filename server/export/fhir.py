@@ -3,7 +3,10 @@
 Codes come from a local CodeSystem (no standard LOINC code exists for SPARC or robot
 corrective force); units are UCUM (``N``, ``m``, ``1``). The subject is the pseudonymous
 patient code, never a name. Observation ids are deterministic (UUID v5 of the identifier),
-so re-exporting the same session yields the same ``fullUrl`` values.
+so re-exporting the same session yields the same ``fullUrl`` values. Iterations (blocks) and
+episodes (repetitions) count from 1, as on the screens: the ``iteration`` and ``episode``
+components and the identifiers (``session-7-iteration-1-episode-1-...``) of the first episode
+say 1, while the REST API addresses it as ``/iterations/0/episodes/0``.
 """
 
 from __future__ import annotations
@@ -65,8 +68,8 @@ def _components(session: TherapySession, episode: Episode) -> list[ObservationCo
         return CodeableConcept(text=label)
 
     return [
-        ObservationComponent(code=text("iteration"), valueInteger=episode.iteration),
-        ObservationComponent(code=text("episode"), valueInteger=episode.index),
+        ObservationComponent(code=text("iteration"), valueInteger=episode.iteration + 1),
+        ObservationComponent(code=text("episode"), valueInteger=episode.index + 1),
         ObservationComponent(code=text("stage"), valueInteger=session.stage),
         ObservationComponent(code=text("method"), valueString=session.method),
         ObservationComponent(code=text("task"), valueString=session.task_key),
@@ -78,7 +81,8 @@ def _observation(
 ) -> BundleEntry:
     spec = METRIC_CODES[key]
     ident = (
-        f"session-{session.id}-iteration-{episode.iteration}-episode-{episode.index}-{spec.code}"
+        f"session-{session.id}-iteration-{episode.iteration + 1}"
+        f"-episode-{episode.index + 1}-{spec.code}"
     )
     observation = Observation(
         identifier=[Identifier(system=OBSERVATION_ID_SYSTEM, value=ident)],

@@ -1,9 +1,14 @@
 """Real headless Chromium (Debian ``chromium``, driven by the playwright pip package; never
 ``playwright install``) against a live server with the real session manager.
 
-Rules from research/web_spec.md section 6: software WebGL (``--enable-unsafe-swiftshader``),
-one viser page at a time, small viewports, generous timeouts. Screenshots go to
-``test-artifacts/`` (gitignored).
+Rules: software WebGL (``--enable-unsafe-swiftshader``), one viser page at a time, small
+viewports, generous timeouts.
+
+Screenshots are test artifacts: every test saves what it checked with ``keep(name, png)``
+into ``test-artifacts/`` at the repository root (listed in ``.gitignore``, overwritten by
+each run), e.g. ``clinic_patient_record.png``, ``clinic_report.png`` and
+``clinic_report_print.png`` (the report as printed). Look at them after a run; CI can
+upload the folder as it is.
 """
 
 from __future__ import annotations

@@ -98,6 +98,8 @@ def test_csv_record_has_units_in_the_header_and_one_row_per_sample(
         "overruns[1]",
     ]
     assert len(rows) == 1 + N_SAMPLES
+    disposition = response.headers["content-disposition"]  # file names count from 1
+    assert disposition == f'attachment; filename="session{stored}_iteration2_episode3.csv"'
     record = sample_record(N_SAMPLES, seed=2)
     assert float(rows[5][5]) == pytest.approx(record["f_corr"][4, 0], rel=1e-8)
 
@@ -146,8 +148,17 @@ def test_fhir_export_is_a_bundle_of_observations_with_ucum_units(
     assert iso_z.match(m1["effectivePeriod"]["start"])
     assert iso_z.match(m1["effectivePeriod"]["end"])
     components = {c["code"]["text"]: c for c in m1["component"]}
-    assert components["iteration"]["valueInteger"] == 0
-    assert components["episode"]["valueInteger"] == 0
+    assert components["iteration"]["valueInteger"] == 1  # exports count from 1
+    assert components["episode"]["valueInteger"] == 1
+    numbers = {
+        (c["iteration"]["valueInteger"], c["episode"]["valueInteger"])
+        for o in observations
+        for c in [{x["code"]["text"]: x for x in o["component"]}]
+    }
+    assert numbers == {(i, j) for i in (1, 2) for j in (1, 2, 3)}
+    assert f"session-{stored}-iteration-2-episode-3-M1-corrective-force" in {
+        o["identifier"][0]["value"] for o in observations
+    }
     assert all(v is not None for o in observations for v in o.values())
     assert len({e["fullUrl"] for e in bundle["entry"]}) == len(bundle["entry"])
 

@@ -15,7 +15,8 @@ EXTERNAL = re.compile(r"""(src|href)\s*=\s*["']?(https?:)?//""", re.IGNORECASE)
 
 
 @pytest.mark.parametrize(
-    ("path", "marker"), [("/app/", "dashboard.js"), ("/app/patient", "patient.js")]
+    ("path", "marker"),
+    [("/app/", "dashboard.js"), ("/app/patient", "patient.js"), ("/app/report", "report.js")],
 )
 def test_pages_are_served_with_a_strict_content_security_policy(
     world: World, path: str, marker: str

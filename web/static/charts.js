@@ -37,8 +37,9 @@ function label(v) {
 }
 
 /**
- * Line chart. opts: {title, xLabel, yLabel, series: [{label, color, points: [{x, y, sd}]}],
- * integerX}. Points are <circle class="pt">; SD bars are <line class="err">.
+ * Line chart. opts: {title, xLabel, yLabel, series: [{label, color, points: [{x, y, sd, title}]}],
+ * integerX, xTicks, xFormat}. Points are <circle class="pt">; SD bars are <line class="err">.
+ * xTicks (values) and xFormat (value -> text) override the x axis, e.g. for dates.
  */
 export function lineChart(opts) {
   const W = 460, H = 260, m = { l: 58, r: 14, t: 30, b: 42 };
@@ -57,8 +58,9 @@ export function lineChart(opts) {
     svg.append(s("line", { x1: m.l, x2: W - m.r, y1: Y(t), y2: Y(t), class: "grid" }));
     svg.append(s("text", { x: m.l - 6, y: Y(t) + 4, "text-anchor": "end" }, label(t)));
   }
-  const xt = opts.integerX ? niceTicks(x0, x1).filter((t) => Number.isInteger(t)) : niceTicks(x0, x1);
-  for (const t of xt) svg.append(s("text", { x: X(t), y: H - m.b + 16, "text-anchor": "middle" }, label(t)));
+  const xt = opts.xTicks || (opts.integerX ? niceTicks(x0, x1).filter((t) => Number.isInteger(t)) : niceTicks(x0, x1));
+  const xText = opts.xFormat || label;
+  for (const t of xt) svg.append(s("text", { x: X(t), y: H - m.b + 16, "text-anchor": "middle", class: "xtick" }, xText(t)));
   svg.append(s("line", { x1: m.l, x2: m.l, y1: m.t, y2: H - m.b, class: "axis" }));
   svg.append(s("line", { x1: m.l, x2: W - m.r, y1: H - m.b, y2: H - m.b, class: "axis" }));
   svg.append(s("text", { x: (W + m.l) / 2, y: H - 6, "text-anchor": "middle" }, opts.xLabel || ""));
@@ -73,7 +75,7 @@ export function lineChart(opts) {
         svg.append(s("line", { class: "err", x1: X(p.x), x2: X(p.x), y1: Y(p.y - p.sd), y2: Y(p.y + p.sd), stroke: se.color, "stroke-width": 1.5 }));
       }
       const dot = s("circle", { class: "pt", cx: X(p.x), cy: Y(p.y), r: 4, fill: se.color });
-      dot.append(s("title", {}, `${se.label}: ${label(p.y)}${p.sd ? " ± " + label(p.sd) : ""} (iteration ${p.x})`));
+      dot.append(s("title", {}, p.title || `${se.label}: ${label(p.y)}${p.sd ? " ± " + label(p.sd) : ""} (iteration ${p.x})`));
       svg.append(dot);
     }
     svg.append(s("text", { x: W - m.r - 4, y: m.t + 4 + 15 * k, "text-anchor": "end", fill: se.color }, se.label));
@@ -126,7 +128,7 @@ export function pathChart(opts) {
     if (mk.label) dot.append(s("title", {}, mk.label));
     svg.append(dot);
   }
-  const legend = opts.paths.filter((p) => p.label && !p.fill).concat((opts.markers || []).length ? [{ label: "via-points", color: "#dc1e1e" }] : []);
+  const legend = opts.paths.filter((p) => p.label && !p.fill).concat((opts.markers || []).length ? [{ label: opts.markerLabel || "via-points", color: "#dc1e1e" }] : []);
   legend.forEach((p, k) => {
     svg.append(s("line", { x1: m + 140 * (k % 3), x2: m + 140 * (k % 3) + 18, y1: H - 24 + 14 * Math.floor(k / 3) - 4, y2: H - 24 + 14 * Math.floor(k / 3) - 4, stroke: p.color, "stroke-width": 3, "stroke-dasharray": p.dash }));
     svg.append(s("text", { x: m + 140 * (k % 3) + 22, y: H - 24 + 14 * Math.floor(k / 3) }, p.label));

@@ -2,6 +2,7 @@
 
 import { api, fmt, h, mount, progressText, progressValue, statusBadge } from "./api.js";
 import { lineChart } from "./charts.js";
+import { invitationCard } from "./invitation.js";
 import { requireLogin, setupLinkIndicator, showAccount } from "./shell.js";
 
 const main = document.getElementById("main");
@@ -64,6 +65,10 @@ async function start() {
     return;
   }
   showAccount(account, () => location.reload());
+  if (!account.patient_ids.length) {  // not linked yet: accept the therapist's invitation
+    mount(main, invitationCard(() => location.reload()));
+    return;
+  }
   mount(main, h("div", { id: "live-slot" }), h("div", { id: "history-slot" }));
   await refresh();
   setInterval(() => refresh().catch(() => {}), 3000);

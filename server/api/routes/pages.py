@@ -1,5 +1,6 @@
 """The browser pages: the therapist dashboard (``/app/``), the patient page
-(``/app/patient``) and their static files (``/static/<name>``) from ``web/static``.
+(``/app/patient``), the printable session report (``/app/report?session=<id>``) and their
+static files (``/static/<name>``) from ``web/static``.
 
 Plain HTML/CSS/JS, no build step and no CDN. The pages log in with ``POST /api/auth/login``
 (httpOnly cookie) and then call the REST API with that cookie. ``/app/tasks.json`` gives the
@@ -59,6 +60,12 @@ def dashboard() -> FileResponse:
 def patient_page() -> FileResponse:
     """The patient's page: own sessions, progress and the live patient view."""
     return _page("patient.html")
+
+
+@router.get("/app/report")
+def report_page() -> FileResponse:
+    """The printable report of an ended session: ``/app/report?session=<id>``."""
+    return _page("report.html")
 
 
 @router.get("/app/tasks.json")

@@ -174,7 +174,11 @@ def record(
     db: DbDep,
     format: Literal["csv", "npz"] = "csv",
 ) -> Response:
-    """The episode's 1 kHz record; ``X-Checksum-SHA256`` is the stored npz's digest."""
+    """The episode's 1 kHz record; ``X-Checksum-SHA256`` is the stored npz's digest.
+
+    The path's ``index``/``episode`` are 0-based addresses; the file name counts from 1 like
+    every export (``/iterations/0/episodes/0`` -> ``session7_iteration1_episode1.csv``).
+    """
     ep = _stored_episode(db, row.id, index, episode)
     try:
         blob = verify_episode(ep)
@@ -193,7 +197,7 @@ def record(
         if format == "npz"
         else record_to_csv(decode_arrays(blob), ep.record_meta.get("units", {})).encode()
     )
-    name = f"session{row.id}_it{index}_ep{episode}.{format}"
+    name = f"session{row.id}_iteration{index + 1}_episode{episode + 1}.{format}"  # from 1
     media = "text/csv; charset=utf-8" if format == "csv" else "application/octet-stream"
     return Response(
         body,

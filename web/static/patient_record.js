@@ -1,0 +1,199 @@
+// #/patient/<id>: one patient's record. Identity code and affected side, notes (saved with
+// who and when; audited), the patient's own log-in (create, reset its password, deactivate, or
+// invite an existing account), archive, progress across sessions per task (dated charts), and
+// every session of the patient with its report.
+
+import { api, h, mount, statusBadge } from "./api.js";
+import { lineChart } from "./charts.js";
+import { ENDED, METRICS, SIDES, blocksText, dateText, metricText, taskText } from "./clinic.js";
+
+const DAY = 86400000; // [ms]
+
+function status(id) {
+  return h("p", { class: "ok-text", role: "status", id, "aria-live": "polite" });
+}
+
+function failed(el, err) {
+  el.className = "error-text";
+  el.textContent = err.message;
+}
+
+function said(el, text) {
+  el.className = "ok-text";
+  el.textContent = text;
+}
+
+// ------------------------------------------------------------------ identity and archive
+function identityCard(p, reload) {
+  const note = status("identity-status");
+  const side = h("select", { id: "record-side", "aria-label": "affected side" }, h("option", { value: "" }, "not recorded"),
+    Object.entries(SIDES).map(([v, text]) => h("option", { value: v, selected: v === p.affected_side }, text)));
+  side.addEventListener("change", async () => {
+    try {
+      await api(`/api/patients/${p.id}`, { method: "PATCH", json: { affected_side: side.value || null } });
+      said(note, "Affected side saved.");
+    } catch (err) { failed(note, err); }
+  });
+  const archive = h("button", { type: "button", id: "archive-record" }, p.archived ? "Restore record" : "Archive record");
+  archive.addEventListener("click", async () => {
+    if (!p.archived && !confirm(`Archive ${p.code}? The record and all its sessions are kept; it is hidden from lists and takes no new sessions.`)) return;
+    try {
+      await api(`/api/patients/${p.id}/${p.archived ? "unarchive" : "archive"}`, { method: "POST" });
+      await reload(p.archived ? "Record restored." : "Record archived: hidden from the patient list, all data kept.");
+    } catch (err) { failed(note, err); }
+  });
+  return h("section", { class: "card", "aria-labelledby": "record-title" },
+    h("div", { class: "row" }, h("h2", { id: "record-title" }, `Patient ${p.code}`), p.archived ? h("span", { class: "badge archived", id: "archived-badge" }, "archived") : null,
+      h("span", { class: "spacer" }),
+      p.archived ? null : h("a", { class: "button primary", href: `#/new?patient=${p.id}`, id: "record-new-session" }, "New session"), archive),
+    h("div", { class: "grid3" },
+      h("div", {}, h("div", { class: "muted" }, "Identity code"), h("div", { class: "big", id: "record-code" }, p.code)),
+      h("div", {}, h("label", { for: "record-side" }, "Affected side"), side),
+      h("div", {}, h("div", { class: "muted" }, "Record added"), h("div", {}, dateText(p.created_at)))),
+    note);
+}
+
+// ------------------------------------------------------------------ notes
+function notesMeta(p) {
+  return p.notes_updated_at ? `Last changed by ${p.notes_updated_by} on ${dateText(p.notes_updated_at)}.` : "No notes yet.";
+}
+
+function notesCard(p) {
+  const text = h("textarea", { id: "patient-notes", rows: 5, maxlength: 20000, "aria-describedby": "notes-meta" }, p.notes);
+  const meta = h("p", { class: "hint", id: "notes-meta" }, notesMeta(p));
+  const note = status("notes-status");
+  const save = h("button", { type: "submit", class: "primary", id: "save-notes" }, "Save notes");
+  const form = h("form", { class: "card", "aria-labelledby": "notes-title" },
+    h("h2", { id: "notes-title" }, "Notes"),
+    h("p", { class: "hint" }, "Every change is recorded with who made it and when. The patient can read these notes."),
+    text, meta, h("div", { class: "row" }, save, note));
+  text.addEventListener("input", () => said(note, "Unsaved changes."));
+  form.addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    save.disabled = true;
+    try {
+      const saved = await api(`/api/patients/${p.id}`, { method: "PATCH", json: { notes: text.value } });
+      meta.textContent = notesMeta(saved);
+      said(note, "Notes saved.");
+    } catch (err) { failed(note, err); } finally { save.disabled = false; }
+  });
+  return form;
+}
+
+// ------------------------------------------------------------------ log-in
+function secretPanel(rows, warning) {
+  return h("div", { class: "secret", id: "login-secret", role: "status" },
+    h("dl", {}, rows.flatMap(([label, value, id]) => [h("dt", {}, label), h("dd", { id, class: "mono" }, value)])),
+    h("p", { class: "hint" }, warning));
+}
+
+function accountActions(p, slot, note, reload) {
+  const run = async (path, confirmText, show) => {
+    if (confirmText && !confirm(confirmText)) return;
+    mount(document.getElementById("secret-slot"));  // an old password never stays on screen
+    said(note, "Working…");
+    try {
+      const out = await api(`/api/patients/${p.id}/${path}`, { method: "POST" });
+      await reload(null);
+      if (show) mount(document.getElementById("secret-slot"), show(out));
+    } catch (err) { failed(note, err); }
+  };
+  const credentials = (out) => secretPanel([["Username", out.username, "secret-username"], ["Password", out.password, "secret-password"]],
+    "Shown only once: give it to the patient now (write it down or print this page). It cannot be shown again; reset the password if it is lost.");
+  if (!p.username) {
+    return [
+      h("button", { type: "button", class: "primary", id: "create-login", onclick: () => run("account", null, credentials) }, "Create log-in"),
+      h("button", { type: "button", id: "invite-login", onclick: () => run("invitations", null, (out) => secretPanel(
+        [["Invitation code", out.code, "secret-code"], ["Valid until", dateText(out.expires_at), "secret-expiry"]],
+        "The patient logs in to their own account and enters this code on their page; it works once. A new code replaces this one.")) }, "Invite an existing account"),
+    ];
+  }
+  return [
+    h("button", { type: "button", id: "reset-password", onclick: () => run("account/password", `Give ${p.username} a new password? The old one stops working at once.`, credentials) }, "Reset password"),
+    p.account_active
+      ? h("button", { type: "button", class: "warn", id: "deactivate-login", onclick: () => run("account/deactivate", `Deactivate ${p.username}? The patient can no longer log in; the record stays.`, null) }, "Deactivate log-in")
+      : h("button", { type: "button", id: "activate-login", onclick: () => run("account/activate", null, null) }, "Reactivate log-in"),
+  ];
+}
+
+function accountCard(p, reload) {
+  const note = status("login-status");
+  const state = p.username
+    ? h("p", {}, "Log-in: ", h("strong", { id: "login-username", class: "mono" }, p.username), " ",
+        h("span", { class: `badge ${p.account_active ? "completed" : "stopped"}`, id: "login-state" }, p.account_active ? "active" : "deactivated"))
+    : h("p", { id: "login-none" }, "This patient has no log-in yet. Create one here, or invite the patient's existing account with a one-time code.");
+  return h("section", { class: "card", "aria-labelledby": "login-title" },
+    h("h2", { id: "login-title" }, "Patient log-in"),
+    h("p", { class: "hint" }, "With a log-in the patient sees their own sessions and the patient view during exercise."),
+    state, h("div", { class: "row" }, accountActions(p, null, note, reload)), h("div", { id: "secret-slot" }), note);
+}
+
+// ------------------------------------------------------------------ progress
+/** Session dates as axis ticks, thinned so labels do not overlap (about 6 per axis). */
+export function dateTicks(times) {
+  const sorted = [...new Set(times)].sort((a, b) => a - b);
+  const span = sorted.length ? sorted.at(-1) - sorted[0] : 0;
+  const gap = span / 6;
+  const ticks = [];
+  for (const t of sorted) if (!ticks.length || t - ticks.at(-1) >= gap) ticks.push(t);
+  const format = span < 2 * DAY
+    ? (t) => new Date(t).toLocaleString([], { day: "numeric", month: "short", hour: "2-digit", minute: "2-digit" })
+    : (t) => new Date(t).toLocaleDateString([], { day: "numeric", month: "short", year: span > 300 * DAY ? "2-digit" : undefined });
+  return { ticks, format };
+}
+
+function metricChart(key, sessions) {
+  const m = METRICS[key];
+  const points = sessions.map((s) => ({
+    x: Date.parse(s.date), y: s[key] === null ? NaN : s[key] * m.scale,
+    title: `${dateText(s.date)} · session #${s.session_id}: ${metricText(key, s[key])} ${m.unit}`.trim(),
+  }));
+  const { ticks, format } = dateTicks(points.map((p) => p.x));
+  return lineChart({
+    title: `${m.title} (${[m.unit, m.hint].filter(Boolean).join(", ")})`, xLabel: "session date", yLabel: m.axis,
+    xTicks: ticks, xFormat: format, series: [{ label: "", color: m.color, points }],
+  });
+}
+
+function progressCard(progress) {
+  const card = h("section", { class: "card", "aria-labelledby": "progress-title", id: "progress" },
+    h("h2", { id: "progress-title" }, "Progress across sessions"),
+    h("p", { class: "hint" }, "One point per session: the mean over its repetitions (interventions: the session's total)."));
+  if (!progress.tasks.length) {
+    card.append(h("div", { class: "empty" }, "No session has run yet: progress appears after the first one."));
+    return card;
+  }
+  for (const task of progress.tasks) {
+    card.append(h("h3", { "data-task": task.task_key }, `Task: ${task.label}`),
+      h("div", { class: "grid2 progress-charts", "data-task": task.task_key }, Object.keys(METRICS).map((key) => metricChart(key, task.sessions))));
+  }
+  return card;
+}
+
+// ------------------------------------------------------------------ sessions
+function sessionsCard(items, progress) {
+  const reps = new Map(progress.tasks.flatMap((t) => t.sessions.map((s) => [s.session_id, s.repetitions])));
+  const body = items.length
+    ? h("table", { id: "record-sessions" }, h("thead", {}, h("tr", {}, ...["Session", "Date", "Task", "Method", "Status", "Repetitions done", ""].map((t) => h("th", { scope: "col" }, t)))),
+        h("tbody", {}, items.map((s) => h("tr", { "data-session": s.id },
+          h("td", {}, h("a", { href: `#/session/${s.id}` }, `#${s.id}`)),
+          h("td", {}, dateText(s.started_at || s.created_at)), h("td", {}, taskText(s.task)), h("td", {}, s.method),
+          h("td", {}, statusBadge(s.status)),
+          h("td", {}, `${reps.get(s.id) || 0} of ${s.iterations * s.episodes}`, h("div", { class: "hint" }, blocksText(s))),
+          h("td", {}, ENDED.includes(s.status) ? h("a", { href: `/app/report?session=${s.id}`, class: "report-link" }, "Report") : null)))))
+    : h("div", { class: "empty" }, "No sessions yet.");
+  return h("section", { class: "card", "aria-labelledby": "record-sessions-title" }, h("h2", { id: "record-sessions-title" }, `Sessions (${items.length})`), body);
+}
+
+export async function patientRecordView(el, r) {
+  const id = Number(r.id);
+  const draw = async (message) => {
+    const [patient, sessions, progress] = await Promise.all([
+      api(`/api/patients/${id}`), api(`/api/sessions?patient_id=${id}&limit=200`), api(`/api/patients/${id}/progress`),
+    ]);
+    mount(el, h("p", {}, h("a", { href: "#/patients" }, "← All patients")),
+      identityCard(patient, draw), notesCard(patient), accountCard(patient, draw), progressCard(progress), sessionsCard(sessions.items, progress));
+    if (message) said(document.getElementById("identity-status"), message);
+  };
+  await draw(null);
+}
