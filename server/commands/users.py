@@ -1,4 +1,5 @@
-"""``telerehab users``: manage accounts from the command line (add, list, deactivate)."""
+"""``telerehab users``: manage accounts from the command line (add, list, deactivate, and
+link a patient account to a patient record, as an admin would)."""
 
 from __future__ import annotations
 
@@ -29,6 +30,9 @@ def register(subparsers: Any) -> None:
     actions.add_parser("list", help="print every account")
     off = actions.add_parser("deactivate", help="block an account's log-in")
     off.add_argument("--username", required=True)
+    link = actions.add_parser("link", help="link a patient account to a patient record")
+    link.add_argument("--username", required=True, help="the patient account")
+    link.add_argument("--patient-id", type=int, required=True, help="the record's id")
     parser.set_defaults(func=run)
 
 
@@ -54,7 +58,8 @@ def _run(args: argparse.Namespace) -> int:
     factory, passwords, engine = _open(args)
     try:
         with factory() as db:
-            handler = {"add": _add, "list": _list, "deactivate": _deactivate}[args.action]
+            handlers = {"add": _add, "list": _list, "deactivate": _deactivate, "link": _link}
+            handler = handlers[args.action]
             return handler(args, db, passwords)
     finally:
         engine.dispose()
@@ -113,4 +118,25 @@ def _deactivate(args: argparse.Namespace, db: Any, passwords: Any) -> int:
     append_audit(db, "user.deactivate", target=f"user:{user.id}", details={"via": "cli"})
     db.commit()
     print(f"deactivated {user.username!r}")
+    return 0
+
+
+def _link(args: argparse.Namespace, db: Any, passwords: Any) -> int:
+    from server.db.crud.patients import PatientConflictError, get_patient, link_account
+    from server.db.crud.users import get_user_by_username
+
+    user = get_user_by_username(db, args.username)
+    if user is None or user.role != "patient":
+        raise CommandError(f"no patient account {args.username!r}; see `telerehab users list`")
+    patient = get_patient(db, args.patient_id, for_update=True)
+    if patient is None:
+        raise CommandError(f"no patient record {args.patient_id}; its therapist sees the id")
+    try:
+        link_account(db, patient, user, None, how="cli")
+    except PatientConflictError:
+        raise CommandError(
+            "the record already has a log-in, or this account is linked to another record"
+        ) from None
+    db.commit()
+    print(f"linked {user.username!r} to patient record {patient.id}")
     return 0
