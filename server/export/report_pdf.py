@@ -72,6 +72,8 @@ def span(seconds: float | None) -> str:
 class ReportPDF(FPDF):
     """A4 portrait with the report's title on every page and page numbers at the foot."""
 
+    session_id: int = 0
+
     def header(self) -> None:
         self.set_font(FONT, "B", 9)
         self.set_text_color(90, 102, 117)
@@ -84,8 +86,6 @@ class ReportPDF(FPDF):
         self.set_font(FONT, "", 8)
         self.set_text_color(90, 102, 117)
         self.cell(0, 5, f"{DISCLAIMER}  Page {self.page_no()}/{{nb}}", align="C")
-
-    session_id: int = 0
 
 
 def _document(report: SessionReport) -> ReportPDF:

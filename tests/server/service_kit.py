@@ -37,11 +37,9 @@ def manager(live: LiveServer) -> SessionManager:
     return runner
 
 
-def new_patient(client: httpx.Client, code: str, username: str | None = None) -> int:
-    body: dict[str, Any] = {"code": code}
-    if username is not None:
-        body["username"] = username
-    response = client.post("/api/patients", json=body)
+def new_patient(client: httpx.Client, code: str) -> int:
+    """A record of the client's therapist (link a log-in with ``LiveServer.add_patient``)."""
+    response = client.post("/api/patients", json={"code": code})
     assert response.status_code == 201, response.text
     return int(response.json()["id"])
 

@@ -43,6 +43,7 @@ def test_log_in_made_from_the_record_is_linked_and_works(
     patient_id = _record(therapist, affected_side="left")
     created = therapist.post(f"/api/patients/{patient_id}/account")
     assert created.status_code == 201, created.text
+    assert created.headers["cache-control"] == "no-store"  # a password is never cached (API)
     body = created.json()
     assert body["username"].startswith("pt-")
     assert body["patient"]["username"] == body["username"]
@@ -177,6 +178,7 @@ def test_notes_edits_are_audited_without_their_text(
         entries = db.scalars(select(AuditEntry).where(AuditEntry.action == "patient.update")).all()
     assert [e.details["fields"] for e in entries] == [["affected_side", "notes"], ["affected_side"]]
     assert all(secret not in str(e.details) for e in entries)
+    assert all(set(e.details) <= {"fields", "notes_sha256"} for e in entries)  # no values
     assert entries[0].actor == "therapist-a"
 
 

@@ -138,7 +138,7 @@ def test_live_stream_delivers_at_least_30hz_during_a_realtime_episode(service) -
 
 def test_browser_input_reaches_the_worker_and_expires_after_the_ttl(service) -> None:  # type: ignore[no-untyped-def]
     client = service.as_user("ther-a")
-    patient = new_patient(client, "E2E-INPUT", username="pat-a")
+    patient = service.add_patient("ther-a", "E2E-INPUT", "pat-a")
     body = session_body(
         patient, pace="realtime", iterations=1, episodes=1, therapist={"kind": "browser"}
     )

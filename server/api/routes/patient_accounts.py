@@ -90,7 +90,10 @@ def _create_account(db: Session, password_hash: str) -> User:
 
 @router.post("/api/patients/{patient_id}/account", status_code=201)
 def create_login(
-    row: OwnPatient, therapist: TherapistUser, db: DbDep, passwords: PasswordsDep
+    row: OwnPatient,
+    therapist: TherapistUser,
+    db: DbDep,
+    passwords: PasswordsDep,
 ) -> PatientCredentialsPublic:
     """Create the patient's log-in, linked to this record; the password is shown once."""
     if row.user_id is not None:
@@ -127,7 +130,10 @@ def _login_of(patient: Patient) -> User:
 
 @router.post("/api/patients/{patient_id}/account/password")
 def reset_password(
-    row: OwnPatient, therapist: TherapistUser, db: DbDep, passwords: PasswordsDep
+    row: OwnPatient,
+    therapist: TherapistUser,
+    db: DbDep,
+    passwords: PasswordsDep,
 ) -> PatientCredentialsPublic:
     """Give the patient's log-in a new password (shown once); the old one stops working."""
     _login_of(row)

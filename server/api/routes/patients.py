@@ -78,7 +78,7 @@ def add_patient(body: PatientCreate, therapist: TherapistUser, db: DbDep) -> Pat
         "patient.create",
         actor=therapist,
         target=f"patient:{patient.id}",
-        details={"code": patient.code, "affected_side": patient.affected_side},
+        details={"code": patient.code},
     )
     db.commit()
     db.refresh(patient)

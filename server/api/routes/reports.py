@@ -49,8 +49,10 @@ def _last_block(db: Session, row: TherapySession, episodes: Sequence[Episode]) -
     records = []
     for ep in (e for e in episodes if e.iteration == last):
         stored = get_episode(db, row.id, ep.iteration, ep.index)
+        if stored is None:
+            continue
         try:
-            records.append(episode_record(stored)) if stored is not None else None
+            records.append(episode_record(stored))
         except RecordCorruptError:
             continue  # drawn without it; the record download reports the corruption
     update = get_iteration(db, row.id, last)
@@ -96,8 +98,5 @@ def report_document(row: VisibleSession, user: ClinicalUser, db: DbDep) -> Respo
     return Response(
         report_pdf(content),
         media_type="application/pdf",
-        headers={
-            "Content-Disposition": f'attachment; filename="session{row.id}_report.pdf"',
-            "Cache-Control": "no-store",
-        },
+        headers={"Content-Disposition": f'attachment; filename="session{row.id}_report.pdf"'},
     )

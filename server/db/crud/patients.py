@@ -101,7 +101,8 @@ def notes_digest(notes: str) -> str:
 def update_patient(
     db: Session, patient: Patient, changes: dict[str, Any], actor: User
 ) -> list[str]:
-    """Apply ``changes`` (``affected_side``, ``notes``); audit the changed field names.
+    """Apply ``changes`` (``affected_side``, ``notes``); audit the changed field names (no
+    values: the audit log is the admin's, and the admin sees no clinical data).
 
     Returns the fields that really changed (an unchanged value writes nothing).
     """
@@ -114,8 +115,6 @@ def update_patient(
         details: dict[str, Any] = {"fields": changed}
         if "notes" in changed:
             details["notes_sha256"] = notes_digest(patient.notes)
-        if "affected_side" in changed:
-            details["affected_side"] = patient.affected_side
         target = f"patient:{patient.id}"
         append_audit(db, "patient.update", actor=actor, target=target, details=details)
     db.flush()
