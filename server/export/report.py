@@ -24,6 +24,7 @@ from server.export.progress import task_label
 from server.export.safety import SafetyEvent, safety_events
 
 OVERLAY_POINTS = 400  # samples kept per drawn path
+CORRECTIONS = ("therapist", "skill")  # via-point sources that are corrections (not start/end)
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,7 @@ class Overlay:
     desired: list[list[float]]  # the task polygon, closed
     reference: list[list[float]]  # the robot's guidance x_r of the block's last repetition
     patient_paths: list[list[list[float]]]  # one per repetition
-    via_points: list[dict[str, Any]]  # therapist corrections kept for the next block
+    via_points: list[dict[str, Any]]  # corrections (therapist's or the skill model's)
 
 
 @dataclass(frozen=True)
@@ -164,13 +165,14 @@ def overlay(
     via_points: Sequence[Mapping[str, Any]],
 ) -> Overlay:
     """The last block's top view from its repetitions' records (``patient_pos`` or ``x``,
-    and ``x_r``) and the via-points stored with the block's policy update."""
+    and ``x_r``) and the corrections among the via-points of the block's policy update (the
+    fixed start and end points are left out)."""
     paths = [_path(r.get("patient_pos", r.get("x"))) for r in records]
     reference = _path(records[-1].get("x_r")) if records else []
     vias = [
         {"t": float(v["t"]), "x": float(v["x"][0]), "y": float(v["x"][1]), "source": v["source"]}
         for v in via_points
-        if {"x", "t", "source"} <= v.keys()
+        if {"x", "t", "source"} <= v.keys() and v["source"] in CORRECTIONS
     ]
     return Overlay(
         block=block,

@@ -233,7 +233,7 @@ def overlay_svg(overlay: Overlay) -> bytes:
             [v["x"] * CM for v in overlay.via_points],
             color="#dc1e1e",
             zorder=5,
-            label="therapist corrections",
+            label="corrections (therapist or skill model)",
         )
     ax.invert_yaxis()
     ax.set_aspect("equal", adjustable="datalim")

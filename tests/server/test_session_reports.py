@@ -57,7 +57,10 @@ def sessions(live: LiveServer) -> dict[str, int]:
                 ids[name],
                 1,
                 reference={"t": sample_record(60)["t"]},
-                via_points=[{"t": 2.5, "x": [0.52, 0.04], "source": "therapist"}],
+                via_points=[
+                    {"t": 0.0, "x": [0.4, -0.15], "source": "start"},
+                    {"t": 2.5, "x": [0.52, 0.04], "source": "therapist"},
+                ],
                 metrics={},
             )
     with live.db() as db:
@@ -78,6 +81,20 @@ def _block_means(live: LiveServer, session_id: int, key: str) -> list[float]:
 def _totals(live: LiveServer, session_id: int, key: str) -> list[float]:
     with live.db() as db:
         return [e.metrics[key] for e in list_episodes(db, session_id)]
+
+
+def test_a_session_stopped_before_any_repetition_still_has_a_report(live: LiveServer) -> None:
+    live.add_user("therapist-a", "therapist")
+    client = live.as_user("therapist-a")
+    patient_id = live.add_patient("therapist-a", "p-1")
+    session_id = client.post("/api/sessions", json=session_body(patient_id)).json()["id"]
+    client.post(f"/api/sessions/{session_id}/start")
+    client.post(f"/api/sessions/{session_id}/stop")
+    body = client.get(f"/api/sessions/{session_id}/report").json()
+    assert (body["blocks"], body["overlay"], body["totals"]["repetitions"]) == ([], None, 0)
+    text = _pdf_text(client.get(f"/api/sessions/{session_id}/report.pdf"))
+    assert "No repetition was stored." in text
+    assert "0 of 6" in text
 
 
 def test_report_is_refused_while_the_session_can_still_run(live: LiveServer) -> None:
