@@ -16,3 +16,6 @@ ROLES: tuple[Role, ...] = get_args(Role)
 #: (as fast as the worker can step; simulated humans only).
 Pace = Literal["realtime", "fast"]
 PACES: tuple[Pace, ...] = get_args(Pace)
+#: The patient's impaired arm(s), recorded on the patient record.
+AffectedSide = Literal["left", "right", "both"]
+AFFECTED_SIDES: tuple[AffectedSide, ...] = get_args(AffectedSide)

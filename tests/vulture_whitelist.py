@@ -87,3 +87,10 @@ _.torque_rate_limited_steps
 
 # numpy array flag set to freeze StartState arrays (control/rig.py).
 _.writeable
+
+# ORM columns written by keyword in constructors or read by the database only.
+_.created_by_id  # server.db.models.PatientInvitation
+_.accepted_by_id
+
+# fpdf2 calls FPDF.footer() on every page (server/export/report_pdf.py).
+_.footer

@@ -7,11 +7,14 @@ from fastapi import APIRouter
 from server.api.routes import (
     audit,
     auth,
+    docs,
     health,
     lifecycle,
     live,
     pages,
+    patient_accounts,
     patients,
+    reports,
     session_data,
     sessions,
     skills,
@@ -25,13 +28,15 @@ for module in (
     auth,
     users,
     patients,
+    patient_accounts,
     sessions,
     lifecycle,
     session_data,
+    reports,
     skills,
     audit,
     live,
 ):
     api_router.include_router(module.router)
-for module in (viz, pages):  # browser views and pages (issue 6)
+for module in (viz, pages, docs):  # browser views, pages and the offline API docs
     api_router.include_router(module.router)

@@ -26,6 +26,7 @@ from server.vocabulary import Pace
 Seed = Annotated[int, Field(ge=0, le=2**32 - 1, description="numpy Generator seed")]
 Coordinate = Annotated[float, Field(ge=-10.0, le=10.0)]  # [m]; box check below
 Corner = Annotated[list[Coordinate], Field(min_length=2, max_length=2, description="[x, y] [m]")]
+TaskFilter = Literal["triangle", "rectangle", "custom"]  # "custom": any custom polygon
 
 
 class CustomTask(StrictModel):

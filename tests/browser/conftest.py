@@ -2,8 +2,13 @@
 ``playwright install``) against a live server with the real session manager.
 
 Rules (docs/decisions.md §5): software WebGL (``--enable-unsafe-swiftshader``),
-one viser page at a time, small viewports, generous timeouts. Screenshots go to
-``test-artifacts/`` (gitignored).
+one viser page at a time, small viewports, generous timeouts.
+
+Screenshots are test artifacts: every test saves what it checked with ``keep(name, png)``
+into ``test-artifacts/`` at the repository root (listed in ``.gitignore``, overwritten by
+each run), e.g. ``clinic_patient_record.png``, ``clinic_report.png`` and
+``clinic_report_print.png`` (the report as printed). Look at them after a run; CI can
+upload the folder as it is.
 """
 
 from __future__ import annotations
@@ -80,9 +85,8 @@ def live(browser: Any, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any
         server.add_user("ther", "therapist", PASSWORD)
         for name in ("pat", "pat2"):
             server.add_user(name, "patient", PASSWORD)
-        ther = server.as_user("ther")
         server.patients = {
-            code: ther.post("/api/patients", json={"code": code, "username": user}).json()["id"]
+            code: server.add_patient("ther", code, user)
             for code, user in (("P-1", "pat"), ("P-2", "pat2"))
         }
         yield server

@@ -28,19 +28,20 @@ from server.schemas.users import UserCreate
 from server.sessions.state_machine import Status
 from server.therapy.study.figures import STYLE
 from server.therapy.study.protocol import StudyConfig
-from server.vocabulary import PACES, ROLES, Pace, Role
+from server.vocabulary import AFFECTED_SIDES, PACES, ROLES, AffectedSide, Pace, Role
 
 EXPECTED: dict[tuple[str, str], tuple[str, ...]] = {
     ("users", "role"): ROLES,
     ("sessions", "status"): tuple(status.value for status in Status),
     ("sessions", "method"): METHODS,
     ("sessions", "pace"): PACES,
+    ("patients", "affected_side"): AFFECTED_SIDES,
 }
-CHECK = re.compile(r"CHECK \((\w+) IN \(([^)]*)\)\)")
+CHECK = re.compile(r"CHECK \((?:\w+ IS NULL OR )?(\w+) IN \(([^)]*)\)\)")
 
 
 def _checks(table: str, sql: str) -> dict[tuple[str, str], tuple[str, ...]]:
-    """Every ``CHECK (column IN ('a', 'b'))`` of one CREATE TABLE statement."""
+    """Every ``CHECK ([column IS NULL OR] column IN ('a', 'b'))`` of one CREATE TABLE."""
     found = {}
     for column, values in CHECK.findall(sql):
         found[(table, column)] = tuple(v.strip().strip("'") for v in values.split(","))
@@ -72,6 +73,7 @@ def test_the_migrated_schema_checks_list_exactly_each_vocabulary(tmp_path: Path)
 
 def test_each_literal_type_and_its_tuple_agree() -> None:
     assert get_args(Method) == METHODS
+    assert get_args(AffectedSide) == AFFECTED_SIDES
     assert get_args(Side) == SIDES
     assert get_args(Role) == ROLES
     assert get_args(Pace) == PACES
