@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import re
 
-from server_testkit import LiveServer
+from tests.server.server_testkit import LiveServer
 
 REFERENCE = re.compile(r"""(?:src|href)\s*=\s*["']([^"']+)["']|\burl:\s*["']([^"']+)["']""")
 

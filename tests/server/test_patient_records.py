@@ -9,13 +9,19 @@ from datetime import timedelta
 
 import httpx
 import pytest
-from server_testkit import PASSWORD, RECORD_UNITS, LiveServer, sample_record, session_body
 from sqlalchemy import select, update
 
 from server.db.crud.records import add_episode
 from server.db.crud.sessions import set_session_status
 from server.db.models import AuditEntry, PatientInvitation
 from server.db.types import utcnow
+from tests.server.server_testkit import (
+    PASSWORD,
+    RECORD_UNITS,
+    LiveServer,
+    sample_record,
+    session_body,
+)
 
 CUSTOM = {"corners": [[0.4, -0.15], [0.65, 0.0], [0.4, 0.15]], "duration": 8.0}
 

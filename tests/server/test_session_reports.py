@@ -12,7 +12,6 @@ from typing import Any
 import httpx
 import pytest
 from pypdf import PdfReader
-from server_testkit import RECORD_UNITS, LiveServer, sample_record, session_body
 from sqlalchemy import select
 
 from server.db.crud.records import add_episode, add_iteration, list_episodes
@@ -20,6 +19,7 @@ from server.db.crud.sessions import set_session_status
 from server.db.models import AuditEntry
 from server.export.report_pdf import number
 from server.export.safety import lifecycle_incidents, safety_events
+from tests.server.server_testkit import RECORD_UNITS, LiveServer, sample_record, session_body
 
 T0 = datetime(2026, 3, 1, 10, 0, tzinfo=UTC)
 
