@@ -167,7 +167,10 @@ class AccumulationBound:
     3. speed governor: all interior via offsets from ``mu_w(t')`` are scaled by one factor
        s in [0, 1], the largest for which the 1 kHz reference peak speed stays below
        ``max_speed_ratio`` x the task's peak speed (or below the undeformed reference's own
-       peak, if that is already higher).  KMP is linear in the via means, so s is exact.
+       peak, if that is already higher) and every bound of :class:`ReferenceBounds` holds,
+       ``max_speed`` included.  KMP is linear in the via means, so s is exact.  When the
+       undeformed reference itself breaks a bound, the step from the current reference is
+       scaled instead (``policy.governor``).
 
     Attributes
     ----------

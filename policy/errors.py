@@ -39,7 +39,18 @@ class ReferenceRejected(PolicyError):
         self.value = float(value)
         self.limit = float(limit)
         suffix = f" ({detail})" if detail else ""
+        found, limit_text = _distinct(self.value, self.limit)
         super().__init__(
-            f"reference rejected: {bound} bound violated, found {self.value:.6g} "
-            f"but the limit is {self.limit:.6g}{suffix}"
+            f"reference rejected: {bound} bound violated, found {found} "
+            f"but the limit is {limit_text}{suffix}"
         )
+
+
+def _distinct(value: float, limit: float) -> tuple[str, str]:
+    """Both numbers with 6 significant digits, or as many more as it takes to tell them apart
+    (a value a hair above its limit must not read "found 0.6 but the limit is 0.6")."""
+    for digits in range(6, 18):
+        a, b = f"{value:.{digits}g}", f"{limit:.{digits}g}"
+        if a != b or value == limit:
+            return a, b
+    return repr(value), repr(limit)

@@ -37,12 +37,66 @@ class ForceEvent:
         Force norm at the onset, after filtering [N].
     count : int
         Number of raw events merged into this one.
+    peak : float
+        Largest filtered force norm of the push, from the onset until the norm falls back
+        below the threshold [N] (NaN when unknown).
+    episode : int
+        Index of the demonstration the event came from (-1 when unknown or merged).
     """
 
     t_v: float
     direction: FloatArray
     magnitude: float
     count: int = 1
+    peak: float = float("nan")
+    episode: int = -1
+
+
+@dataclass(frozen=True)
+class Correction:
+    """One therapist push over the threshold and what it did to the next reference.
+
+    Attributes
+    ----------
+    episode : int
+        Index of its episode among the demonstrations given to the update (0-based).
+    t : float
+        Onset of the push (rising edge of the filtered force norm) [s].
+    peak_force : float
+        Largest filtered force norm of the push [N].
+    via_time : float or None
+        t' of the via-point it shaped (pushes merged across episodes share one); None when it
+        shaped none.
+    share : float
+        Fraction of its correction kept in the new reference, in [0, 1]: 1 used in full, less
+        when the speed governor scaled it to fit the bounds, 0 when not used.
+    shift : float
+        Distance the via-point moved the reference at t' [m] (after scaling; 0 if not used).
+    dropped : str or None
+        Why it was not used at all: ``"edge"`` (its via-point time t_v + delay fell outside
+        the episode), ``"older"`` (its episode is not among the ``n_recent`` used) or
+        ``"rejected"`` (the new reference failed validation and was not used); None otherwise.
+    """
+
+    episode: int
+    t: float
+    peak_force: float
+    via_time: float | None = None
+    share: float = 0.0
+    shift: float = 0.0
+    dropped: str | None = None
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain data (JSON-ready)."""
+        return {
+            "episode": self.episode,
+            "t": self.t,
+            "peak_force": self.peak_force,
+            "via_time": self.via_time,
+            "share": self.share,
+            "shift": self.shift,
+            "dropped": self.dropped,
+        }
 
 
 def lowpass_force(t: FloatArray, force: FloatArray, cutoff_hz: float | None) -> FloatArray:
@@ -119,8 +173,16 @@ def detect_force_events(
         window = (t >= t[k]) & (t <= t[k] + direction_window)
         mean_force = filtered[window].mean(axis=0) if direction_window > 0 else filtered[k]
         direction = mean_force / np.linalg.norm(mean_force)
-        events.append(ForceEvent(t_v=float(t[k]), direction=direction, magnitude=float(norm[k])))
+        peak = _push_peak(norm, k, threshold)
+        events.append(ForceEvent(float(t[k]), direction, float(norm[k]), peak=peak))
     return events
+
+
+def _push_peak(norm: FloatArray, k: int, threshold: float) -> float:
+    """Largest ``norm`` from sample k until it falls back to ``threshold`` or below [N]."""
+    below = np.flatnonzero(norm[k:] <= threshold)
+    end = k + int(below[0]) if below.size else norm.size
+    return float(norm[k : max(end, k + 1)].max())
 
 
 def merge_events(events: Sequence[ForceEvent], window: float) -> list[ForceEvent]:
@@ -130,6 +192,11 @@ def merge_events(events: Sequence[ForceEvent], window: float) -> list[ForceEvent
     mean time.  The merged direction is the normalised mean of the unit directions (the
     strongest event's direction if they cancel).
     """
+    return [merge_cluster(cluster) for cluster in cluster_events(events, window)]
+
+
+def cluster_events(events: Sequence[ForceEvent], window: float) -> list[list[ForceEvent]]:
+    """The clusters :func:`merge_events` averages, in time order (each sorted by onset)."""
     ordered = sorted(events, key=lambda e: e.t_v)
     clusters: list[list[ForceEvent]] = []
     for event in ordered:
@@ -137,10 +204,11 @@ def merge_events(events: Sequence[ForceEvent], window: float) -> list[ForceEvent
             clusters[-1].append(event)
         else:
             clusters.append([event])
-    return [_merge_cluster(cluster) for cluster in clusters]
+    return clusters
 
 
-def _merge_cluster(cluster: list[ForceEvent]) -> ForceEvent:
+def merge_cluster(cluster: Sequence[ForceEvent]) -> ForceEvent:
+    """One event for a cluster: mean onset, normalised mean direction, mean magnitude."""
     mean_dir = np.mean([e.direction for e in cluster], axis=0)
     norm = float(np.linalg.norm(mean_dir))
     if norm < 1e-9:
@@ -150,4 +218,5 @@ def _merge_cluster(cluster: list[ForceEvent]) -> ForceEvent:
         direction=mean_dir / norm,
         magnitude=float(np.mean([e.magnitude for e in cluster])),
         count=sum(e.count for e in cluster),
+        peak=float(np.max([e.peak for e in cluster])),
     )

@@ -1,4 +1,4 @@
-"""Reference trajectories for the patient-side controller: iteration 0, validation, speed governor.
+"""Reference trajectories for the patient-side controller: iteration 0 and validation.
 
 ``validate_reference`` is the last gate before a reference reaches the controller: it checks
 that the samples are finite, inside the workspace box, below the speed and acceleration bounds
@@ -102,30 +102,3 @@ def _check_workspace(position: FloatArray, bounds: ReferenceBounds) -> None:
             raise ReferenceRejected(f"workspace_low[{_AXES[a]}]", lo, float(low[a]), "m")
         if hi > high[a]:
             raise ReferenceRejected(f"workspace_high[{_AXES[a]}]", hi, float(high[a]), "m")
-
-
-def governor_scale(v_base: FloatArray, v_full: FloatArray, limit: float) -> float:
-    """Largest s in [0, 1] with max_t ||v_base + s (v_full - v_base)|| <= max(limit, peak(v_base)).
-
-    Exact per sample: ||b + s D||^2 <= L^2 is a quadratic in s that holds at s = 0.
-
-    Parameters
-    ----------
-    v_base : ndarray, shape (T, d)
-        Velocity of the undeformed reference [m/s].
-    v_full : ndarray, shape (T, d)
-        Velocity with the full via-point deformation [m/s].
-    limit : float
-        Speed limit [m/s].
-    """
-    lim = max(limit, peak_speed(v_base))
-    dv = v_full - v_base
-    a = np.einsum("td,td->t", dv, dv)
-    b = 2.0 * np.einsum("td,td->t", v_base, dv)
-    c = np.einsum("td,td->t", v_base, v_base) - lim * lim
-    moving = a > 1e-300
-    if not np.any(moving):
-        return 1.0
-    a, b, c = a[moving], b[moving], np.minimum(c[moving], 0.0)
-    roots = (-b + np.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
-    return float(np.clip(roots.min(), 0.0, 1.0))

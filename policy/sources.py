@@ -11,14 +11,21 @@ means mu_w(t') (no deformation), which the speed governor scales toward.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from policy._arrays import FloatArray, interp_rows
 from policy.config import PolicyConfig
 from policy.data import Demonstration, Reference, TaskSpec, ViaPoint, ViaSource
-from policy.events import ForceEvent, detect_force_events, merge_events
+from policy.events import (
+    Correction,
+    ForceEvent,
+    cluster_events,
+    detect_force_events,
+    merge_cluster,
+)
 from policy.gmm import GMMParams
 from policy.gmr import gmr
 from policy.skill import SkillModel
@@ -43,6 +50,9 @@ class ViaRequests:
         Source of each point.
     n_events : int
         Raw therapist events behind them (0 for other sources).
+    corrections : tuple of Correction
+        The raw therapist events, each with the via-point time it went into (``share`` and
+        ``shift`` are filled in once the reference is fitted).
     """
 
     times: FloatArray
@@ -51,6 +61,7 @@ class ViaRequests:
     covs: FloatArray
     sources: tuple[ViaSource, ...]
     n_events: int = 0
+    corrections: tuple[Correction, ...] = ()
 
     @property
     def size(self) -> int:
@@ -64,11 +75,15 @@ class ViaRequests:
 
     def with_means(self, means: FloatArray) -> ViaRequests:
         """Same points with other means (L, d) [m]."""
-        return ViaRequests(self.times, means, self.neutral, self.covs, self.sources, self.n_events)
+        return replace(self, means=means)
 
     def scaled(self, scale: float) -> ViaRequests:
         """Deformation scaled toward the neutral means: neutral + s (means - neutral)."""
-        return self.with_means(self.neutral + scale * (self.means - self.neutral))
+        return self.toward(self.neutral, scale)
+
+    def toward(self, anchor: FloatArray, scale: float) -> ViaRequests:
+        """Means moved from ``anchor`` (L, d) [m] by the fraction s: anchor + s (means - anchor)."""
+        return self.with_means(anchor + scale * (self.means - anchor))
 
     def plus(self, other: ViaRequests) -> ViaRequests:
         """Concatenation of two request sets."""
@@ -79,6 +94,7 @@ class ViaRequests:
             covs=np.concatenate([self.covs, other.covs]),
             sources=self.sources + other.sources,
             n_events=self.n_events + other.n_events,
+            corrections=self.corrections + other.corrections,
         )
 
     def via_points(self) -> tuple[ViaPoint, ...]:
@@ -103,12 +119,14 @@ def endpoint_requests(
     return ViaRequests(ends, x_e, x_e, covs, ("start", "end"))
 
 
-def therapist_events(demos: Sequence[Demonstration], config: PolicyConfig) -> list[ForceEvent]:
-    """Raw force events of all episodes (before merging)."""
+def therapist_events(
+    demos: Sequence[Demonstration], config: PolicyConfig, first: int = 0
+) -> list[ForceEvent]:
+    """Raw force events of all episodes (before merging), tagged ``episode = first + j``."""
     via = config.via
     found: list[ForceEvent] = []
-    for demo in demos:
-        found += detect_force_events(
+    for j, demo in enumerate(demos):
+        events = detect_force_events(
             demo.t,
             demo.f_therapist,
             via.force_threshold,
@@ -116,7 +134,13 @@ def therapist_events(demos: Sequence[Demonstration], config: PolicyConfig) -> li
             via.lowpass_hz,
             via.direction_window,
         )
+        found += [replace(e, episode=first + j) for e in events]
     return found
+
+
+def unused_corrections(events: Sequence[ForceEvent], reason: str) -> tuple[Correction, ...]:
+    """Corrections of ``events`` that shaped no via-point, for ``reason``."""
+    return tuple(Correction(e.episode, e.t_v, e.peak, dropped=reason) for e in events)
 
 
 def therapist_requests(
@@ -126,16 +150,20 @@ def therapist_requests(
     config: PolicyConfig,
     gmm: GMMParams,
     kmp_cov: CovarianceAt,
+    first: int = 0,
 ) -> ViaRequests | None:
     """Via-points from the therapist forces: events merged across episodes, t' = t_v + delay.
 
-    Points outside (0, dT) are dropped.  Returns None when there is no event.
+    Points outside (0, dT) are dropped.  Returns None when there is no event.  ``first`` is
+    the episode index of ``demos[0]`` (for the corrections' ``episode``).
     """
-    events = therapist_events(demos, config)
-    merged = merge_events(events, config.via.merge_window)
+    events = therapist_events(demos, config, first)
+    clusters = cluster_events(events, config.via.merge_window)
+    merged = [merge_cluster(cluster) for cluster in clusters]
     times = np.array([e.t_v + config.via.delay for e in merged])
     tol = config.kmp.replace_tol
     inside = (times > tol) & (times < task.duration - tol)
+    corrections = _corrections(clusters, times, inside)
     if not np.any(inside):
         return None
     times = times[inside]
@@ -145,7 +173,20 @@ def therapist_requests(
     covs = _interior_covs(times, config, gmm, kmp_cov, task.dim)
     therapist: ViaSource = "therapist"
     sources = (therapist,) * times.size
-    return ViaRequests(times, means, mu, covs, sources, len(events))
+    return ViaRequests(times, means, mu, covs, sources, len(events), corrections)
+
+
+def _corrections(
+    clusters: list[list[ForceEvent]], times: FloatArray, inside: NDArray[np.bool_]
+) -> tuple[Correction, ...]:
+    """One Correction per raw event, naming its cluster's via-point time (or 'edge')."""
+    out: list[Correction] = []
+    for cluster, t_via, kept in zip(clusters, times, inside, strict=True):
+        if not kept:
+            out += unused_corrections(cluster, "edge")
+            continue
+        out += [Correction(e.episode, e.t_v, e.peak, via_time=float(t_via)) for e in cluster]
+    return tuple(sorted(out, key=lambda c: (c.episode, c.t)))
 
 
 def skill_requests(

@@ -9,31 +9,17 @@
 3. clear prior points near the via-points (``clear_window``, ``endpoint_clear_window``), insert
    the via-points: D_U = D_P u D_T;
 4. KMP mean and analytic velocity on the task's time base (1 kHz), with the speed governor of
-   :class:`policy.config.AccumulationBound`; KMP covariance on the N-grid;
+   :class:`policy.config.AccumulationBound`, which also fits the reference inside every
+   bound of ``config.bounds`` (:mod:`policy.governor`); KMP covariance on the N-grid;
 5. validate the reference (``policy.reference.validate_reference``);
-6. the skill-dataset row (s_i, slot targets, mask).
-
-No random numbers are drawn: the same inputs give bit-identical outputs.
-
-How the therapy loop uses it (Algorithm 1, ILC reading, x_r^0 = x_e)::
-
-    reference, previous, dataset = reference_from_desired(task), None, []
-    for i in range(I):
-        demos = ...  # J episodes on `reference` -> Demonstration(t, x, f_therapist)
-        update = update_policy(demos, task, reference, config, previous_gmm=previous)
-        dataset.append(update.skill_sample)
-        reference, previous = update.reference, update.gmm
-    skill = fit_skill_model(dataset, task, config.pls)
-    # reproduced (Stage 2): update_policy(..., via_source="skill", skill_model=skill)
-
-With ``via_source='skill'`` the returned ``skill_sample`` holds the predicted slots; keep only
-therapist rows in the skill dataset.
+6. the skill-dataset row (s_i, slot targets, mask) and the list of therapist corrections with
+   what became of each (:class:`policy.events.Correction`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -43,13 +29,13 @@ from policy._threads import single_blas_thread
 from policy.config import PolicyConfig
 from policy.data import Demonstration, Reference, TaskSpec, ViaPoint
 from policy.errors import PolicyError, ReferenceRejected
+from policy.events import Correction
 from policy.gmm import GMMParams, fit_gmm
 from policy.gmr import gmr
-from policy.kmp import KMPDatabase, KMPModel, fit_kmp, predict_batch
+from policy.governor import Governed, govern
+from policy.kmp import KMPDatabase, KMPModel, fit_kmp
 from policy.reference import (
     ReferenceCheck,
-    desired_velocity,
-    governor_scale,
     peak_speed,
     validate_reference,
 )
@@ -61,7 +47,9 @@ from policy.sources import (
     endpoint_requests,
     gmr_covariance,
     skill_requests,
+    therapist_events,
     therapist_requests,
+    unused_corrections,
 )
 from policy.viapoints import CovarianceAt
 
@@ -80,7 +68,17 @@ class UpdateDiagnostics:
     n_interior_via_points : int
         Therapist or skill via-points inserted.
     deformation_scale : float
-        Speed-governor factor s in [0, 1] applied to the interior via offsets (1 = none).
+        Governor factor s in [0, 1] applied to the interior via offsets from the anchor (1 =
+        none): the share of each therapist correction kept.
+    update_fraction : float
+        Share of the step from the anchor to the unbounded new reference that was taken
+        (1 with the preference anchor: the preference update is always taken in full).
+    anchor : str
+        'preference', 'current' or 'desired': what the governor scaled from (see above).
+    limited_by : str or None
+        The bound that made the governor scale (e.g. 'max_speed'); None when nothing did.
+    limit : float
+        That bound's limit in its unit (NaN when ``limited_by`` is None).
     gmm_iterations : int
         EM iterations.
     gmm_converged : bool
@@ -101,6 +99,10 @@ class UpdateDiagnostics:
     kmp_points: int
     kmp_jitter: float
     reference_check: ReferenceCheck
+    update_fraction: float = 1.0
+    anchor: str = "preference"
+    limited_by: str | None = None
+    limit: float = float("nan")
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,6 +129,10 @@ class PolicyUpdate:
         s_i and the slot target row + mask for the skill dataset.
     diagnostics : UpdateDiagnostics
         Counts, governor factor, EM and KMP details.
+    corrections : tuple of Correction
+        Every therapist push over the threshold in the demonstrations given, by episode and
+        time, with the share of it the new reference kept (empty unless
+        ``via_source='therapist'``).
     """
 
     grid: FloatArray
@@ -138,6 +144,7 @@ class PolicyUpdate:
     kmp_cov: FloatArray
     skill_sample: SkillSample
     diagnostics: UpdateDiagnostics
+    corrections: tuple[Correction, ...] = ()
 
     def to_dict(self, include_reference: bool = False) -> dict[str, object]:
         """Plain-data form (lists) for storage; the 1 kHz reference only if asked for."""
@@ -150,6 +157,7 @@ class PolicyUpdate:
             "via_points": [v.to_dict() for v in self.via_points],
             "skill_sample": self.skill_sample.to_dict(),
             "diagnostics": asdict(self.diagnostics),
+            "corrections": [c.to_dict() for c in self.corrections],
         }
         if include_reference:
             ref = self.reference
@@ -201,15 +209,20 @@ def update_policy(
     _check_inputs(demos, task, reference, via_source, skill_model)
     with single_blas_thread():
         grid = time_grid(task.duration, config.n_waypoints)
-        recent = list(demos)[-config.n_recent :]
+        older, recent = _split_recent(demos, config.n_recent)
         positions = resample_demonstrations(recent, grid)
         gmm = fit_gmm(joint_samples(grid, positions), config.gmm, previous_gmm)
         mu_w, sigma_w = gmr(gmm, grid)
         prior = KMPDatabase(t=grid, mean=mu_w, cov=sigma_w)
         kmp_cov = _prior_kmp_cov(prior, config, task.duration)
         interior: ViaRequests | None = None
+        unused: tuple[Correction, ...] = ()
         if via_source == "therapist":
-            interior = therapist_requests(recent, task, reference, config, gmm, kmp_cov)
+            first = len(older)
+            interior = therapist_requests(recent, task, reference, config, gmm, kmp_cov, first)
+            unused = unused_corrections(therapist_events(older, config), "older")
+            if interior is None:
+                unused += unused_corrections(therapist_events(recent, config, first), "edge")
         elif via_source == "skill" and skill_model is not None:
             interior = skill_requests(
                 skill_model, task, reference, config, gmm, grid, mu_w, kmp_cov
@@ -217,7 +230,17 @@ def update_policy(
         requests = endpoint_requests(task, config, gmr_covariance(gmm), kmp_cov)
         if interior is not None:
             requests = requests.plus(interior)
+        requests = replace(requests, corrections=unused + requests.corrections)
         return _finish(task, reference, config, gmm, prior, requests)
+
+
+def _split_recent(
+    demos: Sequence[Demonstration], n_recent: int
+) -> tuple[list[Demonstration], list[Demonstration]]:
+    """(older, recent): the last ``n_recent`` demonstrations and those before them."""
+    items = list(demos)
+    cut = max(0, len(items) - n_recent)
+    return items[:cut], items[cut:]
 
 
 def _check_inputs(
@@ -260,30 +283,20 @@ def _finish(
     prior: KMPDatabase,
     requests: ViaRequests,
 ) -> PolicyUpdate:
-    """Clear, insert, fit the KMP, sample and validate the reference, assemble the result."""
+    """Clear, insert, fit the KMP, govern and validate the reference, assemble the result."""
     cleared = prior.remove_within(_clear_intervals(task.duration, requests, config))
     tol = config.kmp.replace_tol
     database = cleared.insert(requests.times, requests.means, requests.covs, tol)
     model = fit_kmp(database, config.kmp, task.duration)
-    position, velocity, scale = _sample(model, cleared, task, config, requests)
-    new_reference = Reference(t=task.t, position=position, velocity=velocity)
+    governed = govern(model, cleared, task, reference, config, requests)
+    new_reference = governed.reference
     rejected: ReferenceRejected | None = None
     try:
         check = validate_reference(new_reference, task, config.bounds)
     except ReferenceRejected as exc:
         rejected = exc
-        check = ReferenceCheck(peak_speed(velocity), float("nan"), float("nan"))
-    vias = requests.scaled(scale).via_points()
-    diagnostics = UpdateDiagnostics(
-        n_force_events=requests.n_events,
-        n_interior_via_points=requests.interior_times().size,
-        deformation_scale=scale,
-        gmm_iterations=gmm.n_iter,
-        gmm_converged=gmm.converged,
-        kmp_points=model.database.size,
-        kmp_jitter=model.jitter,
-        reference_check=check,
-    )
+        check = ReferenceCheck(peak_speed(new_reference.velocity), float("nan"), float("nan"))
+    vias = governed.requests.via_points()
     update = PolicyUpdate(
         grid=prior.t,
         mu_w=prior.mean,
@@ -293,12 +306,54 @@ def _finish(
         reference=new_reference,
         kmp_cov=model.covariance(prior.t),
         skill_sample=skill_sample(vias, task, prior.t, prior.mean, reference, config.pls),
-        diagnostics=diagnostics,
+        diagnostics=_diagnostics(requests, governed, gmm, model, check),
+        corrections=_settled(requests, governed, reference, rejected is not None),
     )
     if rejected is not None:
         rejected.update = update  # the caller keeps its reference; the rest is still valid
         raise rejected
     return update
+
+
+def _diagnostics(
+    requests: ViaRequests,
+    governed: Governed,
+    gmm: GMMParams,
+    model: KMPModel,
+    check: ReferenceCheck,
+) -> UpdateDiagnostics:
+    return UpdateDiagnostics(
+        n_force_events=requests.n_events,
+        n_interior_via_points=requests.interior_times().size,
+        deformation_scale=governed.scale,
+        gmm_iterations=gmm.n_iter,
+        gmm_converged=gmm.converged,
+        kmp_points=model.database.size,
+        kmp_jitter=model.jitter,
+        reference_check=check,
+        update_fraction=governed.fraction,
+        anchor=governed.anchor,
+        limited_by=governed.fit.limited_by,
+        limit=governed.fit.limit,
+    )
+
+
+def _settled(
+    requests: ViaRequests, governed: Governed, reference: Reference, rejected: bool
+) -> tuple[Correction, ...]:
+    """The corrections with the share of each kept and the shift of its via-point."""
+    out = []
+    final = governed.requests
+    for c in requests.corrections:
+        if c.dropped is not None or c.via_time is None:
+            out.append(c)
+        elif rejected:
+            out.append(replace(c, dropped="rejected"))
+        else:
+            k = int(np.argmin(np.abs(final.times - c.via_time)))
+            moved = final.means[k] - reference.position_at(final.times[k : k + 1])[0]
+            out.append(replace(c, share=governed.scale, shift=float(np.linalg.norm(moved))))
+    return tuple(out)
 
 
 def _clear_intervals(
@@ -315,32 +370,3 @@ def _clear_intervals(
             (t - via.clear_window, t + via.clear_window) for t in requests.interior_times()
         ]
     return intervals
-
-
-def _sample(
-    model: KMPModel,
-    cleared: KMPDatabase,
-    task: TaskSpec,
-    config: PolicyConfig,
-    requests: ViaRequests,
-) -> tuple[FloatArray, FloatArray, float]:
-    """Reference position and velocity on ``task.t`` and the speed-governor scale s.
-
-    KMP is linear in the database means, so the reference with the via offsets scaled by s is
-    base + s (full - base), where base has every via-point at its neutral mean.
-    """
-    position, velocity = model.mean_and_velocity(task.t)
-    ratio = config.via.accumulation.max_speed_ratio
-    if ratio is None or np.array_equal(requests.means, requests.neutral):
-        return position, velocity, 1.0
-    # never plan above the validation bound either (fast tasks: ratio x peak can exceed it)
-    limit = min(ratio * peak_speed(desired_velocity(task)), config.bounds.max_speed)
-    if peak_speed(velocity) <= limit:  # the governor cannot bind: skip the base reference
-        return position, velocity, 1.0
-    base_db = cleared.insert(
-        requests.times, requests.neutral, requests.covs, config.kmp.replace_tol
-    )
-    alpha_base = model.solve_means(base_db.mean)
-    pos_b, vel_b = predict_batch(model.database.t, model.rho, [alpha_base], task.t, model.offset)[0]
-    scale = governor_scale(vel_b, velocity, limit)
-    return pos_b + scale * (position - pos_b), vel_b + scale * (velocity - vel_b), scale

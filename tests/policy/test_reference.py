@@ -1,4 +1,4 @@
-"""Reference validation names the failed bound; iteration 0 is x_e; the speed governor is exact."""
+"""Reference validation names the failed bound; iteration 0 is x_e."""
 
 from __future__ import annotations
 
@@ -13,7 +13,6 @@ from policy import (
     reference_from_desired,
     validate_reference,
 )
-from policy.reference import governor_scale, peak_speed
 
 
 def _shifted(task: TaskSpec, offset: np.ndarray) -> Reference:
@@ -58,20 +57,3 @@ def test_rejection_reports_the_value_found_and_the_limit(triangle: TaskSpec) -> 
         validate_reference(
             reference_from_desired(triangle), triangle, ReferenceBounds(max_speed=0.1)
         )
-
-
-def test_governor_scale_is_the_largest_admissible_factor() -> None:
-    rng = np.random.default_rng(1)
-    base = 0.1 * rng.standard_normal((500, 2))
-    full = base + 0.5 * rng.standard_normal((500, 2))
-    limit = 1.2 * peak_speed(base)
-    s = governor_scale(base, full, limit)
-    assert 0.0 < s < 1.0
-    assert peak_speed(base + s * (full - base)) == pytest.approx(limit, rel=1e-9)
-    assert governor_scale(base, base + 1e-6, limit) == 1.0
-
-
-def test_governor_never_forbids_what_the_undeformed_reference_already_does() -> None:
-    base = np.array([[1.0, 0.0], [0.1, 0.0]])
-    full = np.array([[1.0, 0.0], [0.5, 0.0]])
-    assert governor_scale(base, full, 0.2) == 1.0  # limit rises to the base's own peak

@@ -184,7 +184,8 @@ def test_paper_kmp_covariance_mode_uses_the_prior_kmp_covariance(
     up = _update(triangle, noisy_triangles, cfg)
     prior = fit_kmp(KMPDatabase(up.grid, up.mu_w, up.sigma_w), cfg.kmp, triangle.duration)
     via = _interior(up)[0]
-    np.testing.assert_allclose(via.cov, prior.covariance(np.array([via.t]))[0], rtol=1e-12)
+    # one time vs a batch of times: BLAS round-off differs by ~1e-12 relative
+    np.testing.assert_allclose(via.cov, prior.covariance(np.array([via.t]))[0], rtol=1e-9)
 
 
 def test_a_rejected_reference_still_carries_the_preference_model_and_skill_row(
