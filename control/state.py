@@ -57,13 +57,33 @@ class LiveFrame:
 
 
 @dataclass(frozen=True)
+class CorrectionNote:
+    """One therapist push of the last block and what became of it (for the views).
+
+    ``share`` is the fraction of the correction the next reference kept (0 if unused) and
+    ``dropped`` why it was not used at all: "edge" (too close to the start or end of the
+    repetition), "older" (not among the repetitions the update uses), "rejected" (the new
+    reference failed its safety check), or None.
+    """
+
+    episode: int
+    time: float  # onset in the repetition [s]
+    force: float  # peak of the push [N]
+    share: float  # [0, 1]
+    shift: float  # how far it moved the reference [m]
+    dropped: str | None = None
+
+
+@dataclass(frozen=True)
 class IterationOverlay:
     """What the views draw for the current iteration (patient base frame, planar [m]).
 
     desired (N, 2): x_e; reference (N, 2): x_r^i in use; gmr_mean (N, 2) and gmr_sd (N, 2):
     the preference model of the *previous* iteration (empty before the first update);
     via_points (L, 2) with via_times (L,); previous_paths: the last J actual paths, each
-    (M, 2).
+    (M, 2). corrections: the last block's therapist pushes; rejected: why its new reference
+    was not used (None when it was); limited_by and limit: the bound that made the governor
+    scale the corrections (e.g. "max_speed", 0.6 m/s), None and NaN when nothing did.
     """
 
     iteration: int
@@ -74,3 +94,7 @@ class IterationOverlay:
     via_points: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
     via_times: FloatArray = field(default_factory=lambda: np.zeros(0))
     previous_paths: tuple[FloatArray, ...] = ()
+    corrections: tuple[CorrectionNote, ...] = ()
+    rejected: str | None = None
+    limited_by: str | None = None
+    limit: float = float("nan")

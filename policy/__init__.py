@@ -17,7 +17,7 @@ from policy.config import (
 )
 from policy.data import Demonstration, Reference, TaskSpec, ViaPoint
 from policy.errors import InsufficientDataError, PolicyError, ReferenceRejected
-from policy.events import ForceEvent, detect_force_events, merge_events
+from policy.events import Correction, ForceEvent, detect_force_events, merge_events
 from policy.gmm import GMMParams, fit_gmm
 from policy.gmr import gmr
 from policy.kmp import KMPDatabase, KMPModel, fit_kmp
@@ -31,6 +31,7 @@ from policy.update import PolicyUpdate, UpdateDiagnostics, update_policy
 
 __all__ = [
     "AccumulationBound",
+    "Correction",
     "Demonstration",
     "EpisodeMetrics",
     "ForceEvent",

@@ -12,10 +12,13 @@ import contextlib
 import logging
 import multiprocessing as mp
 import threading
+from dataclasses import replace
 from typing import Any
 
+import numpy as np
+
 from control.record import EpisodeRecord
-from control.state import IterationOverlay
+from control.state import CorrectionNote, IterationOverlay
 from server.db.crud.sessions import get_session, set_session_status, update_progress
 from server.db.models import SkillModel
 from server.execution.persist import plan_for, restore, store_episode, store_iteration
@@ -23,7 +26,7 @@ from server.execution.shared import SharedBlock
 from server.execution.worker import EpisodeOrder, worker_main
 from server.runner import RunnerContext
 from server.sessions.state_machine import Status
-from server.therapy.algorithm import TherapyLoop
+from server.therapy.algorithm import IterationResult, TherapyLoop
 
 log = logging.getLogger("telerehab.driver")
 SPAWN = mp.get_context("spawn")
@@ -226,25 +229,41 @@ class SessionDriver(threading.Thread):
         except Exception:  # the session may have been stopped meanwhile
             log.exception("could not report %s for session %s", status, self.session_id)
 
-    def _set_overlay(self, loop: TherapyLoop, result: Any) -> None:
-        import numpy as np
-
+    def _set_overlay(self, loop: TherapyLoop, result: IterationResult | None) -> None:
         spec = loop.spec
         step = max(1, len(spec.t) // 400)
         ref = loop.reference.position[::step]
         overlay = IterationOverlay(loop.iteration, spec.x_e[::step].copy(), ref.copy())
         if result is not None and result.update is not None:
-            u = result.update
-            sd = np.sqrt(np.maximum(np.diagonal(u.sigma_w, axis1=1, axis2=2), 0.0))
-            vias = [v for v in result.via_points if v.source in ("therapist", "skill")]
-            overlay = IterationOverlay(
-                loop.iteration,
-                overlay.desired,
-                overlay.reference,
-                u.mu_w.copy(),
-                sd,
-                np.array([v.x for v in vias]).reshape(-1, 2),
-                np.array([v.t for v in vias]),
-            )
-            self.via_points = [{"t": v.t, "x": v.x.tolist(), "source": v.source} for v in vias]
+            overlay = _with_update(overlay, result)
+            self.via_points = [
+                {"t": v.t, "x": v.x.tolist(), "source": v.source}
+                for v in result.via_points
+                if v.source in ("therapist", "skill")
+            ]
         self.overlay = overlay
+
+
+def _with_update(overlay: IterationOverlay, result: IterationResult) -> IterationOverlay:
+    """The overlay with the update's preference model, via-points and the therapist's
+    corrections (what became of each push)."""
+    u = result.update
+    assert u is not None
+    sd = np.sqrt(np.maximum(np.diagonal(u.sigma_w, axis1=1, axis2=2), 0.0))
+    vias = [v for v in result.via_points if v.source in ("therapist", "skill")]
+    governor = result.update_report()["governor"] or {}
+    notes = tuple(
+        CorrectionNote(c.episode, c.t, c.peak_force, c.share, c.shift, c.dropped)
+        for c in result.corrections
+    )
+    return replace(
+        overlay,
+        gmr_mean=u.mu_w.copy(),
+        gmr_sd=sd,
+        via_points=np.array([v.x for v in vias]).reshape(-1, 2),
+        via_times=np.array([v.t for v in vias]),
+        corrections=notes,
+        rejected=result.rejected_bound,
+        limited_by=governor.get("limited_by"),
+        limit=governor.get("limit") or float("nan"),
+    )

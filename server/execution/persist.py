@@ -80,7 +80,7 @@ def store_iteration(db: Session, session_id: int, result: IterationResult) -> No
         "x_used": result.reference.position,
         "v_used": result.reference.velocity,
     }
-    metrics = {**result.summary(), "rejected": result.rejected}
+    metrics = {**result.summary(), "rejected": result.rejected, **result.update_report()}
     via = [
         {"t": v.t, "x": v.x.tolist(), "source": v.source, "cov": v.cov.tolist()}
         for v in result.via_points

@@ -32,7 +32,14 @@ import policy
 from control.config import EpisodeConfig
 from control.record import EpisodeRecord, PlanarTrajectory
 from control.tasks import DesiredMotion
-from server.therapy.bridge import demonstration, episode_metrics, task_spec, to_control, to_policy
+from server.therapy.bridge import (
+    demonstration,
+    episode_metrics,
+    task_spec,
+    to_control,
+    to_policy,
+    worker_bounds,
+)
 
 REFERENCE_METHODS = ("proposed", "reproduced")  # methods whose reference is learned
 
@@ -98,6 +105,7 @@ class IterationResult:
     next_reference: PlanarTrajectory
     rejected: str | None = None  # why the KMP reference was not used, if it was not
     records: list[EpisodeRecord] = field(default_factory=list)
+    rejected_bound: str | None = None  # the bound it broke (e.g. "max_speed"), if rejected
 
     @property
     def via_points(self) -> list[policy.ViaPoint]:
@@ -106,6 +114,37 @@ class IterationResult:
         if self.update is None or self.rejected or not self.learned:
             return []
         return list(self.update.via_points)
+
+    @property
+    def corrections(self) -> list[policy.Correction]:
+        """The therapist's pushes over the threshold and what became of each (proposed only)."""
+        if self.update is None or self.method != "proposed":
+            return []
+        return list(self.update.corrections)
+
+    def update_report(self) -> dict[str, Any]:
+        """What the update did with the therapist's input, as plain data for the record.
+
+        ``corrections``: one entry per push (see :class:`policy.Correction`); ``governor``:
+        the share of the corrections kept (``scale``), the anchor, and the bound that set the
+        share (``limited_by``, ``limit`` in that bound's unit), or None without an update.
+        """
+        if self.update is None or not self.learned:
+            return {"corrections": [], "governor": None, "rejected_bound": self.rejected_bound}
+        d = self.update.diagnostics
+        limit = d.limit if np.isfinite(d.limit) else None
+        governor = {
+            "scale": d.deformation_scale,
+            "update_fraction": d.update_fraction,
+            "anchor": d.anchor,
+            "limited_by": d.limited_by,
+            "limit": limit,
+        }
+        return {
+            "corrections": [c.to_dict() for c in self.corrections],
+            "governor": governor,
+            "rejected_bound": self.rejected_bound,
+        }
 
     @property
     def learned(self) -> bool:
@@ -130,6 +169,8 @@ class TherapyLoop:
     def __init__(self, plan: TherapyPlan, keep_records: bool = False) -> None:
         self.plan = plan
         self.spec = task_spec(plan.task)
+        bounds = worker_bounds(plan.policy_config.bounds, plan.episode.safety)
+        self.policy_config = replace(plan.policy_config, bounds=bounds)  # plans what runs
         self.keep_records = keep_records
         self.iteration = 0
         self.reference = to_control(policy.reference_from_desired(self.spec))
@@ -202,8 +243,9 @@ class TherapyLoop:
             metrics=self._metrics,
             update=update,
             next_reference=next_ref,
-            rejected=rejected,
+            rejected=None if rejected is None else str(rejected),
             records=self._records,
+            rejected_bound=None if rejected is None else rejected.bound,
         )
         if update is not None:
             self.previous_gmm = update.gmm
@@ -217,7 +259,7 @@ class TherapyLoop:
 
     def _update(
         self, demos: list[policy.Demonstration]
-    ) -> tuple[policy.PolicyUpdate | None, PlanarTrajectory, str | None]:
+    ) -> tuple[policy.PolicyUpdate | None, PlanarTrajectory, policy.ReferenceRejected | None]:
         method = self.plan.method
         source = {"proposed": "therapist", "reproduced": "skill"}.get(method, "none")
         try:
@@ -225,7 +267,7 @@ class TherapyLoop:
                 demos,
                 self.spec,
                 to_policy(self.reference),
-                self.plan.policy_config,
+                self.policy_config,
                 previous_gmm=self.previous_gmm,
                 via_source=source,  # type: ignore[arg-type]
                 skill_model=self.plan.skill_model,
@@ -233,7 +275,7 @@ class TherapyLoop:
         except policy.ReferenceRejected as exc:
             # keep the last valid reference; the preference model and skill row stay usable
             partial = exc.update if isinstance(exc.update, policy.PolicyUpdate) else None
-            return partial, self.reference, str(exc)
+            return partial, self.reference, exc
         if method not in REFERENCE_METHODS:
             return update, self.reference, None
         return update, to_control(update.reference), None

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 import policy
+from control.config import SafetyConfig
 from control.record import EpisodeRecord, PlanarTrajectory
 from control.tasks import DesiredMotion
 
@@ -36,6 +38,28 @@ def to_control(reference: policy.Reference) -> PlanarTrajectory:
 def to_policy(trajectory: PlanarTrajectory) -> policy.Reference:
     """A controller trajectory as a policy reference."""
     return policy.Reference(trajectory.t, trajectory.position, trajectory.velocity)
+
+
+def worker_bounds(bounds: policy.ReferenceBounds, safety: SafetyConfig) -> policy.ReferenceBounds:
+    """The tighter of the policy's reference bounds and the worker's safety limits, per item.
+
+    The control worker refuses a reference outside its workspace box or above its
+    ``max_reference_speed`` (``control.episode.validate_reference``); planning inside both
+    means every reference the policy returns is one the worker runs.
+    """
+    n = len(bounds.workspace_low)
+    low = tuple(
+        max(a, b) for a, b in zip(bounds.workspace_low, safety.workspace_low[:n], strict=False)
+    )
+    high = tuple(
+        min(a, b) for a, b in zip(bounds.workspace_high, safety.workspace_high[:n], strict=False)
+    )
+    return replace(
+        bounds,
+        workspace_low=low + bounds.workspace_low[len(low) :],
+        workspace_high=high + bounds.workspace_high[len(high) :],
+        max_speed=min(bounds.max_speed, safety.max_reference_speed),
+    )
 
 
 def episode_metrics(record: EpisodeRecord, spec: policy.TaskSpec) -> dict[str, Any]:
