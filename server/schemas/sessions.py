@@ -49,7 +49,7 @@ class CustomTask(StrictModel):
     @classmethod
     def _inside_workspace(cls, corners: list[list[float]]) -> list[list[float]]:
         problems = [
-            f"corner {i}: {why}"
+            f"corner {i + 1}: {why}"
             for i, c in enumerate(corners)
             if (why := tasks.outside_workspace(c)) is not None
         ]

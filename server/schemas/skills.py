@@ -10,6 +10,8 @@ from pydantic import Field
 from server.schemas.common import Id, PagePublic, PublicModel, StrictModel
 from server.schemas.sessions import TaskPublic, TaskSpec
 
+SkillName = Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[^\x00-\x1f\x7f]+$")]
+
 
 class SkillCreate(StrictModel):
     """Fit a skill model from your completed ``proposed`` sessions of ``task``.
@@ -19,9 +21,13 @@ class SkillCreate(StrictModel):
 
     task: TaskSpec
     session_ids: Annotated[list[Id], Field(min_length=1, max_length=200)] | None = None
-    name: (
-        Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[^\x00-\x1f\x7f]+$")] | None
-    ) = None
+    name: SkillName | None = None
+
+
+class SkillUpdate(StrictModel):
+    """Rename a skill model (``null``: unnamed)."""
+
+    name: SkillName | None
 
 
 class SkillPublic(PublicModel):

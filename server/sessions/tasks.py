@@ -1,8 +1,9 @@
 """Task geometry checks for custom polygons (pure functions, no pydantic).
 
 Coordinates are in the robot-base X-Y plane [m]. A custom task is a closed polygon traced
-once in ``duration`` seconds: corner 0 -> 1 -> ... -> n-1 -> 0. The workspace, side and
-duration limits are control/'s (``control.tasks``), and :func:`polygon_problems` finally asks
+once in ``duration`` seconds: corner 0 -> 1 -> ... -> n-1 -> 0 (messages number them from 1,
+as the screens do) and must not cross itself. The workspace, side and duration limits are
+control/'s (``control.tasks``), and :func:`polygon_problems` finally asks
 ``control.tasks.DesiredMotion`` itself, so the API never accepts a task the worker refuses.
 """
 
@@ -51,14 +52,62 @@ def polygon_area(corners: Sequence[Point]) -> float:
     return abs(total) / 2
 
 
+def _cross(o: Point, a: Point, b: Point) -> float:
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+def _segments_cross(p: Point, q: Point, r: Point, s: Point) -> bool:
+    """Whether segments pq and rs properly cross or touch (collinear overlap included)."""
+    d1, d2, d3, d4 = _cross(r, s, p), _cross(r, s, q), _cross(p, q, r), _cross(p, q, s)
+    if ((d1 > 0) != (d2 > 0)) and ((d3 > 0) != (d4 > 0)) and 0 not in (d1, d2, d3, d4):
+        return True
+
+    def on(a: Point, b: Point, c: Point, d: float) -> bool:
+        inside_x = min(a[0], b[0]) <= c[0] <= max(a[0], b[0])
+        return d == 0 and inside_x and min(a[1], b[1]) <= c[1] <= max(a[1], b[1])
+
+    return on(r, s, p, d1) or on(r, s, q, d2) or on(p, q, r, d3) or on(p, q, s, d4)
+
+
+def crossing_sides(corners: Sequence[Point]) -> tuple[int, int] | None:
+    """The first two non-adjacent sides (0-based, side i runs corner i -> i+1) that cross."""
+    n = len(corners)
+    for i in range(n):
+        for j in range(i + 2, n):
+            if i == 0 and j == n - 1:
+                continue  # adjacent through corner 0
+            a, b = corners[i], corners[(i + 1) % n]
+            c, d = corners[j], corners[(j + 1) % n]
+            if _segments_cross(a, b, c, d):
+                return i, j
+    return None
+
+
+def _side(i: int, n: int) -> str:
+    return f"{i + 1}-{(i + 1) % n + 1}"
+
+
 def polygon_problems(corners: Sequence[Point], duration: float) -> list[str]:
-    """Every reason the polygon cannot be a safe task (empty list: it can)."""
+    """Every reason the polygon cannot be a safe task (empty list: it can).
+
+    Corners are numbered from 1 in the messages, as on the screens.
+    """
     problems: list[str] = []
+    n = len(corners)
     for i, length in enumerate(closed_edges(corners)):
         if length < MIN_EDGE:
-            j = (i + 1) % len(corners)
-            problems.append(f"corners {i} and {j} are {length:.4f} m apart; need >= {MIN_EDGE} m")
-    if polygon_area(corners) < MIN_AREA:
+            j = (i + 1) % n
+            problems.append(
+                f"corners {i + 1} and {j + 1} are {length:.4f} m apart; need >= {MIN_EDGE} m"
+            )
+    crossing = crossing_sides(corners)
+    if crossing is not None:
+        a, b = (_side(k, n) for k in crossing)
+        problems.append(
+            f"the sides {a} and {b} cross: the path would cross itself; place the corners "
+            "in order around the shape"
+        )
+    elif polygon_area(corners) < MIN_AREA:
         problems.append(f"the corners enclose less than {MIN_AREA} m^2 (do they lie on a line?)")
     perimeter = sum(closed_edges(corners))
     if perimeter / duration > MAX_MEAN_SPEED:

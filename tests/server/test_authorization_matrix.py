@@ -56,6 +56,17 @@ class World:
     def fresh_user(self) -> int:
         return self.live.add_user(f"u-{uuid.uuid4().hex[:8]}", "patient").id
 
+    def fresh_skill(self) -> int:
+        """A new skill model of therapist A's (the delete route may remove it)."""
+        with self.live.db() as db:
+            owner = get_user_by_username(db, "therapist-a")
+            assert owner is not None
+            skill = create_skill(
+                db, owner, task="triangle", task_key="triangle", source_session_ids=[], model={}
+            )
+            db.commit()
+            return skill.id
+
 
 def _seed(live: LiveServer) -> dict[str, int]:
     for name, role in (
@@ -117,7 +128,8 @@ Expect = Callable[[str], str | int]
 @dataclass(frozen=True)
 class Route:
     method: str
-    path: str  # placeholders: {sa} seeded session, {fresh} new session, {pa}, {ka}, {user}
+    path: str  # placeholders: {sa} seeded session, {fresh} new session, {pa}, {ka}, {user},
+    # {kfresh} new skill model
     expect: Expect
     body: Callable[[World], dict[str, Any]] | None = None
     form: dict[str, str] | None = None
@@ -236,6 +248,8 @@ ROUTES = [
     Route("POST", "/api/skills", therapist_only, body=lambda w: {"task": "triangle"}),
     Route("GET", "/api/skills", therapist_only),
     Route("GET", "/api/skills/{ka}", therapists_own),
+    Route("PATCH", "/api/skills/{kfresh}", therapists_own, body=lambda w: {"name": "renamed"}),
+    Route("DELETE", "/api/skills/{kfresh}", therapists_own),
     Route("GET", "/api/audit", admin_only),
     Route("GET", "/api/audit/verify", admin_only),
 ]
@@ -251,6 +265,8 @@ def _ids(world: World, route: Route, *, missing: bool) -> dict[str, int]:
         ids["fresh"] = MISSING if missing else world.fresh_session()
     if "{user}" in route.path:
         ids["user"] = MISSING if missing else world.fresh_user()
+    if "{kfresh}" in route.path:
+        ids["kfresh"] = MISSING if missing else world.fresh_skill()
     return ids
 
 
@@ -275,6 +291,7 @@ def test_matrix_covers_every_api_route(world: World) -> None:
             .replace("{fresh}", "{session_id}")
             .replace("{pa}", "{patient_id}")
             .replace("{ka}", "{skill_id}")
+            .replace("{kfresh}", "{skill_id}")
             .replace("{user}", "{user_id}")
             .replace("/iterations/0/episodes/0", "/iterations/{index}/episodes/{episode}")
             .replace("/iterations/0", "/iterations/{index}"),

@@ -104,6 +104,19 @@ def test_invalid_session_bodies_answer_422_naming_the_field(
             ["duration", "needs >="],
         ),
         ({"task": {"corners": [[0.3, 0.0], [0.4, 0.0], [0.5, 0.0]], "duration": 10.0}}, ["line"]),
+        (  # a bow tie: its shoelace area is ~0, so it used to read "do they lie on a line?"
+            {
+                "task": {
+                    "corners": [[0.3, -0.1], [0.6, 0.1], [0.6, -0.1], [0.3, 0.1]],
+                    "duration": 12,
+                }
+            },
+            ["sides 1-2 and 3-4 cross", "in order around the shape"],
+        ),
+        (
+            {"task": {"corners": [[0.4, 0.0], [0.4, 0.0], [0.5, 0.1]], "duration": 10}},
+            ["corners 1 and 2"],
+        ),
     ],
 )
 def test_inconsistent_sessions_explain_what_would_work(

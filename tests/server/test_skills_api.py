@@ -106,3 +106,36 @@ def test_reproduced_session_with_unknown_skill_answers_404(live: LiveServer) -> 
     response = client.post("/api/sessions", json=body)
     assert response.status_code == 404
     assert response.json()["errors"][0]["loc"] == ["body", "skill_id"]
+
+
+def test_a_skill_model_can_be_renamed_and_an_unused_one_deleted_both_audited(
+    fitted: tuple[LiveServer, httpx.Client, int],
+) -> None:
+    live, client, patient_id = fitted
+    _completed_session(live, client, patient_id)
+    skill_id = client.post("/api/skills", json={"task": "triangle"}).json()["id"]
+    renamed = client.patch(f"/api/skills/{skill_id}", json={"name": "March cohort"})
+    assert renamed.status_code == 200, renamed.text
+    assert renamed.json()["name"] == "March cohort"
+    assert client.patch(f"/api/skills/{skill_id}", json={"name": "a\nb"}).status_code == 422
+    assert client.delete(f"/api/skills/{skill_id}").status_code == 204
+    assert client.get(f"/api/skills/{skill_id}").status_code == 404
+    live.add_user("auditor", "admin")
+    actions = [e["action"] for e in live.as_user("auditor").get("/api/audit").json()["items"]]
+    assert {"skill.rename", "skill.delete"} <= set(actions)
+
+
+def test_a_skill_model_a_session_uses_is_not_deleted_and_the_answer_names_the_session(
+    fitted: tuple[LiveServer, httpx.Client, int],
+) -> None:
+    live, client, patient_id = fitted
+    _completed_session(live, client, patient_id)
+    skill_id = client.post("/api/skills", json={"task": "triangle"}).json()["id"]
+    body = session_body(
+        patient_id, method="reproduced", therapist={"kind": "none"}, skill_id=skill_id
+    )
+    session_id = client.post("/api/sessions", json=body).json()["id"]
+    response = client.delete(f"/api/skills/{skill_id}")
+    assert response.status_code == 409
+    assert f"#{session_id}" in response.json()["detail"]
+    assert client.get(f"/api/skills/{skill_id}").status_code == 200

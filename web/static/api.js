@@ -1,9 +1,12 @@
 // REST access with the session cookie, connection status, and small DOM helpers.
-// Shared by the dashboard and the patient page (ES module, no dependencies).
+// Shared by the dashboard and the patient page (ES modules, no dependencies).
 
+import { blockText, cleanError } from "./words.js";
+
+/** message: the server's text without developer prefixes; detail and body: as sent. */
 export class ApiError extends Error {
   constructor(status, detail, body) {
-    super(detail);
+    super(cleanError(detail, body && body.errors));
     this.status = status;
     this.detail = detail;
     this.body = body;
@@ -106,12 +109,10 @@ export function statusBadge(status) {
   return h("span", { class: `badge ${status}`, "data-status": status }, status);
 }
 
-/** "iteration 2/5 · episode 3/5" for a SessionPublic. */
+/** "Block 2 of 5 · Repetition 3 of 5" for a SessionPublic (or a live state with its plan). */
 export function progressText(s) {
-  if (s.status === "completed") return `all ${s.iterations} iteration(s) done`;
-  const it = Math.min(s.iteration + 1, s.iterations);
-  const ep = Math.min(s.episode + 1, s.episodes);
-  return `iteration ${it}/${s.iterations} · episode ${ep}/${s.episodes}`;
+  if (s.status === "completed") return `All ${s.iterations} block(s) done`;
+  return blockText(s.iteration, s.episode, s.iterations, s.episodes);
 }
 
 export function progressValue(s) {
@@ -160,9 +161,16 @@ export function liveState(sessionId, onState, onStatus) {
     };
   };
   open();
-  return () => {
+  const stop = () => {
     closed = true;
     if (ws) ws.close();
     if (timer) clearTimeout(timer);
   };
+  /** Send a message over the open socket; false when it is not open. */
+  stop.send = (message) => {
+    if (!ws || ws.readyState !== WebSocket.OPEN) return false;
+    ws.send(JSON.stringify(message));
+    return true;
+  };
+  return stop;
 }

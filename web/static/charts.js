@@ -21,19 +21,30 @@ export function niceTicks(lo, hi, count = 5) {
   return ticks;
 }
 
-function extent(values, pad = 0.08) {
+/** [lo, hi] padded by `pad`; a single value gets ±20 % of itself (±1 around 0). */
+export function extent(values, pad = 0.08) {
   const finite = values.filter((v) => Number.isFinite(v));
   if (!finite.length) return [0, 1];
   let lo = Math.min(...finite);
   let hi = Math.max(...finite);
-  if (hi - lo < 1e-12) { lo -= 0.5 || 1; hi += 0.5 || 1; }
+  if (hi - lo < 1e-12 * Math.max(1, Math.abs(hi))) {
+    const half = Math.abs(hi) * 0.2 || 1;
+    return [lo - half, hi + half];
+  }
   const d = (hi - lo) * pad;
   return [lo - d, hi + d];
 }
 
+/** Tick labels with as many decimals as the tick step needs ("0.005", "2.5", "40"). */
+export function tickLabels(ticks) {
+  const step = ticks.length > 1 ? Math.abs(ticks[1] - ticks[0]) : Math.abs(ticks[0]) || 1;
+  const decimals = Math.min(6, Math.max(0, -Math.floor(Math.log10(step) + 1e-9)));
+  return ticks.map((t) => (Math.abs(t) >= 1e5 ? t.toExponential(1) : t.toFixed(decimals)));
+}
+
 function label(v) {
   const a = Math.abs(v);
-  return a !== 0 && (a < 0.01 || a >= 1e4) ? v.toExponential(1) : String(+v.toPrecision(3));
+  return a !== 0 && (a < 1e-4 || a >= 1e5) ? v.toExponential(1) : String(+v.toPrecision(3));
 }
 
 /**
@@ -53,12 +64,13 @@ export function lineChart(opts) {
   const [y0, y1] = extent(pts.flatMap((p) => [p.y - (p.sd || 0), p.y + (p.sd || 0)]));
   const X = (x) => m.l + ((x - x0) / (x1 - x0)) * (W - m.l - m.r);
   const Y = (y) => H - m.b - ((y - y0) / (y1 - y0)) * (H - m.t - m.b);
-  for (const t of niceTicks(y0, y1)) {
-    svg.append(s("line", { x1: m.l, x2: W - m.r, y1: Y(t), y2: Y(t), class: "grid" }));
-    svg.append(s("text", { x: m.l - 6, y: Y(t) + 4, "text-anchor": "end" }, label(t)));
-  }
+  const yt = niceTicks(y0, y1);
+  tickLabels(yt).forEach((text, i) => {
+    svg.append(s("line", { x1: m.l, x2: W - m.r, y1: Y(yt[i]), y2: Y(yt[i]), class: "grid" }));
+    svg.append(s("text", { x: m.l - 6, y: Y(yt[i]) + 4, "text-anchor": "end", class: "tick" }, text));
+  });
   const xt = opts.integerX ? niceTicks(x0, x1).filter((t) => Number.isInteger(t)) : niceTicks(x0, x1);
-  for (const t of xt) svg.append(s("text", { x: X(t), y: H - m.b + 16, "text-anchor": "middle" }, label(t)));
+  tickLabels(xt).forEach((text, i) => svg.append(s("text", { x: X(xt[i]), y: H - m.b + 16, "text-anchor": "middle", class: "tick" }, text)));
   svg.append(s("line", { x1: m.l, x2: m.l, y1: m.t, y2: H - m.b, class: "axis" }));
   svg.append(s("line", { x1: m.l, x2: W - m.r, y1: H - m.b, y2: H - m.b, class: "axis" }));
   svg.append(s("text", { x: (W + m.l) / 2, y: H - 6, "text-anchor": "middle" }, opts.xLabel || ""));
@@ -73,7 +85,7 @@ export function lineChart(opts) {
         svg.append(s("line", { class: "err", x1: X(p.x), x2: X(p.x), y1: Y(p.y - p.sd), y2: Y(p.y + p.sd), stroke: se.color, "stroke-width": 1.5 }));
       }
       const dot = s("circle", { class: "pt", cx: X(p.x), cy: Y(p.y), r: 4, fill: se.color });
-      dot.append(s("title", {}, `${se.label}: ${label(p.y)}${p.sd ? " ± " + label(p.sd) : ""} (iteration ${p.x})`));
+      dot.append(s("title", {}, `${se.label}: ${label(p.y)}${p.sd ? " ± " + label(p.sd) : ""} (${opts.xLabel || "x"} ${p.x})`));
       svg.append(dot);
     }
     svg.append(s("text", { x: W - m.r - 4, y: m.t + 4 + 15 * k, "text-anchor": "end", fill: se.color }, se.label));
@@ -100,7 +112,8 @@ export function bandPolygon(mean, sd, k = 2) {
 /**
  * Top-down task-plane plot (robot-base frame, metres): horizontal = y, vertical = x (x grows
  * downward, toward the patient). opts: {title, box: {x: [lo, hi], y: [lo, hi]}, paths: [{label,
- * color, points: [[x, y]], dash, closed, width, fill, opacity}], markers: [{x, y, color, label}]}.
+ * color, points: [[x, y]], dash, closed, width, fill, opacity}], markers: [{x, y, color, label}],
+ * markerLegend: {label, color} or null (default: red "via-points")}.
  */
 export function pathChart(opts) {
   const W = 460, H = 420, m = 34;
@@ -126,7 +139,8 @@ export function pathChart(opts) {
     if (mk.label) dot.append(s("title", {}, mk.label));
     svg.append(dot);
   }
-  const legend = opts.paths.filter((p) => p.label && !p.fill).concat((opts.markers || []).length ? [{ label: "via-points", color: "#dc1e1e" }] : []);
+  const markerLegend = opts.markerLegend === undefined ? { label: "via-points", color: "#dc1e1e" } : opts.markerLegend;
+  const legend = opts.paths.filter((p) => p.label && !p.fill).concat((opts.markers || []).length && markerLegend ? [markerLegend] : []);
   legend.forEach((p, k) => {
     svg.append(s("line", { x1: m + 140 * (k % 3), x2: m + 140 * (k % 3) + 18, y1: H - 24 + 14 * Math.floor(k / 3) - 4, y2: H - 24 + 14 * Math.floor(k / 3) - 4, stroke: p.color, "stroke-width": 3, "stroke-dasharray": p.dash }));
     svg.append(s("text", { x: m + 140 * (k % 3) + 22, y: H - 24 + 14 * Math.floor(k / 3) }, p.label));

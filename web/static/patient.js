@@ -1,26 +1,55 @@
-// The patient page: the live patient view of a running session, own sessions, progress.
+// The patient page: the safety bar (Pause, Stop now), the live patient view of a running
+// session with its status and progress kept current from the live link, a push pad for a
+// browser patient, and the patient's own sessions and progress.
 
-import { api, fmt, h, mount, progressText, progressValue, statusBadge } from "./api.js";
+import { api, fmt, h, liveState, mount, progressText, progressValue, statusBadge } from "./api.js";
 import { lineChart } from "./charts.js";
+import { pushPad } from "./pushpad.js";
+import { safetyBar } from "./safety.js";
 import { requireLogin, setupLinkIndicator, showAccount } from "./shell.js";
+import { paceView } from "./viewload.js";
 
 const main = document.getElementById("main");
-let shownLive = null; // id of the session whose view is on screen
+const LIVE = ["running", "paused"];
+let shown = null; // {id, session, stop, bar, pad, pacer} of the session on screen
 
-function liveCard(s) {
-  return h("section", { class: "card", "aria-labelledby": "live-title", id: "live-card" },
-    h("div", { class: "row" }, h("h2", { id: "live-title" }, "Your exercise"), statusBadge(s.status)),
+function liveCard(s, send) {
+  const pad = s.patient.kind === "browser" ? pushPad({ send, label: "Move your arm" }) : null;
+  const iframe = h("iframe", { class: "viewer patient", id: "patient-view", src: `/viz/${s.id}/patient/`, title: "Your 3D exercise view" });
+  const card = h("section", { class: "card", "aria-labelledby": "live-title", id: "live-card" },
+    h("div", { class: "row" }, h("h2", { id: "live-title" }, "Your exercise"), h("span", { id: "live-badge" }, statusBadge(s.status))),
     h("p", { class: "big", id: "progress-text" }, progressText(s)),
-    h("progress", { max: 1, value: progressValue(s), "aria-label": "session progress" }),
-    h("p", { class: "hint" }, "Follow the blue ball with your hand. If anything feels wrong, press Stop now in the view or simply let go: the robot holds still."),
-    h("iframe", { class: "viewer patient", id: "patient-view", src: `/viz/${s.id}/patient/`, title: "Your 3D exercise view" }));
+    h("progress", { max: 1, value: progressValue(s), id: "live-progress", "aria-label": "session progress" }),
+    h("p", { class: "hint" }, "Follow the blue ball with your hand: keep your handle inside it. If anything feels wrong, press Stop now (or Esc) or simply let go: the robot holds still."),
+    h("div", { class: pad ? "viewer-with-pad" : "" }, iframe, pad ? pad.el : null));
+  return { card, pad, iframe };
+}
+
+function endedCard(s) {
+  const words = s.status === "completed" ? "Session complete – well done. You can let go now." : `Session ${s.status}. The robot holds still: you can let go now.`;
+  return h("section", { class: "card", "aria-labelledby": "live-title", id: "live-card", "data-ended": "true" },
+    h("div", { class: "row" }, h("h2", { id: "live-title" }, "Your exercise"), h("span", { id: "live-badge" }, statusBadge(s.status))),
+    h("p", { class: "big", id: "progress-text" }, progressText(s)),
+    h("progress", { max: 1, value: progressValue(s), id: "live-progress", "aria-label": "session progress" }),
+    h("p", { class: "big", id: "ended-text" }, words));
+}
+
+/** Status, progress text and bar from a session or a live state (same field names). */
+function showProgress(s) {
+  const text = document.getElementById("progress-text");
+  if (!text || !shown) return;
+  const plan = { ...shown.session, ...s, iterations: shown.session.iterations, episodes: shown.session.episodes };
+  text.textContent = progressText(plan);
+  document.getElementById("live-progress").value = progressValue(plan);
+  mount(document.getElementById("live-badge"), statusBadge(plan.status));
+  shown.bar.update({ status: plan.status, text: LIVE.includes(plan.status) ? progressText(plan) : "" });
 }
 
 function progressChart(sessionId, metrics) {
   const rows = metrics.iterations;
   return lineChart({
-    title: `Session #${sessionId}: how much help the robot gave`, xLabel: "iteration", yLabel: "N", integerX: true,
-    series: [{ label: "corrective force (less is better)", color: "#1e5ae6", points: rows.map((r) => ({ x: r.index + 1, y: r.M1_mean, sd: r.M1_sd })) }],
+    title: `Session #${sessionId}: robot assistance (N, lower is better)`, xLabel: "block", yLabel: "N", integerX: true,
+    series: [{ label: "robot assistance", color: "#1e5ae6", points: rows.map((r) => ({ x: r.index + 1, y: r.M1_mean, sd: r.M1_sd })) }],
   });
 }
 
@@ -36,20 +65,51 @@ async function historyCard(items) {
         h("tbody", {}, items.map((s) => h("tr", { "data-session": s.id }, h("td", {}, `#${s.id} · ${new Date(s.created_at).toLocaleDateString()}`),
           h("td", {}, statusBadge(s.status)), h("td", {}, progressText(s)))))),
       progressChart(latestDone.id, metrics)),
-    h("p", { class: "muted" }, `Latest result: corrective force ${fmt(metrics.iterations.at(-1)?.M1_mean, 1)} N in the last iteration.`));
+    h("p", { class: "muted" }, `Latest result: the robot helped with ${fmt(metrics.iterations.at(-1)?.M1_mean, 1)} N on average in the last block (less is better).`));
+}
+
+function close() {
+  if (!shown) return;
+  if (shown.stop) shown.stop();
+  if (shown.pad) shown.pad.destroy();
+  if (shown.pacer) shown.pacer.stop();
+  shown.bar.destroy();
+  shown = null;
+}
+
+function open(live, slot) {
+  close();
+  const bar = safetyBar({ sessionId: live.id, role: "patient", stopLabel: "Stop now" });
+  shown = { id: live.id, session: live, bar, stop: null, pad: null, pacer: null };
+  const made = liveCard(live, (m) => (shown && shown.stop ? shown.stop.send(m) : false));
+  shown.pad = made.pad;
+  shown.pacer = paceView(made.iframe);
+  made.iframe.addEventListener("load", () => bar.watchFrame(made.iframe));
+  bar.el.addEventListener("pointerenter", () => shown && shown.pacer.pause(true));
+  bar.el.addEventListener("pointerleave", () => shown && shown.pacer.pause(false));
+  mount(document.getElementById("bar-slot"), bar.el);
+  mount(slot, made.card);
+  shown.stop = liveState(live.id, (state) => { if (shown && shown.id === live.id) showProgress(state); }, () => {});
+  showProgress(live);
 }
 
 async function refresh() {
   const page = await api("/api/sessions?limit=50");
-  const live = page.items.find((s) => ["running", "paused"].includes(s.status));
+  const live = page.items.find((s) => LIVE.includes(s.status));
   const slot = document.getElementById("live-slot");
-  if (live && shownLive !== live.id) {
-    shownLive = live.id;
-    mount(slot, liveCard(live));
+  if (live && (!shown || shown.id !== live.id)) {
+    open(live, slot);
   } else if (live) {
-    document.getElementById("progress-text").textContent = progressText(live);
-  } else if (!live && shownLive !== "none") {
-    shownLive = "none";
+    shown.session = live;
+    showProgress(live);
+  } else if (shown && !shown.ended) {
+    const ended = page.items.find((s) => s.id === shown.id) || { ...shown.session, status: "stopped" };
+    shown.ended = true; // the final status stays on screen until the next session
+    if (shown.stop) { shown.stop(); shown.stop = null; }
+    if (shown.pad) shown.pad.destroy();
+    mount(slot, endedCard(ended));
+    showProgress(ended);
+  } else if (!shown) {
     mount(slot, h("section", { class: "card" }, h("h2", {}, "Your exercise"),
       h("div", { class: "empty" }, "No session is running right now. When your therapist starts one, it appears here by itself.")));
   }
@@ -64,7 +124,8 @@ async function start() {
     return;
   }
   showAccount(account, () => location.reload());
-  mount(main, h("div", { id: "live-slot" }), h("div", { id: "history-slot" }));
+  mount(main, h("div", { id: "bar-slot" }), h("div", { id: "live-slot" }), h("div", { id: "history-slot" }));
+  window.scrollTo(0, 0);
   await refresh();
   setInterval(() => refresh().catch(() => {}), 3000);
 }
