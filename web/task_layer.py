@@ -10,10 +10,15 @@ Node names (stable; tests look them up in the browser):
 ``/task/gmr_mean``     GMR mean of the preference model (green), once available
 ``/task/gmr_band``     its +-2 SD band (translucent green)
 ``/task/via_points``   via-points of the current reference (red)
-``/task/target``       where the reference is now (blue ball)
+``/task/target``       where the reference is now (translucent blue ball, larger than the
+                       handle so the handle shows inside it instead of hiding it)
 ``/task/patient``      the patient handle now (orange ball)
 ``/forces/...``        human forces as arrows at the handles
 =====================  ==========================================================
+
+The research layers (``/task/reference``, ``/task/gmr_mean``, ``/task/gmr_band``,
+``/task/via_points``) are hidden unless :meth:`TaskLayer.set_research` shows them (the
+therapist panel's "Advanced" toggle).
 """
 
 from __future__ import annotations
@@ -38,7 +43,8 @@ MIN_ARROW = 0.3  # [N] below this an arrow is hidden
 class LayerStyle:
     """What one role's view draws and how large (the patient view is larger and calmer)."""
 
-    marker_radius: float = 0.014  # [m]
+    marker_radius: float = 0.034  # [m] patient marker: just over the 3 cm handle grip
+    target_radius: float = 0.05  # [m] the target encloses the handle (translucent)
     line: float = 0.004  # [m] world thickness of paths
     history: bool = True  # previous episodes
     model: bool = True  # GMR mean/band and via-points
@@ -56,6 +62,8 @@ class TaskLayer:
         self._overlay_previous = False
         self._arrows_visible: dict[str, bool] = {}
         self._via: Any = None
+        self.research = False
+        self._research_nodes: dict[str, Any] = {}
         self._add_nodes()
 
     # ---------------------------------------------------------------- construction
@@ -63,12 +71,17 @@ class TaskLayer:
         s, style = self.scene, self.style
         empty, w = paths.EMPTY_SEGMENTS, style.line
         self.desired = s.add_line_segments("/task/desired", empty, BLACK, thickness=w)
-        self.reference = s.add_line_segments("/task/reference", empty, BLUE, thickness=w * 1.5)
+        self.reference = s.add_line_segments(
+            "/task/reference", empty, BLUE, thickness=w * 1.5, visible=False
+        )
+        self._research_nodes["reference"] = self.reference
         self.actual = s.add_line_segments("/task/actual", empty, GRAY, thickness=w)
         if style.history:
             self.previous = s.add_line_segments("/task/previous", empty, LIGHT, thickness=w * 0.7)
         r = style.marker_radius
-        self.target = s.add_icosphere("/task/target", radius=r, color=BLUE, cast_shadow=False)
+        self.target = s.add_icosphere(
+            "/task/target", radius=style.target_radius, color=BLUE, opacity=0.45, cast_shadow=False
+        )
         self.patient = s.add_icosphere("/task/patient", radius=r, color=ORANGE, cast_shadow=False)
         self.arrows = {
             side: s.add_arrows(
@@ -99,14 +112,16 @@ class TaskLayer:
             )
 
     def _show_model(self, overlay: IterationOverlay) -> None:
-        s = self.scene
+        s, shown = self.scene, self.research
         if len(overlay.gmr_mean) >= 2:
             mean = paths.segments(self._world(overlay.gmr_mean, 0.001))
-            s.add_line_segments("/task/gmr_mean", mean, GREEN, thickness=self.style.line)
+            self._research_nodes["gmr_mean"] = s.add_line_segments(
+                "/task/gmr_mean", mean, GREEN, thickness=self.style.line, visible=shown
+            )
             vertices, faces = paths.band_mesh(
                 overlay.gmr_mean, overlay.gmr_sd, self.base, self.height
             )
-            s.add_mesh_simple(
+            self._research_nodes["gmr_band"] = s.add_mesh_simple(
                 "/task/gmr_band",
                 vertices,
                 faces,
@@ -115,10 +130,12 @@ class TaskLayer:
                 side="double",
                 cast_shadow=False,
                 receive_shadow=False,
+                visible=shown,
             )
         if self._via is not None:
             self._via.remove()
             self._via = None
+            self._research_nodes.pop("via_points", None)
         if len(overlay.via_points):
             self._via = s.add_point_cloud(
                 "/task/via_points",
@@ -126,7 +143,15 @@ class TaskLayer:
                 RED,
                 point_size=0.025,
                 point_shape="circle",
+                visible=shown,
             )
+            self._research_nodes["via_points"] = self._via
+
+    def set_research(self, shown: bool) -> None:
+        """Show or hide the research layers (x_r, preference mean and band, via-points)."""
+        self.research = bool(shown)
+        for node in self._research_nodes.values():
+            node.visible = self.research
 
     # ---------------------------------------------------------------- per frame
     def update(self, frame: LiveFrame) -> None:

@@ -25,7 +25,7 @@ from control.geometry import SceneGeometry
 from control.state import IterationOverlay, LiveFrame
 from web.forces import DragSpring
 from web.identity import Admissions, Viewer, handshake_ticket
-from web.panels import PatientPanel, SessionInfo, TherapistPanel
+from web.panels import ACK, PatientPanel, SessionInfo, TherapistPanel
 from web.robot import add_robot, body_node, move_bodies
 from web.task_layer import ORANGE, PURPLE, LayerStyle, TaskLayer
 
@@ -35,13 +35,17 @@ GRAB_NODE = {role: body_node(f"{role}/handle") + "/grab" for role in ("patient",
 PROBE_NODE = "/probe"  # hidden latency probe: position.x = probe_time() at each publish
 PROBE_PERIOD = 100.0  # [s] the probe carries perf_counter() modulo this (see probe_time)
 STYLES = {
-    "patient": LayerStyle(marker_radius=0.022, line=0.006, history=False, model=False),
+    "patient": LayerStyle(
+        marker_radius=0.036, target_radius=0.055, line=0.006, history=False, model=False
+    ),
     "therapist": LayerStyle(),
 }
-CAMERAS = {  # (position, look_at) [m], world frame, z up
-    "patient": ((1.1, -0.6, 1.15), (0.5, -0.6, 0.38)),  # ~50 deg down onto the task plane
-    "therapist": ((1.25, 0.0, 1.65), (0.4, 0.0, 0.3)),  # both arms, ~58 deg down
+CAMERAS = {  # (position, look_at) [m], world frame, z up: the exercise area, not the floor
+    "patient": ((1.05, -0.6, 1.05), (0.5, -0.6, 0.4)),  # the patient's workspace, ~55 deg down
+    "therapist": ((1.2, 0.0, 1.45), (0.5, 0.0, 0.38)),  # both workspaces, ~57 deg down
 }
+GRAB_RADIUS = 0.08  # [m] a forgiving grab target around the handle (the grip is 3 cm)
+FLOOR = (1.2, 2.4)  # [m] grid under both arms' workspaces (x, y)
 
 
 @dataclass(frozen=True)
@@ -95,6 +99,7 @@ class RoleView:
         self.spring = DragSpring(self._send_force, self._release_force)
         if isinstance(self.panel, TherapistPanel):
             self.panel.gain.on_update(self._gain_changed)
+            self.panel.advanced.on_update(self._advanced_changed)
         self._add_grab_handle()
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
@@ -117,7 +122,14 @@ class RoleView:
         self.server.initial_camera.position = position
         self.server.initial_camera.look_at = look_at
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
-        scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.1, section_size=0.5)
+        scene.add_grid(
+            "/floor",
+            width=FLOOR[0],
+            height=FLOOR[1],
+            cell_size=0.1,
+            section_size=0.5,
+            position=(0.45, 0.0, 0.0),
+        )
         self.frames = add_robot(scene, self.geometry)
         for side, base in (
             ("patient", self.geometry.patient_base),
@@ -132,9 +144,9 @@ class RoleView:
             return
         ball = self.server.scene.add_icosphere(
             GRAB_NODE[self.role],
-            radius=0.05,
+            radius=GRAB_RADIUS,
             color=PURPLE if self.role == "therapist" else ORANGE,
-            opacity=0.55,
+            opacity=0.35,
             position=_handle_offset(self.geometry, self.role),
             cast_shadow=False,
         )
@@ -162,9 +174,11 @@ class RoleView:
         self.probe.position = (probe_time(), 0.0, 0.0)
 
     def show_overlay(self, overlay: IterationOverlay) -> None:
-        """Redraw the iteration's paths (when the server's overlay changes)."""
+        """Redraw the iteration's paths and what became of the corrections (on change)."""
         with self.server.atomic():
             self.layer.show_overlay(overlay)
+            if isinstance(self.panel, TherapistPanel):
+                self.panel.show_update(overlay)
 
     def close(self) -> None:
         """Release any force held from this view and stop the server."""
@@ -229,6 +243,16 @@ class RoleView:
             return
         self.spring.gain = float(slider.value)
 
+    def _advanced_changed(self, event: Any) -> None:
+        """The "Advanced" toggle: research layers for the admitted therapist (or the server)."""
+        box = event.target
+        if event.client_id is not None and self.may_act(event.client_id) is None:
+            if box.value != self.layer.research:
+                box.value = self.layer.research  # undo a change from an anonymous client
+            return
+        with self.server.atomic():
+            self.layer.set_research(bool(box.value))
+
     # ------------------------------------------------------------------ buttons
     def _press(self, action: str, event: Any) -> None:
         """A GUI button (runs on viser's thread pool: may block on the database)."""
@@ -237,12 +261,17 @@ class RoleView:
             self.spring.let_go(None)
             self.callbacks.clear_force(self.role)
             return
+        if action == "reset_view":
+            _reset_camera(event.client, self.role)
+            return
         if viewer is None:
             _notify(event.client, "Not allowed", f"Only the session's {self.role} can do this.")
             return
+        note = _sent(event.client, action)  # acknowledged before the request is performed
         error = self.callbacks.lifecycle(action, viewer)
-        if error:
-            _notify(event.client, f"Could not {action}", error)
+        _settled(note, action, error)
+        if error is None and isinstance(self.panel, PatientPanel):
+            self.panel.acknowledge(action)
 
 
 class SessionViews:
@@ -315,3 +344,36 @@ def _handle_offset(geometry: SceneGeometry, role: Role) -> tuple[float, float, f
 def _notify(client: Any, title: str, body: str) -> None:
     if client is not None:
         client.add_notification(title, body, auto_close_seconds=4.0, color="red")
+
+
+def _sent(client: Any, action: str) -> Any:
+    """A notification to the pressing client that its request is on its way."""
+    if client is None:
+        return None
+    sent, _ = ACK.get(action, (f"{action} sent", ""))
+    return client.add_notification(
+        sent, "Waiting for the robot...", loading=True, with_close_button=False, color="yellow"
+    )
+
+
+def _settled(note: Any, action: str, error: str | None) -> None:
+    """Turn the 'sent' notification into the outcome."""
+    if note is None:
+        return
+    _, done = ACK.get(action, ("", f"{action} done"))
+    note.title = f"Could not {action}" if error else done
+    note.body = error or "Confirmed by the server."
+    note.color = "red" if error else "green"
+    note.loading = False
+    note.with_close_button = True
+    note.auto_close_seconds = None if error else 6.0
+
+
+def _reset_camera(client: Any, role: Role) -> None:
+    """Back to the view's framing of the exercise area (for the client that asked)."""
+    if client is None:
+        return
+    position, look_at = CAMERAS[role]
+    client.camera.up_direction = (0.0, 0.0, 1.0)
+    client.camera.position = position
+    client.camera.look_at = look_at

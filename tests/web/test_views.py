@@ -220,7 +220,7 @@ def test_buttons_act_as_the_admitted_viewer_and_refuse_anonymous_clients(
 def test_progress_is_one_based_and_complete_at_the_end(poses: np.ndarray) -> None:
     info = SessionInfo(1, "proposed", 2, 3)
     f = frame(poses, iteration=1, episode=2)
-    assert progress_text(f, info) == ("Iteration 2 of 2", "Episode 3 of 3")
+    assert progress_text(f, info) == ("Block 2 of 2", "Repetition 3 of 3")
     assert progress_percent(f, info) == pytest.approx(100 * 5 / 6)
     assert progress_percent(replace(f, status="completed"), info) == 100.0
 

@@ -75,7 +75,9 @@ async function sessionsView(el) {
 async function patientsView(el) {
   const list = h("tbody");
   const error = h("p", { class: "error-text", role: "alert" });
-  const code = h("input", { id: "patient-code", required: true, placeholder: "p-0042", pattern: "[A-Za-z0-9._-]{1,64}" });
+  // the server's rule (CODE_PATTERN), written so that Chromium's v-flag patterns accept it
+  const code = h("input", { id: "patient-code", required: true, placeholder: "p-0042", pattern: "[A-Za-z0-9][A-Za-z0-9.\\-]{0,63}",
+    title: "letters, digits, '.' and '-' (no spaces or '_'), starting with a letter or digit; at most 64" });
   const username = h("input", { id: "patient-username", placeholder: "optional: the patient's log-in name" });
   const form = h("form", { class: "card", "aria-labelledby": "new-patient" },
     h("h2", { id: "new-patient" }, "Add a patient"),

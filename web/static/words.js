@@ -40,20 +40,18 @@ export const METHOD_LABELS = {
   reproduced: "Skill model, no therapist (reproduced)",
 };
 
-const BOUND_WORDS = {
-  max_speed: (limit) => `the guided path would have moved faster than ${limit.toFixed(2)} m/s`,
-  max_acceleration: (limit) => `the guided path would have accelerated harder than ${limit.toFixed(1)} m/s²`,
-  max_deformation: (limit) => `the guided path would have left the set shape by more than ${(limit * 100).toFixed(0)} cm`,
-  workspace: () => "the guided path would have left the robot's safe workspace",
-  finite: () => "the new path could not be computed",
+const LIMIT_WORDS = {
+  max_speed: ["the speed limit", (v) => `the speed limit of ${v.toFixed(2)} m/s`],
+  max_acceleration: ["the acceleration limit", (v) => `the acceleration limit of ${v.toFixed(1)} m/s²`],
+  max_deformation: ["the limit on leaving the set shape", (v) => `the ${(v * 100).toFixed(0)} cm limit on leaving the set shape`],
 };
 
-/** Plain words for a safety bound the update ran into ("max_speed", 0.6). */
-export function boundWords(bound, limit) {
-  if (!bound) return "";
-  const key = bound.startsWith("workspace") ? "workspace" : bound.startsWith("finite") ? "finite" : bound;
-  const say = BOUND_WORDS[key] || (() => `a safety limit (${bound}) would have been exceeded`);
-  return say(Number.isFinite(limit) ? limit : NaN);
+/** Plain words for a safety bound the update ran into: "the speed limit of 0.60 m/s". */
+export function limitWords(bound, limit) {
+  if (bound && bound.startsWith("workspace")) return "the robot's safe workspace";
+  const words = LIMIT_WORDS[bound];
+  if (!words) return "a safety limit";
+  return Number.isFinite(limit) ? words[1](limit) : words[0];
 }
 
 /** Whether a correction shaped the next path: "used", "used at 62 %" or "not used: …". */
@@ -62,8 +60,7 @@ export function correctionOutcome(c, governor) {
   if (c.dropped === "older") return { used: false, text: "not used: only the last 5 repetitions of a block shape the next one" };
   if (c.dropped === "rejected") return { used: false, text: "not used: the new path failed its safety check (the previous path was kept)" };
   if (!(c.share > 0)) {
-    const why = governor && governor.limited_by ? boundWords(governor.limited_by, governor.limit) : "a safety limit";
-    return { used: false, text: `not used: ${why}` };
+    return { used: false, text: `not used: it would have broken ${limitWords(governor && governor.limited_by, governor && governor.limit)}` };
   }
   if (c.share < 0.995) return { used: true, text: `used at ${Math.round(c.share * 100)} %` };
   return { used: true, text: "used" };
@@ -75,13 +72,12 @@ export function updateSummary(metrics) {
   const corrections = metrics.corrections || [];
   const governor = metrics.governor;
   if (metrics.rejected) {
-    const bound = metrics.rejected_bound || "";
-    return { kind: "rejected", text: `The new path was not used, because ${boundWords(bound, NaN) || "it failed a safety check"}. The patient continues on the previous path; your corrections below were not applied.` };
+    return { kind: "rejected", text: `The new path was not used: it would have broken ${limitWords(metrics.rejected_bound, NaN)}. The patient continues on the previous path; your corrections below were not applied.` };
   }
   if (!corrections.length) return { kind: "none", text: "No corrections in this block: no push went over 10 N." };
   const used = corrections.filter((c) => correctionOutcome(c, governor).used).length;
   if (governor && governor.limited_by && governor.scale < 0.995) {
-    return { kind: "scaled", text: `Your corrections were scaled to ${Math.round(governor.scale * 100)} % so that ${boundWords(governor.limited_by, governor.limit).replace("would have", "does not")} (${used} of ${corrections.length} used).` };
+    return { kind: "scaled", text: `Your corrections were scaled to ${Math.round(governor.scale * 100)} % so that the guided path stays within ${limitWords(governor.limited_by, governor.limit)} (${used} of ${corrections.length} used).` };
   }
   return { kind: "used", text: `${used} of ${corrections.length} correction(s) shaped the next block's path.` };
 }
