@@ -57,7 +57,7 @@ export function lineChart(opts) {
   svg.append(s("text", { x: m.l, y: 18, class: "title" }, opts.title));
   const pts = opts.series.flatMap((se) => se.points.filter((p) => Number.isFinite(p.y)));
   if (!pts.length) {
-    svg.append(s("text", { x: W / 2, y: H / 2, "text-anchor": "middle" }, "No data yet: it appears after the first episode."));
+    svg.append(s("text", { x: W / 2, y: H / 2, "text-anchor": "middle" }, "No data yet: it appears after the first repetition."));
     return svg;
   }
   const [x0, x1] = opts.integerX && pts.length === 1 ? [pts[0].x - 0.5, pts[0].x + 0.5] : extent(pts.map((p) => p.x), 0.05);
@@ -88,7 +88,7 @@ export function lineChart(opts) {
       dot.append(s("title", {}, `${se.label}: ${label(p.y)}${p.sd ? " ± " + label(p.sd) : ""} (${opts.xLabel || "x"} ${p.x})`));
       svg.append(dot);
     }
-    svg.append(s("text", { x: W - m.r - 4, y: m.t + 4 + 15 * k, "text-anchor": "end", fill: se.color }, se.label));
+    if (opts.series.length > 1) svg.append(s("text", { x: W - m.r - 4, y: m.t + 4 + 15 * k, "text-anchor": "end", fill: se.color }, se.label));
   });
   return svg;
 }

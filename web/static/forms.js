@@ -11,10 +11,10 @@ export async function tasks() {
 }
 
 const METHOD_HELP = {
-  proposed: "The paper's method: via-points from your pushes (> 10 N) reshape the next reference.",
-  baseline1: "Variable impedance on the desired motion (stiffness from the tracking error).",
-  baseline2: "Patient arm compliant; your force is transmitted directly to the patient.",
-  reproduced: "Your fitted skill model places the via-points; no therapist is needed.",
+  proposed: "Your pushes over 10 N become corrections that reshape the next block's guided path.",
+  baseline1: "Variable stiffness along the set path (the stiffness follows the tracking error).",
+  baseline2: "The patient's arm is compliant; your force is passed straight to the patient.",
+  reproduced: "Your saved skill model places the corrections; no therapist is needed.",
 };
 
 function radios(name, options, checked) {

@@ -108,7 +108,8 @@ export function polygonEditor(textarea, box) {
     draw();
   });
   const endDrag = () => {
-    if (state.drag && state.drag.moved) state.undo.push(state.drag.before);
+    if (!state.drag) return; // a plain click: leave the drawing alone (it adds the corner)
+    if (state.drag.moved) state.undo.push(state.drag.before);
     state.drag = null;
     draw();
   };

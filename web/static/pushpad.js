@@ -2,8 +2,9 @@
 // from the centre: the distance sets the force (the rim is 30 N), the direction is the push
 // seen from the view's camera (right = +y, up = away from the patient = -x of the arm). The
 // dashed ring is the 10 N threshold at which a push becomes a correction. While held, the
-// force is re-sent every 50 ms (the worker drops a force older than 250 ms); releasing,
-// leaving the window or hiding the page releases it at once.
+// force is re-sent every 50 ms from the page's own thread (the worker drops a force older
+// than 250 ms, so a page that freezes stops pushing); releasing, leaving the window or hiding
+// the page releases it at once.
 
 import { h } from "./api.js";
 
@@ -28,7 +29,8 @@ export function padForce(u, v) {
 
 /**
  * The pad. opts: {send(message) -> bool, label}. `send` gets {type: "force", fx, fy, t} or
- * {type: "release"}. Returns {el, release(), destroy()}.
+ * {type: "release"}. Returns {el, release(), destroy(), onHold}; set onHold(on) to learn
+ * when a push starts and ends.
  */
 export function pushPad(opts) {
   const c = SIZE / 2, rim = SIZE / 2 - 12;
@@ -70,17 +72,22 @@ export function pushPad(opts) {
     const n = Math.hypot(u, v);
     return n > 1 ? { u: u / n, v: v / n } : { u, v };
   };
+  const api = { el, release: null, destroy: null, onHold: null };
   const release = () => {
     if (timer) clearInterval(timer);
     timer = null;
     const was = held;
     held = null;
     show(0, 0, { fx: 0, fy: 0 });
-    if (was) opts.send({ type: "release" });
+    if (was) {
+      opts.send({ type: "release" });
+      if (api.onHold) api.onHold(false);
+    }
   };
   svg.addEventListener("pointerdown", (ev) => {
     ev.preventDefault();
     svg.setPointerCapture(ev.pointerId);
+    if (api.onHold) api.onHold(true); // a busy page renders less while you push
     held = at(ev);
     show(held.u, held.v, padForce(held.u, held.v));
     send();
@@ -95,13 +102,11 @@ export function pushPad(opts) {
   const onHide = () => { if (document.hidden) release(); };
   window.addEventListener("blur", release);
   document.addEventListener("visibilitychange", onHide);
-  return {
-    el,
-    release,
-    destroy() {
-      release();
-      window.removeEventListener("blur", release);
-      document.removeEventListener("visibilitychange", onHide);
-    },
+  api.release = release;
+  api.destroy = () => {
+    release();
+    window.removeEventListener("blur", release);
+    document.removeEventListener("visibilitychange", onHide);
   };
+  return api;
 }

@@ -19,6 +19,8 @@ const VIEWER_KEY = "telerehab.viewer";
 const ADVANCED_KEY = "telerehab.advanced";
 const OVERRUN_WARN = 0.01; // share of late control steps worth telling the therapist about
 
+const plural = (n, word) => `${n} ${word}${n === 1 ? "" : "s"}`;
+
 export const advanced = () => localStorage.getItem(ADVANCED_KEY) === "on";
 
 function corners(task, cat) {
@@ -27,7 +29,7 @@ function corners(task, cat) {
 
 function describe(s) {
   const task = typeof s.task === "string" ? s.task : `custom shape (${s.task.corners.length} corners, ${s.task.duration} s)`;
-  return `${METHOD_LABELS[s.method] || s.method} · stage ${s.stage} · ${task} · patient ${s.patient.kind} · therapist ${s.therapist.kind} · ${s.iterations} blocks × ${s.episodes} repetitions · ${s.pace === "fast" ? "fast simulation" : "real time"}`;
+  return `${METHOD_LABELS[s.method] || s.method} · stage ${s.stage} · ${task} · patient ${s.patient.kind} · therapist ${s.therapist.kind} · ${plural(s.iterations, "block")} × ${plural(s.episodes, "repetition")} · ${s.pace === "fast" ? "fast simulation" : "real time"}`;
 }
 
 /** Late control steps as a share of the stored ones; shown when it matters. */
@@ -159,7 +161,10 @@ function metricSeries(rows, key, color) {
 function metricsCard(metrics) {
   const rows = metrics.iterations;
   const head = ["Block", "Repetitions", metricTitle("M1"), metricTitle("M2"), metricTitle("keypoint_error")];
-  const pm = (key, r) => `${metricValue(key, r[`${key}_mean`])} ± ${metricValue(key, r[`${key}_sd`])}`;
+  const pm = (key, r) => {
+    const sd = r[`${key}_sd`];
+    return sd === null || sd === undefined ? metricValue(key, r[`${key}_mean`]) : `${metricValue(key, r[`${key}_mean`])} ± ${metricValue(key, sd)}`;
+  };
   const table = rows.length
     ? h("table", {}, h("thead", {}, h("tr", {}, ...head.map((t) => h("th", {}, t)))),
         h("tbody", {}, rows.map((r) => h("tr", { "data-iteration": r.index }, h("td", {}, r.index + 1), h("td", {}, r.n_episodes),
@@ -285,9 +290,9 @@ export async function sessionView(el, r) {
   const showLink = () => {
     const badge = document.getElementById("live-link");
     if (!badge) return;
-    const ended = session && !LIVE.includes(session.status);
-    badge.textContent = ended ? "ended" : link;
-    badge.dataset.link = ended ? "ended" : link;
+    const word = !session || LIVE.includes(session.status) ? link : session.status === "created" ? "not started" : "ended";
+    badge.textContent = word;
+    badge.dataset.link = word;
   };
   const onState = (state) => {
     lastState = state;
@@ -315,6 +320,7 @@ export async function sessionView(el, r) {
     pacer = null;
     if (view.iframe) {
       pacer = paceView(view.iframe);
+      if (view.pad) view.pad.onHold = (on) => pacer.hold(on);
       view.iframe.addEventListener("load", () => { bar.watchFrame(view.iframe); toTop(); });
     }
     mount(el, bar.el, h("div", { id: "header-slot" }), h("div", { id: "viewer-slot" }, view.card), h("div", { id: "live-slot" }, liveCard()),
