@@ -60,7 +60,7 @@ function safeParse(text) {
 
 /** The editor beside `textarea`; returns its element. `box`: the workspace {x, y} [m]. */
 export function polygonEditor(textarea, box) {
-  const state = { selected: -1, undo: [], drag: null };
+  const state = { selected: -1, undo: [], drag: null, pressed: null, lastCorner: null };
   const plot = h("div", { class: "polygon-plot", title: "Click to add a corner; drag a corner to move it" });
   const message = h("p", { class: "polygon-message", role: "status", "aria-live": "polite", id: "polygon-message" });
   const undo = h("button", { type: "button", id: "polygon-undo" }, "Undo");
@@ -92,12 +92,17 @@ export function polygonEditor(textarea, box) {
   const clamp = ([x, y]) => [Math.min(box.x[1], Math.max(box.x[0], x)), Math.min(box.y[1], Math.max(box.y[0], y))];
   plot.addEventListener("pointerdown", (ev) => {
     const index = Number(ev.target.dataset && ev.target.dataset.corner);
-    if (!Number.isInteger(index) || ev.target.dataset.corner === undefined) return;
+    if (!Number.isInteger(index) || ev.target.dataset.corner === undefined) { state.lastCorner = null; return; }
     ev.preventDefault();
     state.selected = index;
+    state.pressed = index; // the click that follows is captured by the plot: not a new corner
+    state.lastCorner = index;
     state.drag = { index, before: textarea.value, moved: false };
     plot.setPointerCapture(ev.pointerId);
-    draw();
+    for (const dot of plot.querySelectorAll("circle.corner")) {  // in place: a double-click
+      dot.setAttribute("fill", Number(dot.dataset.corner) === index ? "#c62828" : "#1e5ae6"); // must land on the same circle
+    }
+    remove.disabled = false;
   });
   plot.addEventListener("pointermove", (ev) => {
     if (!state.drag) return;
@@ -109,23 +114,25 @@ export function polygonEditor(textarea, box) {
   });
   const endDrag = () => {
     if (!state.drag) return; // a plain click: leave the drawing alone (it adds the corner)
-    if (state.drag.moved) state.undo.push(state.drag.before);
+    const moved = state.drag.moved;
+    if (moved) state.undo.push(state.drag.before);
     state.drag = null;
-    draw();
+    if (moved) draw();
   };
   plot.addEventListener("pointerup", endDrag);
   plot.addEventListener("pointercancel", endDrag);
   plot.addEventListener("click", (ev) => {
-    if (ev.target.dataset && ev.target.dataset.corner !== undefined) return;
+    if (state.pressed !== null) { state.pressed = null; return; } // the press was on a corner
     const point = toTask(ev);
     if (!inside(point)) return;
     state.selected = -1;
     commit([...corners(), point]);
   });
-  plot.addEventListener("dblclick", (ev) => {
-    const index = Number(ev.target.dataset && ev.target.dataset.corner);
-    if (ev.target.dataset.corner === undefined) return;
+  plot.addEventListener("dblclick", () => {
+    const index = state.lastCorner;
+    if (index === null) return;
     state.selected = -1;
+    state.lastCorner = null;
     commit(corners().filter((_, i) => i !== index));
   });
   undo.addEventListener("click", () => {
