@@ -5,7 +5,7 @@
 import { api, fmt, h, liveState, mount, progressText, progressValue, statusBadge } from "./api.js";
 import { lineChart } from "./charts.js";
 import { pushPad } from "./pushpad.js";
-import { safetyBar } from "./safety.js";
+import { keepAtTop, safetyBar } from "./safety.js";
 import { requireLogin, setupLinkIndicator, showAccount } from "./shell.js";
 import { paceView } from "./viewload.js";
 
@@ -84,7 +84,8 @@ function open(live, slot) {
   const made = liveCard(live, (m) => (shown && shown.stop ? shown.stop.send(m) : false));
   shown.pad = made.pad;
   shown.pacer = paceView(made.iframe);
-  made.iframe.addEventListener("load", () => bar.watchFrame(made.iframe));
+  const toTop = keepAtTop();
+  made.iframe.addEventListener("load", () => { bar.watchFrame(made.iframe); toTop(); setTimeout(toTop, 1500); });
   bar.el.addEventListener("pointerenter", () => shown && shown.pacer.pause(true));
   bar.el.addEventListener("pointerleave", () => shown && shown.pacer.pause(false));
   mount(document.getElementById("bar-slot"), bar.el);
@@ -103,12 +104,14 @@ async function refresh() {
     shown.session = live;
     showProgress(live);
   } else if (shown && !shown.ended) {
-    const ended = page.items.find((s) => s.id === shown.id) || { ...shown.session, status: "stopped" };
-    shown.ended = true; // the final status stays on screen until the next session
-    if (shown.stop) { shown.stop(); shown.stop = null; }
-    if (shown.pad) shown.pad.destroy();
-    mount(slot, endedCard(ended));
-    showProgress(ended);
+    const ended = page.items.find((s) => s.id === shown.id && !LIVE.includes(s.status));
+    if (ended) { // the final status stays on screen until the next session
+      shown.ended = true;
+      if (shown.stop) { shown.stop(); shown.stop = null; }
+      if (shown.pad) shown.pad.destroy();
+      mount(slot, endedCard(ended));
+      showProgress(ended);
+    }
   } else if (!shown) {
     mount(slot, h("section", { class: "card" }, h("h2", {}, "Your exercise"),
       h("div", { class: "empty" }, "No session is running right now. When your therapist starts one, it appears here by itself.")));
@@ -124,10 +127,15 @@ async function start() {
     return;
   }
   showAccount(account, () => location.reload());
-  mount(main, h("div", { id: "bar-slot" }), h("div", { id: "live-slot" }), h("div", { id: "history-slot" }));
+  mount(main, h("div", { id: "bar-slot", class: "bar-slot" }), h("div", { id: "live-slot" }), h("div", { id: "history-slot" }));
   window.scrollTo(0, 0);
   await refresh();
-  setInterval(() => refresh().catch(() => {}), 3000);
+  let busy = false; // a slow answer (busy computer) must not overlap the next refresh
+  setInterval(() => {
+    if (busy) return;
+    busy = true;
+    refresh().catch(() => {}).finally(() => { busy = false; });
+  }, 3000);
 }
 
 start();

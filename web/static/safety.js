@@ -146,3 +146,19 @@ export const STATUS_WORDS = {
   faulted: "faulted – the robot holds still",
   interrupted: "interrupted – resume or end the session",
 };
+
+/**
+ * Open the page at the top and keep it there while content (the embedded 3D view grabs the
+ * focus when it loads, which scrolls the page to it) settles; returns a function to call
+ * after such an event. Once the person scrolls, clicks or types, the page is theirs.
+ */
+export function keepAtTop(forMs = 20000) {
+  let scrolled = false;
+  const until = performance.now() + forMs;
+  const mark = () => { scrolled = true; };
+  for (const name of ["wheel", "touchmove", "keydown", "mousedown"]) window.addEventListener(name, mark, { once: true, passive: true });
+  const back = () => { if (!scrolled && performance.now() < until && window.scrollY) window.scrollTo(0, 0); };
+  window.addEventListener("scroll", back, { passive: true }); // a scroll nobody asked for
+  window.scrollTo(0, 0);
+  return back;
+}

@@ -8,7 +8,7 @@ import { bandPolygon, closed, lineChart, pathChart } from "./charts.js";
 import { correctionsTable, livePushes, pushTracker } from "./corrections.js";
 import { tasks } from "./forms.js";
 import { THRESHOLD, pushPad } from "./pushpad.js";
-import { safetyBar } from "./safety.js";
+import { keepAtTop, safetyBar } from "./safety.js";
 import { banner } from "./shell.js";
 import { paceView } from "./viewload.js";
 import { METHOD_LABELS, blockText, metricTitle, metricValue } from "./words.js";
@@ -251,14 +251,6 @@ function downloadsCard(s, metrics) {
       : h("div", { class: "empty" }, "Repetition records (1 kHz, CSV or NPZ) appear here as repetitions finish."));
 }
 
-function keepAtTop() {
-  let scrolled = false;
-  const mark = () => { scrolled = true; };
-  for (const name of ["wheel", "touchmove", "keydown", "mousedown"]) window.addEventListener(name, mark, { once: true, passive: true });
-  window.scrollTo(0, 0);
-  return () => { if (!scrolled) window.scrollTo(0, 0); };
-}
-
 export async function sessionView(el, r) {
   const id = Number(r.id);
   const cat = await tasks();
@@ -321,7 +313,7 @@ export async function sessionView(el, r) {
     if (view.iframe) {
       pacer = paceView(view.iframe);
       if (view.pad) view.pad.onHold = (on) => pacer.hold(on);
-      view.iframe.addEventListener("load", () => { bar.watchFrame(view.iframe); toTop(); });
+      view.iframe.addEventListener("load", () => { bar.watchFrame(view.iframe); toTop(); setTimeout(toTop, 1500); });
     }
     mount(el, bar.el, h("div", { id: "header-slot" }), h("div", { id: "viewer-slot" }, view.card), h("div", { id: "live-slot" }, liveCard()),
       h("div", { id: "corrections-slot" }), eventsCard(), h("div", { id: "data-slot" }));
