@@ -40,10 +40,9 @@ STYLES = {
     ),
     "therapist": LayerStyle(),
 }
-CAMERAS = {  # (position, look_at) [m], world frame, z up: the exercise area, not the floor;
-    # aimed a little to +y (screen right) so the area sits left of the panel docked right
-    "patient": ((1.05, -0.45, 1.05), (0.5, -0.45, 0.4)),  # the patient's workspace, ~50 deg down
-    "therapist": ((1.3, 0.25, 1.5), (0.5, 0.25, 0.38)),  # both workspaces, ~54 deg down
+CAMERAS = {  # (position, look_at) [m], world frame, z up: the exercise area, not the floor
+    "patient": ((1.05, -0.6, 1.05), (0.5, -0.6, 0.4)),  # the patient's workspace, ~50 deg down
+    "therapist": ((1.35, 0.0, 1.55), (0.5, 0.0, 0.38)),  # both workspaces, ~54 deg down
 }
 GRAB_RADIUS = 0.08  # [m] a forgiving grab target around the handle (the grip is 3 cm)
 FLOOR = (1.2, 2.4)  # [m] grid under both arms' workspaces (x, y)

@@ -56,13 +56,26 @@ def test_therapist_runs_a_fast_session_and_sees_its_progress_and_plots(
         page.wait_for_selector("#overlay svg", timeout=30_000)
         keep("dashboard_session.png", page.screenshot(full_page=True))
 
-        assert page.inner_text("#progress-text") == "all 2 iteration(s) done"
+        assert page.inner_text("#progress-text") == "All 2 block(s) done"
         assert page.locator("#metrics svg").count() == 3
-        assert page.locator("#metrics svg circle.pt").count() == 6  # 3 metrics x 2 iterations
+        assert page.locator("#metrics svg circle.pt").count() == 6  # 3 metrics x 2 blocks
         assert page.locator("#metrics tbody tr").count() == 2
+        heads = page.eval_on_selector_all("#metrics th", "els => els.map(e => e.textContent)")
+        for words in (
+            "Robot assistance (N, lower is better)",
+            "Smoothness (SPARC, higher is smoother)",
+            "Corner accuracy error (cm, lower is better)",
+        ):
+            assert words in heads, heads
         labels = page.eval_on_selector_all("#overlay .path", "els => els.map(e => e.dataset.label)")
-        assert {"x_e desired", "x_r used", "next x_r", "GMR mean"} <= set(labels)
+        assert set(labels) == {"set path", "patient's average path"}  # research layers hidden
+        page.check("#advanced-toggle")
+        page.wait_for_selector("#overlay .path[data-label='next x_r']")
+        labels = page.eval_on_selector_all("#overlay .path", "els => els.map(e => e.dataset.label)")
+        assert {"set path", "x_r used", "next x_r", "preference band (±2 SD)"} <= set(labels)
         assert page.locator("table.via-points tbody tr").count() >= 2  # start and end at least
+        keep("dashboard_session_advanced.png", page.screenshot(full_page=True))
+        page.uncheck("#advanced-toggle")
 
         links = page.eval_on_selector_all("a[download]", "els => els.map(e => e.href)")
         assert sum(".csv" in h or "format=csv" in h for h in links) == 4

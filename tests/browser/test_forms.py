@@ -191,3 +191,48 @@ def test_skill_models_default_to_the_task_with_data_warn_and_can_be_renamed_and_
     page.wait_for_selector(f"tr[data-skill='{skill_id}']", state="detached")
     assert ther.get(f"/api/skills/{skill_id}").status_code == 404
     assert _errors(page) == []
+
+
+def _with_timing(page: Any, sid: int, overruns: int, samples: int) -> None:
+    """Answer the session page's two reads as for a real-time session with ``overruns`` late
+    control steps over ``samples`` stored ones (the rest of the answer is the real one)."""
+
+    def session(route: Any) -> None:
+        body = route.fetch().json()
+        route.fulfill(json={**body, "pace": "realtime", "overrun_count": overruns})
+
+    def metrics(route: Any) -> None:
+        body = route.fetch().json()
+        episode = {"index": 0, "iteration": 0, "n_samples": samples}
+        row = {"index": 0, "n_episodes": 1, "M1_mean": 5.0, "episodes": [episode]}
+        route.fulfill(json={**body, "iterations": [row]})
+
+    page.route(f"**/api/sessions/{sid}", session)
+    page.route(f"**/api/sessions/{sid}/metrics", metrics)
+
+
+@pytest.mark.parametrize(("overruns", "shown"), [(300, True), (30, False)])
+def test_timing_health_is_shown_when_more_than_one_percent_of_steps_were_late(
+    page: Any, live: Any, overruns: int, shown: bool
+) -> None:
+    body = {
+        "patient_id": live.patients["P-1"],
+        "task": "triangle",
+        "method": "proposed",
+        "stage": 1,
+        "patient": {"kind": "simulated", "seed": 1},
+        "therapist": {"kind": "simulated"},
+        "iterations": 1,
+        "episodes": 1,
+        "pace": "realtime",
+    }
+    sid = live.as_user("ther").post("/api/sessions", json=body).json()["id"]
+    _with_timing(page, sid, overruns, 10_000)
+    page.goto(f"{live.base_url}/app/#/session/{sid}")
+    page.wait_for_selector("#session-title")
+    if shown:
+        text = page.inner_text("#timing-health[data-level=warn]")
+        assert "3.00 % of control steps missed their 1 ms deadline (300 of 10000)" in text
+        keep("session_timing_health.png", page.screenshot())
+    else:
+        assert page.locator("#timing-health").count() == 0

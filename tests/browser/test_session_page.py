@@ -217,7 +217,7 @@ def test_the_patient_page_stays_current_across_pause_resume_and_stop(
         assert _until(page, lambda s: s[0] == "stopped")[0] == "stopped"
         page.wait_for_selector("#ended-text", timeout=15_000)
         assert "you can let go now" in page.inner_text("#ended-text").lower()
-        keep("patient_page_stopped.png", page.screenshot())
+        keep("patient_page_stopped.png", page.screenshot(full_page=True))
     finally:
         context.close()
         ther.post(f"/api/sessions/{sid}/stop")

@@ -69,6 +69,8 @@ def test_a_drag_in_the_embedded_therapist_view_pushes_the_therapist_arm(
         during, after = _drag(page, iframe, view, grab, live, sid)
         assert max(during) > 5.0, f"no therapist force during the drag: {during}"
         assert after == 0.0, f"force still {after} N after release"
+        _advanced_shows_the_research_layers(view)
+        _reset_view_undoes_a_camera_drag(page, iframe, view)
     finally:
         page.close()
     peak = _stored_peak_after(live, sid, episode)
@@ -111,6 +113,40 @@ def _pull(page: Any, iframe: Any, view: Any, grab: str, live: Any, sid: int) -> 
     page.mouse.up()
     time.sleep(0.4)
     return during
+
+
+VISIBLE = "(name) => window.__viserMutable.nodeRefFromName[name].visible"
+CAMERA = "() => window.__viserMutable.camera.position.toArray()"
+
+
+def _advanced_shows_the_research_layers(view: Any) -> None:
+    """x_r (and the model layers) are hidden until the panel's Advanced box is ticked."""
+    assert view.evaluate(VISIBLE, "/task/reference") is False
+    view.get_by_text("Advanced (research layers)").click()
+    view.wait_for_function(f"() => ({VISIBLE})('/task/reference')", timeout=20_000)
+
+
+def _reset_view_undoes_a_camera_drag(page: Any, iframe: Any, view: Any) -> None:
+    """A press that misses the handle rotates the camera; Reset view brings it back."""
+    start = np.array(view.evaluate(CAMERA))
+    box = iframe.bounding_box()
+    x, y = box["x"] + 0.15 * box["width"], box["y"] + 0.85 * box["height"]  # floor, no handle
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x + 120, y - 40, steps=6)
+    page.mouse.up()
+    time.sleep(1.0)
+    moved = np.array(view.evaluate(CAMERA))
+    assert np.linalg.norm(moved - start) > 0.05, "the drag did not move the camera"
+    page.click("#reset-view")
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline:
+        if np.linalg.norm(np.array(view.evaluate(CAMERA)) - start) < 0.02:
+            break
+        time.sleep(0.3)
+    back = np.array(view.evaluate(CAMERA))
+    keep("therapist_view_reset.png", iframe.screenshot())
+    assert np.linalg.norm(back - start) < 0.02, f"camera at {back}, started at {start}"
 
 
 def _stored_peak_after(live: Any, sid: int, first: int, timeout: float = 60.0) -> float:
