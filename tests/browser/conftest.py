@@ -3,7 +3,8 @@
 
 Rules from research/web_spec.md section 6: software WebGL (``--enable-unsafe-swiftshader``),
 one viser page at a time, small viewports, generous timeouts. Screenshots go to
-``test-artifacts/`` (gitignored).
+``test-artifacts/`` at the repository root (gitignored; one flat file per picture, named
+``<page or view>_<what>.png``, see :func:`keep`).
 """
 
 from __future__ import annotations
