@@ -187,7 +187,7 @@ def test_the_patient_view_opens_for_its_patient_and_not_for_another(
         shot = page.screenshot()
         keep("patient_page.png", shot)
         assert pixel_std(iframe.screenshot()) > 10
-        assert "Iteration 1 of 1" in view.inner_text("body")
+        assert "Block 1 of 1" in view.inner_text("body")
     finally:
         context.close()
 

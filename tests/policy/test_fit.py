@@ -35,6 +35,12 @@ from policy.synthetic import triangle_task
 from tests.policy.pushes import Push, pushed_demonstration, random_pushes
 
 STUDY = PolicyConfig.study_default()
+WORKER_LIKE = dataclasses.replace(  # the control worker's default box, and a tighter speed
+    STUDY,
+    bounds=ReferenceBounds(
+        workspace_low=(0.20, -0.40, 0.20), workspace_high=(0.80, 0.40, 0.70), max_speed=0.5
+    ),
+)
 
 
 def test_norm_fraction_is_the_largest_admissible_factor() -> None:
@@ -159,13 +165,14 @@ def test_no_push_pattern_makes_the_governor_plan_outside_the_bounds(
     duration: float, stiffness: float, pushes: list[list[Push]]
 ) -> None:
     """Adversarial pushes (any time, direction and length, up to 30 N per push and sums
-    beyond), two iterations so corrections accumulate: every update is valid."""
+    beyond), two iterations so corrections accumulate: every update is valid, within bounds
+    as tight as a control worker's (its workspace box; 0.5 m/s, below 3 x the task's peak)."""
     task = triangle_task(duration)
     rng = np.random.default_rng(0)
     reference, previous = reference_from_desired(task), None
     for _ in range(2):
         demos = [pushed_demonstration(task, reference, rng, p, stiffness, 0.05) for p in pushes]
-        update = update_policy(demos, task, reference, STUDY, previous_gmm=previous)
-        validate_reference(update.reference, task, STUDY.bounds)
+        update = update_policy(demos, task, reference, WORKER_LIKE, previous_gmm=previous)
+        validate_reference(update.reference, task, WORKER_LIKE.bounds)
         assert all(0.0 <= c.share <= 1.0 for c in update.corrections)
         reference, previous = update.reference, update.gmm
