@@ -94,3 +94,9 @@ _.accepted_by_id
 
 # fpdf2 calls FPDF.footer() on every page (server/export/report_pdf.py).
 _.footer
+
+# viser handle properties, set to update the browser (notification and camera handles).
+_.loading
+_.with_close_button
+_.auto_close_seconds
+_.up_direction

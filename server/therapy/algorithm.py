@@ -34,7 +34,14 @@ from control.record import EpisodeRecord, PlanarTrajectory
 from control.tasks import DesiredMotion
 from control.types import Method, as_method
 from policy.update import ViaMode
-from server.therapy.bridge import demonstration, episode_metrics, task_spec, to_control, to_policy
+from server.therapy.bridge import (
+    demonstration,
+    episode_metrics,
+    task_spec,
+    to_control,
+    to_policy,
+    worker_bounds,
+)
 
 #: Methods whose reference is learned (the baselines keep x_e).
 REFERENCE_METHODS: tuple[Method, ...] = ("proposed", "reproduced")
@@ -114,6 +121,7 @@ class UpdateOutcome:
     update: policy.PolicyUpdate | None
     next_reference: PlanarTrajectory
     rejected: str | None = None
+    rejected_bound: str | None = None  # the bound it broke (e.g. "max_speed"), if rejected
 
 
 @dataclass
@@ -128,6 +136,7 @@ class IterationResult:
     next_reference: PlanarTrajectory
     rejected: str | None = None  # why the KMP reference was not used, if it was not
     records: list[EpisodeRecord] = field(default_factory=list)
+    rejected_bound: str | None = None  # the bound it broke (e.g. "max_speed"), if rejected
 
     @property
     def via_points(self) -> list[policy.ViaPoint]:
@@ -136,6 +145,37 @@ class IterationResult:
         if self.update is None or self.rejected or not self.learned:
             return []
         return list(self.update.via_points)
+
+    @property
+    def corrections(self) -> list[policy.Correction]:
+        """The therapist's pushes over the threshold and what became of each (proposed only)."""
+        if self.update is None or self.method != "proposed":
+            return []
+        return list(self.update.corrections)
+
+    def update_report(self) -> dict[str, Any]:
+        """What the update did with the therapist's input, as plain data for the record.
+
+        ``corrections``: one entry per push (see :class:`policy.Correction`); ``governor``:
+        the share of the corrections kept (``scale``), the anchor, and the bound that set the
+        share (``limited_by``, ``limit`` in that bound's unit), or None without an update.
+        """
+        if self.update is None or not self.learned:
+            return {"corrections": [], "governor": None, "rejected_bound": self.rejected_bound}
+        d = self.update.diagnostics
+        limit = d.limit if np.isfinite(d.limit) else None
+        governor = {
+            "scale": d.deformation_scale,
+            "update_fraction": d.update_fraction,
+            "anchor": d.anchor,
+            "limited_by": d.limited_by,
+            "limit": limit,
+        }
+        return {
+            "corrections": [c.to_dict() for c in self.corrections],
+            "governor": governor,
+            "rejected_bound": self.rejected_bound,
+        }
 
     @property
     def learned(self) -> bool:
@@ -160,6 +200,8 @@ class TherapyLoop:
     def __init__(self, plan: TherapyPlan, keep_records: bool = False) -> None:
         self.plan = plan
         self.spec = task_spec(plan.task)
+        bounds = worker_bounds(plan.policy_config.bounds, plan.episode.safety)
+        self.policy_config = replace(plan.policy_config, bounds=bounds)  # plans what runs
         self.keep_records = keep_records
         self.iteration = 0
         self.reference = to_control(policy.reference_from_desired(self.spec))
@@ -234,6 +276,7 @@ class TherapyLoop:
             next_reference=outcome.next_reference,
             rejected=outcome.rejected,
             records=self._records,
+            rejected_bound=outcome.rejected_bound,
         )
         if outcome.update is not None:
             self.previous_gmm = outcome.update.gmm
@@ -253,7 +296,7 @@ class TherapyLoop:
                 demos,
                 self.spec,
                 to_policy(self.reference),
-                self.plan.policy_config,
+                self.policy_config,
                 previous_gmm=self.previous_gmm,
                 via_source=source,
                 skill_model=self.plan.skill_model,
@@ -261,7 +304,7 @@ class TherapyLoop:
         except policy.ReferenceRejected as exc:
             # keep the last valid reference; the preference model and skill row stay usable
             partial = exc.update if isinstance(exc.update, policy.PolicyUpdate) else None
-            return UpdateOutcome(partial, self.reference, str(exc))
+            return UpdateOutcome(partial, self.reference, str(exc), exc.bound)
         if method not in REFERENCE_METHODS:
             return UpdateOutcome(update, self.reference)
         return UpdateOutcome(update, to_control(update.reference))

@@ -7,8 +7,8 @@ one viser page at a time, small viewports, generous timeouts.
 Screenshots are test artifacts: every test saves what it checked with ``keep(name, png)``
 into ``test-artifacts/`` at the repository root (listed in ``.gitignore``, overwritten by
 each run), e.g. ``clinic_patient_record.png``, ``clinic_report.png`` and
-``clinic_report_print.png`` (the report as printed). Look at them after a run; CI can
-upload the folder as it is.
+``clinic_report_print.png`` (the report as printed); names are
+``<page or view>_<what>.png``. Look at them after a run; CI can upload the folder as it is.
 """
 
 from __future__ import annotations

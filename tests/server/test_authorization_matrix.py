@@ -64,6 +64,17 @@ class World:
             assert created.status_code == 201, created.text
         return patient_id
 
+    def fresh_skill(self) -> int:
+        """A new skill model of therapist A's (the delete route may remove it)."""
+        with self.live.db() as db:
+            owner = get_user_by_username(db, "therapist-a")
+            assert owner is not None
+            skill = create_skill(
+                db, owner, task="triangle", task_key="triangle", source_session_ids=[], model={}
+            )
+            db.commit()
+            return skill.id
+
 
 def _seed(live: LiveServer) -> dict[str, int]:
     for name, role in (
@@ -123,6 +134,7 @@ class Route:
     method: str
     path: str  # placeholders: {sa} seeded session, {fresh} new session, {pa}, {ka}, {user},
     # {freshp} new record of therapist A, {freshl} new record with its own log-in
+    # {kfresh} new skill model
     expect: Expect
     body: Callable[[World], dict[str, Any]] | None = None
     form: dict[str, str] | None = None
@@ -267,6 +279,8 @@ ROUTES = [
     Route("POST", "/api/skills", therapist_only, body=lambda w: {"task": "triangle"}),
     Route("GET", "/api/skills", therapist_only),
     Route("GET", "/api/skills/{ka}", therapists_own),
+    Route("PATCH", "/api/skills/{kfresh}", therapists_own, body=lambda w: {"name": "renamed"}),
+    Route("DELETE", "/api/skills/{kfresh}", therapists_own),
     Route("GET", "/api/audit", admin_only),
     Route("GET", "/api/audit/verify", admin_only),
 ]
@@ -286,6 +300,8 @@ def _ids(world: World, route: Route, *, missing: bool) -> dict[str, int]:
         ids["freshp"] = MISSING if missing else world.fresh_patient()
     if "{freshl}" in route.path:
         ids["freshl"] = MISSING if missing else world.fresh_patient(with_login=True)
+    if "{kfresh}" in route.path:
+        ids["kfresh"] = MISSING if missing else world.fresh_skill()
     return ids
 
 
@@ -312,6 +328,7 @@ def test_matrix_covers_every_api_route(world: World) -> None:
             .replace("{freshp}", "{patient_id}")
             .replace("{freshl}", "{patient_id}")
             .replace("{ka}", "{skill_id}")
+            .replace("{kfresh}", "{skill_id}")
             .replace("{user}", "{user_id}")
             .replace("/iterations/0/episodes/0", "/iterations/{index}/episodes/{episode}")
             .replace("/iterations/0", "/iterations/{index}"),

@@ -25,7 +25,9 @@ function patientRow(p) {
 function addForm(onAdded) {
   const error = h("p", { class: "error-text", role: "alert" });
   const done = h("p", { class: "ok-text", role: "status", id: "patient-added" });
-  const code = h("input", { id: "patient-code", required: true, placeholder: "p-0042", maxlength: 64, autocomplete: "off" });
+  // the server's rule (CODE_PATTERN), written so that Chromium's v-flag patterns accept it
+  const code = h("input", { id: "patient-code", required: true, placeholder: "p-0042", maxlength: 64, autocomplete: "off",
+    pattern: "[A-Za-z0-9][A-Za-z0-9.\\-]{0,63}", title: "letters, digits, '.' and '-' (no spaces or '_'), starting with a letter or digit; at most 64" });
   const side = sideSelect("patient-side", "");
   const form = h("form", { class: "card", "aria-labelledby": "new-patient" },
     h("h2", { id: "new-patient" }, "Add a patient"),
