@@ -1,11 +1,13 @@
 """``/api/sessions/{id}/live``: the session's live state over a WebSocket, and browser input.
 
 Authentication: ``?token=<bearer token>``, the session cookie, or a first message
-``{"type": "auth", "token": "..."}`` within 5 s. A foreign ``Origin`` is refused before the
-socket is accepted when a cookie is used. A socket for a session the caller may not see is
-closed with 4404 whether or not the session exists (4401 for a bad token). The socket lives
-no longer than its token: at expiry it is closed with 4401, unless the client sent a fresh
-token of the same account first (``{"type": "auth", "token": "..."}`` again renews it).
+``{"type": "auth", "token": "..."}`` within 5 s (an empty ``?token=`` is no token). A foreign
+``Origin`` is refused before the socket is accepted, whichever credential comes with it
+(clients without an ``Origin``, i.e. programs, still need a credential). A socket for a
+session the caller may not see is closed with 4404 whether or not the session exists (4401
+for a bad token). The socket lives no longer than its token: at expiry it is closed with
+4401, unless the client sent a fresh token of the same account first (``{"type": "auth",
+"token": "..."}`` again renews it).
 
 Server -> client: JSON frames at ``rate`` Hz (default 50, at least 30 while the worker
 publishes): time, iteration, episode, x_e, x_r, handle positions, corrective and human
@@ -44,13 +46,11 @@ MAX_RATE = 100.0  # [Hz]
 async def live(websocket: WebSocket, session_id: int) -> None:
     """Stream the live state of one session; accept force input for owned browser sides."""
     app = websocket.app
-    cookie = websocket.cookies.get(SESSION_COOKIE)
-    token = websocket.query_params.get("token")
-    if token is None and cookie is not None and not _origin_ok(websocket):
+    if not _origin_ok(websocket):  # every credential path: query, cookie, in-band auth
         await websocket.close(code=4403, reason="foreign origin")
         return
     await websocket.accept()
-    token = token or cookie or await _first_message_token(websocket)
+    token = _offered_token(websocket) or await _first_message_token(websocket)
     found = await run_in_threadpool(_authorize, app, token, session_id)
     if isinstance(found, int):
         await websocket.close(
@@ -100,6 +100,11 @@ def _renew(app: Any, credential: Credential, token: Any) -> str | None:
         return "auth needs a valid, unexpired token of the account that opened this socket"
     credential.expires_at = max(credential.expires_at, claims.expires_at)
     return None
+
+
+def _offered_token(websocket: WebSocket) -> str | None:
+    """The ``?token=`` value, else the session cookie; an empty token counts as none."""
+    return websocket.query_params.get("token") or websocket.cookies.get(SESSION_COOKIE) or None
 
 
 def _origin_ok(websocket: WebSocket) -> bool:
