@@ -20,6 +20,7 @@ from server import __version__
 from server.api.errors import install_error_handlers
 from server.api.main import api_router
 from server.api.middleware import RequestContextMiddleware
+from server.api.sockets import OpenSockets
 from server.db.crud.sessions import mark_running_sessions_interrupted
 from server.db.engine import make_engine, make_session_factory
 from server.db.migrate import upgrade_to_head
@@ -96,6 +97,7 @@ def create_app(
         settings.login_max_failures, settings.login_failure_window, settings.login_lockout
     )
     app.state.skill_fitter = skill_fitter or _pls_skill_fitter
+    app.state.sockets = OpenSockets()  # open live and /viz sockets per account
     install_error_handlers(app)
     if settings.allowed_origins:
         app.add_middleware(

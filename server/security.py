@@ -1,4 +1,10 @@
-"""Passwords (argon2id via argon2-cffi), access tokens (JWT HS256 via pyjwt), the secret key."""
+"""Passwords (argon2id via argon2-cffi), access tokens (JWT HS256 via pyjwt), the secret key.
+
+A token names its account (``sub``), role and the account's token version (``ver``) at the
+time it was issued. :func:`token_account` accepts it only while the account is active and
+still at that version: deactivation, a password change and log-out bump the version
+(``server.db.crud.users.revoke_tokens``), which refuses every older token at once.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +17,7 @@ from pathlib import Path
 import jwt
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError, VerifyMismatchError
+from sqlalchemy.orm import Session
 
 from server.db.models import User
 from server.db.types import utcnow
@@ -64,6 +71,7 @@ class TokenClaims:
     user_id: int
     role: str
     expires_at: float  # POSIX time [s]; long-lived sockets close when it passes
+    version: int = 0  # the account's token version when the token was issued
 
 
 class TokenService:
@@ -78,6 +86,7 @@ class TokenService:
         claims = {
             "sub": str(user.id),
             "role": user.role,
+            "ver": user.token_version,
             "iss": TOKEN_ISSUER,
             "iat": now,
             "exp": now + timedelta(seconds=self.lifetime),
@@ -92,15 +101,27 @@ class TokenService:
                 self._key,
                 algorithms=[JWT_ALGORITHM],
                 issuer=TOKEN_ISSUER,
-                options={"require": ["exp", "iat", "sub", "iss"]},
+                options={"require": ["exp", "iat", "sub", "iss", "ver"]},
             )
+            version = claims["ver"]
+            if not isinstance(version, int) or isinstance(version, bool):
+                return None
             return TokenClaims(
                 user_id=int(claims["sub"]),
                 role=str(claims["role"]),
                 expires_at=float(claims["exp"]),
+                version=version,
             )
         except (jwt.PyJWTError, KeyError, ValueError, TypeError):
             return None
+
+
+def token_account(db: Session, claims: TokenClaims | None) -> User | None:
+    """The account a decoded token stands for, if it is active and the token not revoked."""
+    user = db.get(User, claims.user_id) if claims is not None else None
+    if claims is None or user is None or not user.active:
+        return None
+    return user if user.token_version == claims.version else None
 
 
 def load_or_create_secret_key(settings: Settings) -> str:

@@ -16,11 +16,12 @@ from fastapi.security import OAuth2PasswordBearer
 from sqlalchemy.orm import Session
 
 from server.api.errors import ApiError, not_found
+from server.api.sockets import OpenSockets
 from server.db.crud.sessions import get_visible_session
 from server.db.models import TherapySession, User
 from server.runner import SessionRunner
 from server.schemas.common import IdPath
-from server.security import PasswordService, TokenService
+from server.security import PasswordService, TokenService, token_account
 from server.settings import Settings
 from server.skill_fit import SkillFitter
 from server.throttle import LoginThrottle
@@ -61,6 +62,11 @@ def get_login_throttle(request: Request) -> LoginThrottle:
     return throttle
 
 
+def get_sockets(request: Request) -> OpenSockets:
+    sockets: OpenSockets = request.app.state.sockets
+    return sockets
+
+
 def get_skill_fitter(request: Request) -> SkillFitter:
     fitter: SkillFitter = request.app.state.skill_fitter
     return fitter
@@ -73,13 +79,14 @@ PasswordsDep = Annotated[PasswordService, Depends(get_passwords)]
 TokensDep = Annotated[TokenService, Depends(get_tokens)]
 SkillFitterDep = Annotated[SkillFitter, Depends(get_skill_fitter)]
 ThrottleDep = Annotated[LoginThrottle, Depends(get_login_throttle)]
+SocketsDep = Annotated[OpenSockets, Depends(get_sockets)]
 
 
 def _unauthorized(detail: str) -> ApiError:
     return ApiError(401, detail, headers={"WWW-Authenticate": "Bearer"})
 
 
-def _check_origin(request: Request, settings: Settings) -> None:
+def check_origin(request: Request, settings: Settings) -> None:
     origin = request.headers.get("origin")
     if origin is None:
         return
@@ -100,22 +107,27 @@ def get_current_user(
     settings: SettingsDep,
     bearer: Annotated[str | None, Depends(bearer_scheme)],
 ) -> User:
-    """The active account behind the bearer token or the session cookie (else 401)."""
+    """The active account behind the bearer token or the session cookie (else 401).
+
+    An ``Authorization: Bearer`` header without a token counts as no header: the request is
+    cookie-authenticated then, and an unsafe one passes the CSRF guard only from an allowed
+    origin.
+    """
+    bearer = bearer or None
     token = bearer or request.cookies.get(SESSION_COOKIE)
     if not token:
         raise _unauthorized(
             "not authenticated; send 'Authorization: Bearer <token>' "
             "(POST /api/auth/token) or log in with POST /api/auth/login"
         )
-    claims = tokens.decode(token)
-    user = db.get(User, claims.user_id) if claims is not None else None
-    if user is None or not user.active:
+    user = token_account(db, tokens.decode(token))
+    if user is None:
         raise _unauthorized(
-            "invalid or expired token, or the account is deactivated; "
+            "invalid, expired or revoked token, or the account is deactivated; "
             "log in again at POST /api/auth/token"
         )
     if bearer is None and request.method not in SAFE_METHODS:
-        _check_origin(request, settings)
+        check_origin(request, settings)
     return user
 
 

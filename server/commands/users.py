@@ -109,7 +109,7 @@ def _deactivate(args: argparse.Namespace, db: Any, passwords: Any) -> int:
     user = get_user_by_username(db, args.username)
     if user is None:
         raise CommandError(f"no account {args.username!r}; see `telerehab users list`")
-    set_user_active(db, user, False)
+    set_user_active(db, user, False)  # also revokes the account's tokens
     append_audit(db, "user.deactivate", target=f"user:{user.id}", details={"via": "cli"})
     db.commit()
     print(f"deactivated {user.username!r}")

@@ -20,6 +20,19 @@ class UserCreate(StrictModel):
     password: Password
 
 
+class PasswordChange(StrictModel):
+    """Your own new password; the current one proves it is you."""
+
+    current_password: Annotated[str, Field(min_length=1, max_length=1024)]
+    new_password: Password
+
+
+class PasswordReset(StrictModel):
+    """An admin sets a new password for an account."""
+
+    new_password: Password
+
+
 class UserPublic(PublicModel):
     id: int
     username: str

@@ -35,7 +35,8 @@ def test_admin_creates_lists_and_deactivates_accounts(live: LiveServer) -> None:
         == 401
     )
     assert admin.post(f"/api/users/{user['id']}/activate").json()["active"] is True
-    assert live.client(token).get("/api/me").status_code == 200
+    assert live.client(token).get("/api/me").status_code == 401  # revoked for good
+    assert live.client(live.login("therapist-z")).get("/api/me").status_code == 200
 
 
 def test_admin_cannot_deactivate_themself(live: LiveServer) -> None:

@@ -45,6 +45,14 @@ class World:
     def client(self, actor: str) -> httpx.Client:
         return self.live.client() if actor == "anonymous" else self.live.as_user(actor)
 
+    def fresh_client(self, actor: str) -> httpx.Client:
+        """A client with a log-in of its own (for routes that revoke the caller's tokens)."""
+        if actor == "anonymous":
+            return self.live.client()
+        form = {"username": actor, "password": PASSWORD}
+        token = self.live.client().post("/api/auth/token", data=form).json()["access_token"]
+        return self.live.client(token)
+
     def fresh_session(self) -> int:
         response = self.live.as_user("therapist-a").post(
             "/api/sessions", json=session_body(self.ids["pa"])
@@ -122,6 +130,7 @@ class Route:
     body: Callable[[World], dict[str, Any]] | None = None
     form: dict[str, str] | None = None
     query: str = ""
+    revokes: bool = False  # revokes the caller's tokens: call it with a log-in of its own
 
     @property
     def id(self) -> str:
@@ -177,8 +186,15 @@ ROUTES = [
     Route("GET", "/api/ready", public),
     Route("POST", "/api/auth/token", public, form={"username": "admin", "password": PASSWORD}),
     Route("POST", "/api/auth/login", public, form={"username": "admin", "password": PASSWORD}),
-    Route("POST", "/api/auth/logout", public),
+    Route("POST", "/api/auth/logout", public, revokes=True),
     Route("GET", "/api/me", authenticated),
+    Route(
+        "POST",
+        "/api/me/password",
+        authenticated,
+        body=lambda w: {"current_password": PASSWORD, "new_password": PASSWORD},
+        revokes=True,
+    ),
     Route(
         "POST",
         "/api/users",
@@ -193,6 +209,12 @@ ROUTES = [
     Route("GET", "/api/users/{user}", admin_only),
     Route("POST", "/api/users/{user}/deactivate", admin_only),
     Route("POST", "/api/users/{user}/activate", admin_only),
+    Route(
+        "POST",
+        "/api/users/{user}/password",
+        admin_only,
+        body=lambda w: {"new_password": PASSWORD},
+    ),
     Route(
         "POST",
         "/api/patients",
@@ -259,8 +281,12 @@ def _call(world: World, route: Route, actor: str, *, missing: bool = False) -> h
     body = route.body(world) if route.body else None
     if body is not None and missing and "patient_id" in body:
         body["patient_id"] = MISSING
-    with world.client(actor) as client:
-        return client.request(route.method, url, json=body, data=route.form)
+    client = world.fresh_client(actor) if route.revokes else world.client(actor)
+    with client:
+        response = client.request(route.method, url, json=body, data=route.form)
+    if route.revokes:
+        world.live.tokens.pop(actor, None)  # every token of the account is revoked now
+    return response
 
 
 def test_matrix_covers_every_api_route(world: World) -> None:

@@ -1,11 +1,15 @@
-"""Log-in (bearer token or httpOnly cookie), log-out, and the current account."""
+"""Log-in (bearer token or httpOnly cookie), log-out, your password, and the current account.
+
+Log-out and a password change revoke every token of the account (its token version is
+bumped) and close its open live and view sockets (``server.api.sockets``).
+"""
 
 from __future__ import annotations
 
 import re
 from typing import Annotated
 
-from fastapi import APIRouter, Form, Response
+from fastapi import APIRouter, Depends, Form, Request, Response
 from sqlalchemy.orm import Session
 
 from server.api.deps import (
@@ -14,17 +18,21 @@ from server.api.deps import (
     DbDep,
     PasswordsDep,
     SettingsDep,
+    SocketsDep,
     ThrottleDep,
     TokensDep,
+    bearer_scheme,
+    check_origin,
 )
 from server.api.errors import ApiError
+from server.api.sockets import OpenSockets
 from server.db.audit import append_audit
 from server.db.crud.patients import patient_ids_of_user
-from server.db.crud.users import get_user_by_username
+from server.db.crud.users import get_user_by_username, revoke_tokens
 from server.db.models import User
 from server.schemas.common import ERROR_RESPONSES, NAME_PATTERN, ErrorPublic
-from server.schemas.users import MePublic, TokenPublic, UserPublic
-from server.security import PasswordService
+from server.schemas.users import MePublic, PasswordChange, TokenPublic, UserPublic
+from server.security import PasswordService, token_account
 from server.throttle import LoginThrottle
 
 router = APIRouter(
@@ -138,8 +146,23 @@ def login(
 
 
 @router.post("/api/auth/logout", status_code=204)
-def logout(response: Response, settings: SettingsDep) -> None:
-    """Clear the session cookie (bearer tokens simply expire)."""
+def logout(
+    request: Request,
+    response: Response,
+    db: DbDep,
+    tokens: TokensDep,
+    settings: SettingsDep,
+    sockets: SocketsDep,
+    bearer: Annotated[str | None, Depends(bearer_scheme)],
+) -> None:
+    """Clear the session cookie and revoke the account's tokens: every log-in of the account
+    ends, its open live and view sockets close at once (answers 204 without a log-in too)."""
+    token = bearer or request.cookies.get(SESSION_COOKIE)
+    user = token_account(db, tokens.decode(token)) if token else None
+    if user is not None:
+        if not bearer:  # cookie log-out: the same CSRF guard as any unsafe cookie request
+            check_origin(request, settings)
+        _revoke(db, sockets, user, "auth.logout", actor=user)
     response.delete_cookie(
         SESSION_COOKIE,
         path="/",
@@ -147,6 +170,31 @@ def logout(response: Response, settings: SettingsDep) -> None:
         samesite="strict",
         secure=settings.effective_cookie_secure,
     )
+
+
+def _revoke(db: Session, sockets: OpenSockets, user: User, action: str, actor: User) -> None:
+    """Bump the token version (already-hashed password changes flush with it), audit, commit,
+    then close the account's open sockets."""
+    revoke_tokens(db, user)
+    append_audit(db, action, actor=actor, target=f"user:{user.id}")
+    db.commit()
+    sockets.revoke(user.id)
+
+
+@router.post("/api/me/password", status_code=204)
+def change_password(
+    body: PasswordChange,
+    user: CurrentUser,
+    db: DbDep,
+    passwords: PasswordsDep,
+    sockets: SocketsDep,
+) -> None:
+    """Change your password; every token of your account (this one too) is refused afterwards
+    and your open sockets close: log in again with the new password."""
+    if not passwords.verify(user.password_hash, body.current_password):
+        raise ApiError(403, "the current password is not correct; nothing was changed")
+    user.password_hash = passwords.hash(body.new_password)
+    _revoke(db, sockets, user, "user.password_change", actor=user)
 
 
 @router.get("/api/me")

@@ -7,7 +7,8 @@ Authentication: ``?token=<bearer token>``, the session cookie, or a first messag
 session the caller may not see is closed with 4404 whether or not the session exists (4401
 for a bad token). The socket lives no longer than its token: at expiry it is closed with
 4401, unless the client sent a fresh token of the same account first (``{"type": "auth",
-"token": "..."}`` again renews it).
+"token": "..."}`` again renews it); it also closes with 4401 at once when the account's
+log-in is revoked (deactivation, password change, log-out; see ``server.api.sockets``).
 
 Server -> client: JSON frames at ``rate`` Hz (default 50, at least 30 while the worker
 publishes): time, iteration, episode, x_e, x_r, handle positions, corrective and human
@@ -24,18 +25,26 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import json
 import math
 import time
-from dataclasses import dataclass
 from typing import Any
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
 from server.api.deps import SESSION_COOKIE
+from server.api.sockets import (
+    CLOSE_CODE,
+    SocketCredential,
+    SocketWatch,
+    credential_valid,
+    until_closed,
+)
 from server.db.crud.sessions import get_visible_session
 from server.db.models import TherapySession, User
+from server.security import token_account
 
 router = APIRouter(tags=["live"])
 AUTH_TIMEOUT = 5.0  # [s]
@@ -57,46 +66,46 @@ async def live(websocket: WebSocket, session_id: int) -> None:
             code=found, reason="not authenticated" if found == 4401 else "not found"
         )
         return
-    user, row, expires_at = found
-    side = _owned_side(user, row)
-    credential = Credential(user.id, expires_at)
+    user, row, credential = found
+    with app.state.sockets.watch(user.id) as watch:
+        await _serve(websocket, session_id, _owned_side(user, row), credential, watch)
+
+
+async def _serve(
+    websocket: WebSocket,
+    session_id: int,
+    side: str | None,
+    credential: SocketCredential,
+    watch: SocketWatch,
+) -> None:
+    """Send states and take inputs until the client leaves or the credential ends."""
+    app = websocket.app
     rate = _rate(websocket.query_params.get("rate"))
     sender = asyncio.create_task(_send_states(websocket, app, session_id, rate))
     receiver = asyncio.create_task(_receive_inputs(websocket, app, session_id, side, credential))
-    watcher = asyncio.create_task(_until_expired(credential))
-    tasks = (sender, receiver, watcher)
+    valid = functools.partial(credential_valid, app.state.session_factory, credential)
+    closer = asyncio.create_task(until_closed(credential, watch, valid))
+    tasks = (sender, receiver, closer)
     try:
         await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
     finally:
-        expired = watcher.done() and not watcher.cancelled()
+        ended = closer.done() and not closer.cancelled() and closer.exception() is None
         for task in tasks:
             task.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
         if side is not None:
             _release(app, session_id, side)
-        if expired:
+        if ended:
             with contextlib.suppress(RuntimeError, WebSocketDisconnect):
-                await websocket.close(code=4401, reason="token expired; reconnect with a new one")
+                await websocket.close(code=CLOSE_CODE, reason=closer.result())
 
 
-@dataclass
-class Credential:
-    """Whose token keeps this socket open, and until when (POSIX time [s])."""
-
-    user_id: int
-    expires_at: float
-
-
-async def _until_expired(credential: Credential) -> None:
-    """Return once the credential has expired (renewals push the deadline back)."""
-    while (remaining := credential.expires_at - time.time()) > 0:
-        await asyncio.sleep(remaining)
-
-
-def _renew(app: Any, credential: Credential, token: Any) -> str | None:
+def _renew(app: Any, credential: SocketCredential, token: Any) -> str | None:
     """Extend the socket's life with a fresh token of the same account; error text otherwise."""
     claims = app.state.tokens.decode(token) if isinstance(token, str) else None
-    if claims is None or claims.user_id != credential.user_id:
+    with app.state.session_factory() as db:
+        user = token_account(db, claims)
+    if claims is None or user is None or user.id != credential.user_id:
         return "auth needs a valid, unexpired token of the account that opened this socket"
     credential.expires_at = max(credential.expires_at, claims.expires_at)
     return None
@@ -129,14 +138,14 @@ async def _first_message_token(websocket: WebSocket) -> str | None:
 
 def _authorize(
     app: Any, token: str | None, session_id: int
-) -> tuple[User, TherapySession, float] | int:
-    """(user, session, token expiry [POSIX s]) for a valid credential, else a close code."""
+) -> tuple[User, TherapySession, SocketCredential] | int:
+    """(user, session, credential) for a valid, unrevoked token, else a close code."""
     if not token:
         return 4401
     claims = app.state.tokens.decode(token)
     with app.state.session_factory() as db:
-        user = db.get(User, claims.user_id) if claims is not None else None
-        if claims is None or user is None or not user.active:
+        user = token_account(db, claims)
+        if claims is None or user is None:
             return 4401
         if user.role not in ("therapist", "patient"):
             return 4404
@@ -144,7 +153,7 @@ def _authorize(
         if row is None:
             return 4404
         db.expunge_all()
-        return user, row, claims.expires_at
+        return user, row, SocketCredential(user.id, claims.version, claims.expires_at)
 
 
 def _owned_side(user: User, row: TherapySession) -> str | None:
@@ -205,7 +214,11 @@ def _stored_state(app: Any, session_id: int) -> dict[str, Any]:
 
 
 async def _receive_inputs(
-    websocket: WebSocket, app: Any, session_id: int, side: str | None, credential: Credential
+    websocket: WebSocket,
+    app: Any,
+    session_id: int,
+    side: str | None,
+    credential: SocketCredential,
 ) -> None:
     while True:
         try:
@@ -216,7 +229,7 @@ async def _receive_inputs(
             await _error(websocket, "messages must be JSON objects")
             continue
         if isinstance(message, dict) and message.get("type") == "auth":
-            reply = _renew(app, credential, message.get("token"))
+            reply = await run_in_threadpool(_renew, app, credential, message.get("token"))
         else:
             reply = _handle_input(app, session_id, side, message)
         if reply is not None:

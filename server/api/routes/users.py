@@ -4,19 +4,21 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from server.api.deps import AdminUser, DbDep, PasswordsDep
+from server.api.deps import AdminUser, DbDep, PasswordsDep, SocketsDep
 from server.api.errors import ApiError, not_found
+from server.api.sockets import OpenSockets
 from server.db.audit import append_audit
 from server.db.crud.users import (
     UsernameTakenError,
     create_user,
     get_user,
     list_users,
+    set_password,
     set_user_active,
 )
 from server.db.models import User
 from server.schemas.common import ERROR_RESPONSES, IdPath, Limit, Offset
-from server.schemas.users import UserCreate, UserPublic, UsersPublic
+from server.schemas.users import PasswordReset, UserCreate, UserPublic, UsersPublic
 
 router = APIRouter(tags=["users"], responses=ERROR_RESPONSES)
 
@@ -60,7 +62,9 @@ def user(user_id: IdPath, admin: AdminUser, db: DbDep) -> UserPublic:
     return UserPublic.model_validate(_user_or_404(db, user_id))
 
 
-def _set_active(user_id: int, active: bool, admin: User, db: DbDep) -> UserPublic:
+def _set_active(
+    user_id: int, active: bool, admin: User, db: DbDep, sockets: OpenSockets
+) -> UserPublic:
     target = _user_or_404(db, user_id)
     if target.id == admin.id and not active:
         raise ApiError(409, "you cannot deactivate your own account; ask another admin")
@@ -73,15 +77,44 @@ def _set_active(user_id: int, active: bool, admin: User, db: DbDep) -> UserPubli
         details={"username": target.username},
     )
     db.commit()
+    if not active:
+        sockets.revoke(target.id)
     return UserPublic.model_validate(target)
 
 
 @router.post("/api/users/{user_id}/deactivate")
-def deactivate(user_id: IdPath, admin: AdminUser, db: DbDep) -> UserPublic:
-    """Block log-in and invalidate the account's tokens (rows are kept for the record)."""
-    return _set_active(user_id, False, admin, db)
+def deactivate(user_id: IdPath, admin: AdminUser, db: DbDep, sockets: SocketsDep) -> UserPublic:
+    """Block log-in, revoke every token of the account and close its open live and view
+    sockets at once (rows are kept for the record). Re-activation does not revive old
+    tokens."""
+    return _set_active(user_id, False, admin, db, sockets)
 
 
 @router.post("/api/users/{user_id}/activate")
-def activate(user_id: IdPath, admin: AdminUser, db: DbDep) -> UserPublic:
-    return _set_active(user_id, True, admin, db)
+def activate(user_id: IdPath, admin: AdminUser, db: DbDep, sockets: SocketsDep) -> UserPublic:
+    """Allow log-in again (with a new log-in: tokens from before the deactivation stay
+    refused)."""
+    return _set_active(user_id, True, admin, db, sockets)
+
+
+@router.post("/api/users/{user_id}/password", status_code=204)
+def reset_password(
+    user_id: IdPath,
+    body: PasswordReset,
+    admin: AdminUser,
+    db: DbDep,
+    passwords: PasswordsDep,
+    sockets: SocketsDep,
+) -> None:
+    """Set a new password for an account; its tokens are revoked and its sockets close."""
+    target = _user_or_404(db, user_id)
+    set_password(db, target, passwords.hash(body.new_password))
+    append_audit(
+        db,
+        "user.password_reset",
+        actor=admin,
+        target=f"user:{target.id}",
+        details={"username": target.username},
+    )
+    db.commit()
+    sockets.revoke(target.id)

@@ -21,16 +21,17 @@ upstream in the ``X-Telerehab-Viewer`` handshake header; the view binds the resu
 client to that viewer, so a drag on the therapist view counts as the therapist's and a
 client that reached the loopback port any other way can only watch (see ``web.identity``).
 
-A bridged socket lives no longer than the credential that opened it: when the token expires
-the proxy closes it with code 4401 and the viewer must log in again (its reconnect attempt
-is refused like any other unauthenticated one).
+A bridged socket lives no longer than the credential that opened it: when the token expires,
+or the account's log-in is revoked (deactivation, password change, log-out: see
+``server.api.sockets``), the proxy closes it with code 4401 and the viewer must log in again
+(its reconnect attempt is refused like any other unauthenticated one).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import time
+import functools
 from typing import Annotated, Any, Literal
 
 import websockets
@@ -40,9 +41,16 @@ from starlette.concurrency import run_in_threadpool
 from starlette.websockets import WebSocketDisconnect
 
 from server.api.deps import SESSION_COOKIE
+from server.api.sockets import (
+    CLOSE_CODE,
+    SocketCredential,
+    SocketWatch,
+    credential_valid,
+    until_closed,
+)
 from server.db.crud.sessions import get_visible_session
-from server.db.models import User
 from server.logs import get_logger
+from server.security import token_account
 from web import SUBPROTOCOL, TICKET_HEADER, Viewer, viser_client_index
 
 router = APIRouter(tags=["live views"])
@@ -57,7 +65,6 @@ FOREIGN_ORIGIN = (
     "WebSocket from origin {origin!r} refused; open the view from this server's own pages or "
     "add the origin to TELEREHAB_ALLOWED_ORIGINS"
 )
-EXPIRED_CODE = 4401  # close code when the credential that opened the socket expires
 WAIT_FOR_VIEWS = 10.0  # [s] a just-started session's views may still be starting
 
 
@@ -92,19 +99,20 @@ def bearer_from(headers: Any, query: Any, cookies: dict[str, str]) -> str | None
 # ---------------------------------------------------------------- identity (database)
 def find_viewer(
     app: Any, token: str | None, session_id: int, role: str
-) -> tuple[Viewer, float] | None:
-    """The viewer this credential admits to ``role`` on ``session_id`` and when the credential
-    expires (POSIX time [s]), else None."""
+) -> tuple[Viewer, SocketCredential] | None:
+    """The viewer this credential admits to ``role`` on ``session_id`` and the credential
+    (account, token version, expiry), else None."""
     claims = app.state.tokens.decode(token) if token else None
     if claims is None:
         return None
     with app.state.session_factory() as db:
-        user = db.get(User, claims.user_id)
-        if user is None or not user.active or role not in admitted_roles(user.role):
+        user = token_account(db, claims)
+        if user is None or role not in admitted_roles(user.role):
             return None
         if get_visible_session(db, session_id, user) is None:
             return None
-        return Viewer(user.id, user.username, user.role), claims.expires_at
+        credential = SocketCredential(user.id, claims.version, claims.expires_at)
+        return Viewer(user.id, user.username, user.role), credential
 
 
 def session_status(app: Any, session_id: int) -> str:
@@ -184,9 +192,10 @@ async def view_socket(websocket: WebSocket, session_id: int, role: str) -> None:
         status = await run_in_threadpool(session_status, app, session_id)
         await _deny(websocket, 404, f"session {session_id} has no live view now (it is {status})")
         return
-    viewer, expires_at = found
+    viewer, credential = found
     ticket = views.admit(role, viewer)
-    await _bridge(websocket, views.port(role), ticket, expires_at)
+    with app.state.sockets.watch(viewer.user_id) as watch:
+        await _bridge(websocket, views.port(role), ticket, credential, watch)
 
 
 async def _deny(websocket: WebSocket, status: int, detail: str) -> None:
@@ -197,9 +206,11 @@ async def _deny(websocket: WebSocket, status: int, detail: str) -> None:
         await websocket.close(code=1008, reason=detail[:120])
 
 
-async def _bridge(websocket: WebSocket, port: int, ticket: str, expires_at: float) -> None:
-    """Relay messages both ways until either side closes or the credential expires
-    (``expires_at``, POSIX time [s])."""
+async def _bridge(
+    websocket: WebSocket, port: int, ticket: str, credential: SocketCredential, watch: SocketWatch
+) -> None:
+    """Relay messages both ways until either side closes or the credential expires or is
+    revoked (then the browser gets 4401 and a reason)."""
     offered = websocket.scope.get("subprotocols", [])
     subprotocols: Any = [p for p in offered if p.startswith("viser-v")] or [SUBPROTOCOL]
     try:
@@ -215,23 +226,24 @@ async def _bridge(websocket: WebSocket, port: int, ticket: str, expires_at: floa
         await _deny(websocket, 503, f"the live view is not reachable right now ({exc})")
         return
     await websocket.accept(subprotocol=upstream.subprotocol)
-    expiry = asyncio.create_task(asyncio.sleep(max(0.0, expires_at - time.time())))
+    valid = functools.partial(credential_valid, websocket.app.state.session_factory, credential)
+    closer = asyncio.create_task(until_closed(credential, watch, valid))
     tasks = [
         asyncio.create_task(_downstream(upstream, websocket)),
         asyncio.create_task(_upstream(websocket, upstream)),
-        expiry,
+        closer,
     ]
     try:
         await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
     finally:
-        expired = expiry.done() and not expiry.cancelled()
+        ended = closer.done() and not closer.cancelled() and closer.exception() is None
         for task in tasks:
             task.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
         await upstream.close()
         with contextlib.suppress(RuntimeError, WebSocketDisconnect):
-            if expired:
-                await websocket.close(code=EXPIRED_CODE, reason="log-in expired; log in again")
+            if ended:
+                await websocket.close(code=CLOSE_CODE, reason=closer.result())
             else:
                 await websocket.close()
 

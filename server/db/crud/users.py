@@ -40,6 +40,22 @@ def list_users(db: Session, *, limit: int, offset: int) -> tuple[Sequence[User],
 
 
 def set_user_active(db: Session, user: User, active: bool) -> User:
+    """Activate or deactivate; deactivation also revokes every token (no commit)."""
     user.active = active
+    if not active:
+        user.token_version += 1
     db.flush()
     return user
+
+
+def revoke_tokens(db: Session, user: User) -> User:
+    """Bump the token version: every token issued so far is refused from now on (no commit)."""
+    user.token_version += 1
+    db.flush()
+    return user
+
+
+def set_password(db: Session, user: User, password_hash: str) -> User:
+    """Store a new password hash and revoke the account's tokens (no commit)."""
+    user.password_hash = password_hash
+    return revoke_tokens(db, user)
