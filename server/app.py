@@ -96,6 +96,11 @@ def create_app(
     app.state.login_throttle = LoginThrottle(
         settings.login_max_failures, settings.login_failure_window, settings.login_lockout
     )
+    app.state.address_throttle = LoginThrottle(
+        settings.login_max_failures_per_address,
+        settings.login_failure_window,
+        settings.login_lockout,
+    )
     app.state.skill_fitter = skill_fitter or _pls_skill_fitter
     app.state.sockets = OpenSockets()  # open live and /viz sockets per account
     install_error_handlers(app)

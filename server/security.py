@@ -8,11 +8,16 @@ still at that version: deactivation, a password change and log-out bump the vers
 
 from __future__ import annotations
 
+import asyncio
 import os
 import secrets
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import timedelta
 from pathlib import Path
+from typing import Any, TypeVar
 
 import jwt
 from argon2 import PasswordHasher
@@ -23,32 +28,81 @@ from server.db.models import User
 from server.db.types import utcnow
 from server.settings import MIN_SECRET_KEY_LENGTH, Settings
 
+T = TypeVar("T")
 SECRET_KEY_FILE = "secret_key"
 TOKEN_ISSUER = "telerehab"
 JWT_ALGORITHM = "HS256"
 
 
-class PasswordService:
-    """Hash and verify passwords; the cost parameters come from the settings."""
+class PasswordBusy(Exception):
+    """Too many password computations are already waiting; try again shortly."""
 
-    def __init__(self, time_cost: int, memory_cost: int, parallelism: int) -> None:
+
+class PasswordService:
+    """Hash and verify passwords; the cost parameters come from the settings.
+
+    Every computation runs on a pool of ``concurrency`` threads (argon2 releases the GIL), so
+    a flood of log-ins costs at most ``concurrency`` x ``memory_cost`` and never more CPU
+    than that; at most ``queue`` computations wait, further ones raise :class:`PasswordBusy`
+    at once. Callers must not hold a database transaction while they wait.
+    """
+
+    def __init__(
+        self,
+        time_cost: int,
+        memory_cost: int,
+        parallelism: int,
+        concurrency: int = 2,
+        queue: int = 64,
+    ) -> None:
         self._hasher = PasswordHasher(
             time_cost=time_cost,
             memory_cost=max(memory_cost, 8 * parallelism),
             parallelism=parallelism,
         )
         self._dummy_hash = self._hasher.hash(secrets.token_urlsafe(16))
+        self._pool = ThreadPoolExecutor(concurrency, thread_name_prefix="argon2")
+        self._queue = queue
+        self._waiting = 0
+        self._lock = threading.Lock()
 
     @classmethod
     def from_settings(cls, settings: Settings) -> PasswordService:
         return cls(
-            settings.argon2_time_cost, settings.argon2_memory_cost, settings.argon2_parallelism
+            settings.argon2_time_cost,
+            settings.argon2_memory_cost,
+            settings.argon2_parallelism,
+            settings.password_hash_concurrency,
+            settings.password_hash_queue,
         )
 
+    def _submit(self, fn: Callable[..., T], *args: Any) -> Future[T]:
+        with self._lock:
+            if self._waiting >= self._queue:
+                raise PasswordBusy(f"{self._waiting} password checks are already waiting")
+            self._waiting += 1
+        future = self._pool.submit(fn, *args)
+        future.add_done_callback(self._done)
+        return future
+
+    def _done(self, _future: Future[Any]) -> None:
+        with self._lock:
+            self._waiting -= 1
+
     def hash(self, password: str) -> str:
-        return self._hasher.hash(_utf8(password))
+        return self._submit(self._hasher.hash, _utf8(password)).result()
 
     def verify(self, password_hash: str, password: str) -> bool:
+        return self._submit(self._verify_now, password_hash, password).result()
+
+    async def check(self, password_hash: str | None, password: str) -> bool:
+        """Verify without blocking the event loop; ``None`` (unknown account) spends the time
+        of one verification and answers False (unknown users answer as slowly as known)."""
+        target = self._dummy_hash if password_hash is None else password_hash
+        ok = await asyncio.wrap_future(self._submit(self._verify_now, target, password))
+        return ok and password_hash is not None
+
+    def _verify_now(self, password_hash: str, password: str) -> bool:
         try:
             return self._hasher.verify(password_hash, _utf8(password))
         except (VerifyMismatchError, VerificationError, InvalidHashError):

@@ -71,6 +71,28 @@ class Settings(BaseSettings):
     login_lockout: float = Field(
         default=60.0, gt=0, le=86400, description="how long a username stays locked [s]"
     )
+    login_max_failures_per_address: int = Field(
+        default=30,
+        ge=1,
+        le=100_000,
+        description="failed log-ins from one client address within login_failure_window "
+        "that lock that address for login_lockout (any username; set it above the number "
+        "of people behind one clinic NAT)",
+    )
+    password_hash_concurrency: int = Field(
+        default=2,
+        ge=1,
+        le=64,
+        description="argon2 computations at once (each takes argon2_memory_cost of memory); "
+        "further log-ins queue",
+    )
+    password_hash_queue: int = Field(
+        default=64,
+        ge=1,
+        le=10_000,
+        description="log-ins that may wait for an argon2 slot; beyond that a log-in is "
+        "answered 503 with Retry-After at once",
+    )
     allowed_origins: Annotated[list[str], NoDecode] = Field(
         default_factory=list,
         description="browser origins allowed by CORS, comma separated (scheme://host[:port])",

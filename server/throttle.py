@@ -1,10 +1,16 @@
-"""Failed log-in throttling: too many wrong passwords for one username lock it briefly.
+"""Failed log-in throttling: too many wrong passwords lock a key briefly.
 
-The key is the username (case-folded), not the client address: clinics sit behind one NAT
-and the dashboard's own tests all come from loopback. While a username is locked every
-attempt for it is refused with 429 and a ``Retry-After``, the correct password included,
-so guessing cannot continue at full speed. State is per process and in memory; a restart
-clears it, which only ever unlocks accounts.
+Two throttles run side by side (``server.api.routes.auth``): one keyed by username
+(case-folded), one by client address with a higher limit (a clinic sits behind one NAT), so
+neither guessing one account nor spraying many usernames from one place runs at full speed.
+While a key is locked every attempt for it is refused with 429 and a ``Retry-After``, the
+correct password included.
+
+An attempt first *reserves* a place (:meth:`LoginThrottle.begin`): attempts still being
+verified count against the limit like failures, so 40 concurrent guesses for one username
+get ``max_failures`` answers and 429s, not 40 verifications that all pass a check made
+before any of them failed. :meth:`LoginThrottle.end` settles the reservation. State is per
+process and in memory; a restart clears it, which only ever unlocks.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ class LoginThrottle:
     clock: Callable[[], float] = time.monotonic
     _failures: dict[str, deque[float]] = field(default_factory=dict, init=False, repr=False)
     _locked_until: dict[str, float] = field(default_factory=dict, init=False, repr=False)
+    _pending: dict[str, int] = field(default_factory=dict, init=False, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -42,26 +49,60 @@ class LoginThrottle:
 
     def retry_after(self, username: str) -> int:
         """Whole seconds until ``username`` may try again; 0 when it is not locked."""
-        key = username.casefold()
         with self._lock:
-            until = self._locked_until.get(key)
-            if until is None:
-                return 0
-            remaining = until - self.clock()
-            if remaining <= 0:
-                del self._locked_until[key]
-                return 0
-            return max(1, math.ceil(remaining))
+            return self._locked_for(username.casefold())
+
+    def _locked_for(self, key: str) -> int:
+        until = self._locked_until.get(key)
+        if until is None:
+            return 0
+        remaining = until - self.clock()
+        if remaining <= 0:
+            del self._locked_until[key]
+            return 0
+        return max(1, math.ceil(remaining))
+
+    def begin(self, name: str) -> int:
+        """Reserve an attempt for ``name``: 0 when admitted (settle it with :meth:`end`),
+        else whole seconds to wait (locked, or attempts in flight already fill the limit)."""
+        key = name.casefold()
+        with self._lock:
+            wait = self._locked_for(key)
+            if wait:
+                return wait
+            recent = len(self._recent(key, self.clock()))
+            if recent + self._pending.get(key, 0) >= self.max_failures:
+                return 1  # the attempts in flight decide soon
+            self._pending[key] = self._pending.get(key, 0) + 1
+            return 0
+
+    def end(self, name: str, ok: bool | None) -> bool:
+        """Settle a reservation: ``ok`` True (success, clears the history), False (a failure,
+        True is returned when it starts a lockout) or None (not decided: just release)."""
+        key = name.casefold()
+        with self._lock:
+            left = self._pending.get(key, 0) - 1
+            if left > 0:
+                self._pending[key] = left
+            else:
+                self._pending.pop(key, None)
+        if ok:
+            self.succeeded(name)
+        return self.failed(name) if ok is False else False
+
+    def _recent(self, key: str, now: float) -> deque[float]:
+        recent = self._failures.setdefault(key, deque())
+        while recent and recent[0] <= now - self.window:
+            recent.popleft()
+        return recent
 
     def failed(self, username: str) -> bool:
         """Record a failed attempt; True when it reaches ``max_failures`` and starts a lockout."""
         key = username.casefold()
         now = self.clock()
         with self._lock:
-            recent = self._failures.setdefault(key, deque())
+            recent = self._recent(key, now)
             recent.append(now)
-            while recent and recent[0] <= now - self.window:
-                recent.popleft()
             locks = len(recent) >= self.max_failures
             if locks:
                 self._locked_until[key] = now + self.lockout

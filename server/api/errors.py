@@ -106,7 +106,16 @@ async def unexpected_error_handler(request: Request, exc: Exception) -> JSONResp
     return _response(500, ErrorPublic(detail=detail))
 
 
+async def busy_error_handler(request: Request, exc: Exception) -> JSONResponse:
+    """A full password-check queue (``server.security.PasswordBusy``): try again shortly."""
+    body = ErrorPublic(detail="the service is busy checking passwords; try again in a second")
+    return _response(503, body, {"Retry-After": "1"})
+
+
 def install_error_handlers(app: FastAPI) -> None:
+    from server.security import PasswordBusy
+
+    app.add_exception_handler(PasswordBusy, busy_error_handler)
     app.add_exception_handler(StarletteHTTPException, http_error_handler)
     app.add_exception_handler(RequestValidationError, validation_error_handler)
     app.add_exception_handler(Exception, unexpected_error_handler)

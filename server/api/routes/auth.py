@@ -6,7 +6,6 @@ bumped) and close its open live and view sockets (``server.api.sockets``).
 
 from __future__ import annotations
 
-import re
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, Form, Request, Response
@@ -19,21 +18,20 @@ from server.api.deps import (
     PasswordsDep,
     SettingsDep,
     SocketsDep,
-    ThrottleDep,
     TokensDep,
     bearer_scheme,
     check_origin,
 )
 from server.api.errors import ApiError
+from server.api.login import authenticate
 from server.api.sockets import OpenSockets
 from server.db.audit import append_audit
 from server.db.crud.patients import patient_ids_of_user
-from server.db.crud.users import get_user_by_username, revoke_tokens
+from server.db.crud.users import revoke_tokens
 from server.db.models import User
-from server.schemas.common import ERROR_RESPONSES, NAME_PATTERN, ErrorPublic
+from server.schemas.common import ERROR_RESPONSES, ErrorPublic
 from server.schemas.users import MePublic, PasswordChange, TokenPublic, UserPublic
-from server.security import PasswordService, token_account
-from server.throttle import LoginThrottle
+from server.security import token_account
 
 router = APIRouter(
     tags=["auth"],
@@ -41,7 +39,12 @@ router = APIRouter(
         **ERROR_RESPONSES,
         429: {
             "model": ErrorPublic,
-            "description": "too many failed log-ins for this username; see Retry-After [s]",
+            "description": "too many failed log-ins for this username or from this address; "
+            "see Retry-After [s]",
+        },
+        503: {
+            "model": ErrorPublic,
+            "description": "too many log-ins are being checked at once; see Retry-After [s]",
         },
     },
 )
@@ -51,87 +54,30 @@ FormPassword = Annotated[str, Form(min_length=1, max_length=1024)]
 FormGrantType = Annotated[str | None, Form(pattern="^password$")]
 
 
-class _Failed(ApiError):
-    def __init__(self) -> None:
-        super().__init__(
-            401,
-            "incorrect username or password, or the account is deactivated",
-            headers={"WWW-Authenticate": "Bearer"},
-        )
-
-
-class _Throttled(ApiError):
-    def __init__(self, retry_after: int) -> None:
-        super().__init__(
-            429,
-            f"too many failed log-ins for this username; try again in {retry_after} s "
-            "(or ask an admin to reset the password)",
-            headers={"Retry-After": str(retry_after)},
-        )
-
-
-def _authenticate(
-    db: Session,
-    passwords: PasswordService,
-    throttle: LoginThrottle,
-    username: str,
-    password: str,
-) -> User:
-    """The account for these credentials; audits the attempt either way.
-
-    A username locked by :class:`LoginThrottle` is refused (429) before any password check.
-    """
-    wait = throttle.retry_after(username)
-    if wait:
-        raise _Throttled(wait)
-    plausible = re.fullmatch(NAME_PATTERN, username) is not None
-    user = get_user_by_username(db, username) if plausible else None
-    if user is None:
-        passwords.burn(password)
-    ok = user is not None and passwords.verify(user.password_hash, password) and user.active
-    if user is None or not ok:
-        shown = username if plausible else "<not a valid username>"
-        append_audit(db, "auth.login_failed", details={"username": shown})
-        if throttle.failed(username):
-            append_audit(
-                db, "auth.login_locked", details={"username": shown, "seconds": throttle.lockout}
-            )
-        db.commit()
-        raise _Failed()
-    throttle.succeeded(username)
-    append_audit(db, "auth.login", actor=user, target=f"user:{user.id}")
-    db.commit()
-    return user
-
-
 @router.post("/api/auth/token")
-def issue_token(
+async def issue_token(
+    request: Request,
     username: FormUsername,
     password: FormPassword,
-    db: DbDep,
-    passwords: PasswordsDep,
     tokens: TokensDep,
-    throttle: ThrottleDep,
     grant_type: FormGrantType = None,
 ) -> TokenPublic:
     """OAuth2 password flow: form fields ``username`` and ``password`` -> bearer token."""
-    user = _authenticate(db, passwords, throttle, username, password)
+    user = await authenticate(request, username, password)
     return TokenPublic(access_token=tokens.issue(user), expires_in=tokens.lifetime)
 
 
 @router.post("/api/auth/login")
-def login(
+async def login(
+    request: Request,
     username: FormUsername,
     password: FormPassword,
     response: Response,
-    db: DbDep,
-    passwords: PasswordsDep,
     tokens: TokensDep,
     settings: SettingsDep,
-    throttle: ThrottleDep,
 ) -> TokenPublic:
     """Like ``/api/auth/token``, and also sets the httpOnly session cookie (browser views)."""
-    user = _authenticate(db, passwords, throttle, username, password)
+    user = await authenticate(request, username, password)
     token = tokens.issue(user)
     response.set_cookie(
         SESSION_COOKIE,
@@ -191,6 +137,7 @@ def change_password(
 ) -> None:
     """Change your password; every token of your account (this one too) is refused afterwards
     and your open sockets close: log in again with the new password."""
+    db.commit()  # end the read transaction: no database lock is held while argon2 runs
     if not passwords.verify(user.password_hash, body.current_password):
         raise ApiError(403, "the current password is not correct; nothing was changed")
     user.password_hash = passwords.hash(body.new_password)

@@ -26,8 +26,10 @@ router = APIRouter(tags=["users"], responses=ERROR_RESPONSES)
 @router.post("/api/users", status_code=201)
 def add_user(body: UserCreate, admin: AdminUser, db: DbDep, passwords: PasswordsDep) -> UserPublic:
     """Create an account (409 when the username is taken)."""
+    db.commit()  # end the read transaction: no database lock is held while argon2 runs
+    password_hash = passwords.hash(body.password)
     try:
-        user = create_user(db, body.username, body.role, passwords.hash(body.password))
+        user = create_user(db, body.username, body.role, password_hash)
     except UsernameTakenError as exc:
         raise ApiError(409, f"{exc}; choose another username") from None
     append_audit(
@@ -107,8 +109,10 @@ def reset_password(
     sockets: SocketsDep,
 ) -> None:
     """Set a new password for an account; its tokens are revoked and its sockets close."""
+    db.commit()  # end the read transaction: no database lock is held while argon2 runs
+    password_hash = passwords.hash(body.new_password)
     target = _user_or_404(db, user_id)
-    set_password(db, target, passwords.hash(body.new_password))
+    set_password(db, target, password_hash)
     append_audit(
         db,
         "user.password_reset",
