@@ -14,6 +14,7 @@ from control.record import RECORD_UNITS, EpisodeRecord, PlanarTrajectory
 from control.tasks import DesiredMotion, named_task
 from server.db.crud import records as crud
 from server.db.models import SkillModel, TherapySession
+from server.sessions import parameters
 from server.therapy.algorithm import IterationResult, TherapyLoop, TherapyPlan
 
 
@@ -26,16 +27,12 @@ def desired_motion(task: Any) -> DesiredMotion:
 
 
 def plan_for(row: TherapySession, skill: SkillModel | None) -> TherapyPlan:
-    """The TherapyPlan of a stored session."""
+    """The TherapyPlan of a stored session, with every session parameter applied (the
+    control ones reach the worker in each episode's EpisodeConfig)."""
     therapist = TherapistConfig() if row.therapist_side.get("kind") == "simulated" else None
     seed = int(row.patient_side.get("seed", row.seeds.get("patient", 0)) or 0)
-    variant = str(row.parameters.get("policy_variant", "default"))
-    config = (
-        policy.PolicyConfig.paper_literal()
-        if variant == "paper_literal"
-        else policy.PolicyConfig.study_default()
-    )
     skill_model = policy.SkillModel.from_dict(skill.model["pls"]) if skill is not None else None
+    base = policy.PolicyConfig.study_default()
     return TherapyPlan(
         task=desired_motion(row.task),
         method=row.method,
@@ -43,8 +40,8 @@ def plan_for(row: TherapySession, skill: SkillModel | None) -> TherapyPlan:
         iterations=row.iterations,
         episodes=row.episodes,
         seed=seed,
-        episode=EpisodeConfig(therapist=therapist),
-        policy_config=config,
+        episode=parameters.episode_config(row.parameters, EpisodeConfig(therapist=therapist)),
+        policy_config=parameters.policy_config(row.parameters, base),
         skill_model=skill_model,
     )
 

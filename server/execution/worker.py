@@ -119,7 +119,21 @@ def _run(
         order.task, order.config, order.reference, realtime=order.realtime, live=live
     )
     block.write_phase("idle", order.iteration, order.episode)
-    return ("record", order.iteration, order.episode, record.arrays(), record.meta)
+    meta = {**record.meta, **applied_limits(order.config)}
+    return ("record", order.iteration, order.episode, record.arrays(), meta)
+
+
+def applied_limits(config: EpisodeConfig) -> dict[str, float | list[float]]:
+    """The limits and gains this worker enforced in an episode, stored with its record: the
+    evidence that a session's parameters reached the worker, and the thresholds of its
+    safety-limit incidents (``server.execution.incidents``)."""
+    return {
+        "limit_corrective_force": config.safety.corrective_force_max,  # [N] per planar axis
+        "limit_input_ttl": config.safety.human_input_ttl,  # [s]
+        "limit_human_force": config.safety.human_force_max,  # [N] browser-force clamp
+        "patient_stiffness_xy": [float(k) for k in config.patient_gains.stiffness[:2]],  # [N/m]
+        "patient_damping_xy": [float(d) for d in config.patient_gains.damping[:2]],  # [N s/m]
+    }
 
 
 class _Publisher:

@@ -18,7 +18,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Discriminator, Field, Tag, field_validator, model_validator
 
 from server.schemas.common import Id, PagePublic, PublicModel, StrictModel
-from server.sessions import tasks
+from server.sessions import parameters, tasks
 
 Seed = Annotated[int, Field(ge=0, le=2**32 - 1, description="numpy Generator seed")]
 Coordinate = Annotated[float, Field(ge=-10.0, le=10.0)]  # [m]; box check below
@@ -105,7 +105,12 @@ TherapistSide = Annotated[
 
 
 class SessionParameters(StrictModel):
-    """Optional overrides of the runner's defaults (paper values in brackets); all optional."""
+    """Optional overrides of the defaults (paper values in brackets); all optional.
+
+    Each one is applied (see ``server.sessions.parameters``): the control parameters in the
+    control worker within control's own bounds (``control.config``; the error names the
+    bound), the policy ones in the policy update. Unknown names are refused.
+    """
 
     via_point_force_threshold: Annotated[float, Field(ge=1, le=50)] | None = Field(
         default=None, description="therapist force that creates a via-point [N] (paper: 10)"
@@ -113,21 +118,45 @@ class SessionParameters(StrictModel):
     via_point_delay: Annotated[float, Field(ge=0, le=0.5)] | None = Field(
         default=None, description="via-point time offset after the push [s] (paper: 0.05)"
     )
-    max_corrective_force: Annotated[float, Field(ge=1, le=30)] | None = Field(
-        default=None, description="planar corrective-force saturation [N] (safety: 30)"
+    max_corrective_force: float | None = Field(
+        default=None,
+        description="saturation of the patient-side corrective force on each planar axis [N] "
+        "(default 30; the planar norm stays below sqrt(2) times this); the worker's "
+        "SafetyConfig.corrective_force_max",
     )
-    patient_stiffness_xy: Annotated[float, Field(ge=0, le=2000)] | None = Field(
-        default=None, description="patient-side planar stiffness K_P [N/m] (paper: 200)"
+    patient_stiffness_xy: float | None = Field(
+        default=None, description="patient-side planar stiffness K_P x, y [N/m] (paper: 200)"
     )
-    patient_damping_xy: Annotated[float, Field(ge=0, le=200)] | None = Field(
-        default=None, description="patient-side planar damping D_P [N*s/m] (paper: 10)"
+    patient_damping_xy: float | None = Field(
+        default=None, description="patient-side planar damping D_P x, y [N*s/m] (paper: 10)"
     )
     gmm_components: Annotated[int, Field(ge=1, le=30)] | None = Field(
         default=None, description="GMM components of the preference model (paper: 10)"
     )
-    input_ttl: Annotated[float, Field(ge=0.05, le=1.0)] | None = Field(
-        default=None, description="how long a browser force stays valid [s] (default 0.25)"
+    input_ttl: float | None = Field(
+        default=None,
+        description="how long a browser force stays valid without a fresher one [s] "
+        "(default 0.25); also how long a 3D view's drag survives a silent client",
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_names(cls, value: Any) -> Any:
+        if isinstance(value, dict):
+            unknown = sorted(set(value) - set(parameters.ACCEPTED))
+            if unknown:
+                raise ValueError(
+                    f"unknown parameter {', '.join(map(repr, unknown))}; "
+                    f"accepted: {', '.join(parameters.ACCEPTED)}"
+                )
+        return value
+
+    @model_validator(mode="after")
+    def _within_the_workers_bounds(self) -> SessionParameters:
+        problems = parameters.parameter_problems(self.model_dump(exclude_none=True))
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
 
 
 class SessionCreate(StrictModel):

@@ -71,7 +71,7 @@ def test_non_finite_numbers_are_refused_naming_the_field(
         ({"patient": {"kind": "robot"}}, "patient"),
         ({"patient": {"kind": "simulated", "seed": -1}}, "seed"),
         ({"therapist": {"kind": "simulated", "extra": 1}}, "extra"),
-        ({"parameters": {"max_corrective_force": 80}}, "max_corrective_force"),
+        ({"parameters": {"max_corrective_force": 500}}, "max_corrective_force"),
         ({"parameters": {"gain": 3}}, "gain"),
     ],
 )
