@@ -32,12 +32,12 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import policy
-from control.config import EpisodeConfig, ImpedanceGains
+from control.config import EpisodeConfig, ImpedanceGains, SafetyConfig
 from control.errors import ConfigError
 
 
-def _safety(episode: EpisodeConfig, **changes: float) -> EpisodeConfig:
-    return dataclasses.replace(episode, safety=dataclasses.replace(episode.safety, **changes))
+def _safety(episode: EpisodeConfig, safety: SafetyConfig) -> EpisodeConfig:
+    return dataclasses.replace(episode, safety=safety)
 
 
 def _gains(episode: EpisodeConfig, stiffness: float | None, damping: float | None) -> EpisodeConfig:
@@ -50,20 +50,24 @@ def _gains(episode: EpisodeConfig, stiffness: float | None, damping: float | Non
 
 
 EPISODE_PARAMETERS: dict[str, Callable[[EpisodeConfig, Any], EpisodeConfig]] = {
-    "max_corrective_force": lambda e, v: _safety(e, corrective_force_max=float(v)),
-    "input_ttl": lambda e, v: _safety(e, human_input_ttl=float(v)),
+    "max_corrective_force": lambda e, v: _safety(
+        e, dataclasses.replace(e.safety, corrective_force_max=float(v))
+    ),
+    "input_ttl": lambda e, v: _safety(e, dataclasses.replace(e.safety, human_input_ttl=float(v))),
     "patient_stiffness_xy": lambda e, v: _gains(e, v, None),
     "patient_damping_xy": lambda e, v: _gains(e, None, v),
 }
 
 
-def _via(config: policy.PolicyConfig, **changes: float) -> policy.PolicyConfig:
-    return dataclasses.replace(config, via=dataclasses.replace(config.via, **changes))
+def _via(config: policy.PolicyConfig, via: policy.ViaPointConfig) -> policy.PolicyConfig:
+    return dataclasses.replace(config, via=via)
 
 
 POLICY_PARAMETERS: dict[str, Callable[[policy.PolicyConfig, Any], policy.PolicyConfig]] = {
-    "via_point_force_threshold": lambda c, v: _via(c, force_threshold=float(v)),
-    "via_point_delay": lambda c, v: _via(c, delay=float(v)),
+    "via_point_force_threshold": lambda c, v: _via(
+        c, dataclasses.replace(c.via, force_threshold=float(v))
+    ),
+    "via_point_delay": lambda c, v: _via(c, dataclasses.replace(c.via, delay=float(v))),
     "gmm_components": lambda c, v: dataclasses.replace(
         c, gmm=dataclasses.replace(c.gmm, n_components=int(v))
     ),

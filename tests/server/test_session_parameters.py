@@ -10,7 +10,6 @@ accepted.
 from __future__ import annotations
 
 import io
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -36,10 +35,10 @@ APPLIED = {
 
 
 @pytest.fixture
-def therapist(live: LiveServer) -> Iterator[tuple[LiveServer, int]]:
+def therapist(live: LiveServer) -> tuple[LiveServer, int]:
     live.add_user("ther-p", "therapist")
     patient = live.as_user("ther-p").post("/api/patients", json={"code": "PAR-1"}).json()["id"]
-    yield live, patient
+    return live, patient
 
 
 def _create(live: LiveServer, patient: int, parameters: dict[str, Any]) -> Any:
