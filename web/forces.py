@@ -3,9 +3,15 @@
 F = clamp(gain * (pointer - grab point), limit), planar (x, y) in the task plane [N]. The
 grab point is where the pointer caught the handle; it moves with the handle, so between the
 client's drag events (about 20 Hz, none while the pointer rests) :meth:`DragSpring.tick`
-recomputes the force from the handle's current position and re-sends it. The worker applies
-a force only while it is younger than its TTL (250 ms) and clamps it again; this module is a
-convenience, never the safety limit.
+recomputes the force from the handle's current position and re-sends it.
+
+A re-sent force keeps the worker's input TTL fresh, so it may only be re-sent while the
+client proves it is alive: its own drag events, or answers to the view's heartbeat
+(:mod:`web.liveness`, :meth:`DragSpring.alive`). When the newest proof is older than
+``liveness`` (the session's input TTL, 250 ms by default) the spring stops re-sending and
+releases the force at once; the drag resumes when the client proves itself again (its
+mouse button is still down). The worker applies a force only while it is younger than its
+TTL and clamps it again; this module is a convenience, never the safety limit.
 """
 
 from __future__ import annotations
@@ -22,7 +28,8 @@ Vec3 = tuple[float, float, float]
 MAX_FORCE = 30.0  # [N] the worker's clamp; the browser never asks for more
 DEFAULT_GAIN = 100.0  # [N/m] 0.1 m of pull = 10 N (the via-point threshold)
 GAIN_RANGE = (20.0, 300.0)  # [N/m] slider range
-HOLD_LIMIT = 20.0  # [s] a drag without any client event for this long is released
+HOLD_LIMIT = 20.0  # [s] a drag without any drag event for this long is released
+LIVENESS = 0.25  # [s] default: a drag force lives this long after the client's last proof
 
 
 def spring_force(
@@ -48,7 +55,9 @@ class _Grip:
     owner: object
     pointer: Vec3
     offset: Vec3
-    last_event: float  # time.monotonic() of the newest client event [s]
+    last_event: float  # clock() of the newest drag event [s]
+    last_alive: float  # clock() of the newest proof of life (drag event or heartbeat) [s]
+    suspended: bool = False  # released for lack of proof; resumes on the next proof
 
 
 ForceOut = Callable[[tuple[float, float], object], None]
@@ -63,10 +72,19 @@ class DragSpring:
     publisher thread.
     """
 
-    def __init__(self, send: ForceOut, release: ClearOut, gain: float = DEFAULT_GAIN) -> None:
+    def __init__(
+        self,
+        send: ForceOut,
+        release: ClearOut,
+        gain: float = DEFAULT_GAIN,
+        liveness: float = LIVENESS,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self._send = send
         self._release = release
         self.gain = gain
+        self.liveness = liveness  # [s]
+        self.clock = clock
         self._grip: _Grip | None = None
         self._lock = threading.Lock()
         self.last_force: tuple[float, float] = (0.0, 0.0)
@@ -85,9 +103,16 @@ class DragSpring:
             if self._grip is not None and self._grip.client_id != client_id:
                 return False
             offset = _sub(grab, handle)
-            self._grip = _Grip(client_id, owner, pointer, offset, time.monotonic())
+            now = self.clock()
+            self._grip = _Grip(client_id, owner, pointer, offset, now, now)
         self._push(grab, pointer, owner)
         return True
+
+    def alive(self, client_id: int) -> None:
+        """``client_id`` answered a heartbeat: its drag may go on."""
+        with self._lock:
+            if self._grip is not None and self._grip.client_id == client_id:
+                self._grip.last_alive = self.clock()
 
     def move(self, client_id: int, grab: Vec3, pointer: Vec3, handle: Vec3) -> None:
         """A drag update from ``client_id`` (ignored unless it holds the handle)."""
@@ -96,25 +121,41 @@ class DragSpring:
             if grip is None or grip.client_id != client_id:
                 return
             grip.pointer, grip.offset = pointer, _sub(grab, handle)
-            grip.last_event = time.monotonic()
+            grip.last_event = grip.last_alive = self.clock()
+            grip.suspended = False
             owner = grip.owner
         self._push(grab, pointer, owner)
 
     def tick(self, handle: Vec3) -> None:
-        """Re-send the spring force for the handle's current position (publisher, 30 Hz)."""
+        """Re-send the spring force for the handle's current position (publisher, 30 Hz),
+        only while the client has proved alive within ``liveness``."""
         with self._lock:
             grip = self._grip
             if grip is None:
                 return
-            if time.monotonic() - grip.last_event > HOLD_LIMIT:
-                stale = True
+            now = self.clock()
+            state = "hold"
+            if now - grip.last_event > HOLD_LIMIT:
+                state = "stale"
+            elif now - grip.last_alive > self.liveness:
+                state = "silent" if not grip.suspended else "suspended"
+                grip.suspended = True
             else:
-                stale = False
-                grab, pointer, owner = _add(handle, grip.offset), grip.pointer, grip.owner
-        if stale:
+                grip.suspended = False
+            grab, pointer, owner = _add(handle, grip.offset), grip.pointer, grip.owner
+        if state == "stale":
             self.let_go(None)
-            return
-        self._push(grab, pointer, owner)
+        elif state == "silent":  # release once; keep the grip for when the client is back
+            self.last_force = (0.0, 0.0)
+            self._release(owner)
+        elif state == "hold":
+            self._push(grab, pointer, owner)
+
+    @property
+    def holding(self) -> bool:
+        """True while a drag is active and its force is being sent (not suspended)."""
+        grip = self._grip
+        return grip is not None and not grip.suspended
 
     def let_go(self, client_id: int | None) -> None:
         """End the drag of ``client_id`` (None: whoever holds it) and clear the force now."""

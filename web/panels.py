@@ -49,6 +49,7 @@ class SessionInfo:
     patient_code: str = ""
     browser_patient: bool = False
     browser_therapist: bool = False
+    input_ttl: float = 0.25  # [s] the session's browser-input TTL: a drag's liveness bound
 
 
 def progress_percent(frame: LiveFrame, info: SessionInfo) -> float:

@@ -25,6 +25,7 @@ from control.geometry import SceneGeometry
 from control.state import IterationOverlay, LiveFrame
 from web.forces import DragSpring
 from web.identity import Admissions, Viewer, handshake_ticket
+from web.liveness import Liveness
 from web.panels import PatientPanel, SessionInfo, TherapistPanel
 from web.robot import add_robot, body_node, move_bodies
 from web.task_layer import ORANGE, PURPLE, LayerStyle, TaskLayer
@@ -92,7 +93,8 @@ class RoleView:
             if role == "therapist"
             else PatientPanel(self.server.gui, info, self._press)
         )
-        self.spring = DragSpring(self._send_force, self._release_force)
+        self.spring = DragSpring(self._send_force, self._release_force, liveness=info.input_ttl)
+        self.liveness = Liveness(self.server, self.spring.alive)
         if isinstance(self.panel, TherapistPanel):
             self.panel.gain.on_update(self._gain_changed)
         self._add_grab_handle()
@@ -155,6 +157,9 @@ class RoleView:
             else:
                 self.panel.update(frame)
             self.probe.position = (probe_time(), 0.0, 0.0)
+        dragging = self.spring.owner_client()
+        if dragging is not None:
+            self.liveness.ping(dragging)  # the client must answer for its drag to go on
         self.spring.tick(self._handle)
 
     def heartbeat(self) -> None:

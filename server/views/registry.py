@@ -25,6 +25,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from control.geometry import SceneGeometry
 from server.db.crud.sessions import get_session
 from server.db.models import TherapySession
+from server.sessions import parameters
 from server.views.actions import session_callbacks
 from web import SessionInfo, SessionViews
 
@@ -52,6 +53,7 @@ def session_info(row: TherapySession) -> SessionInfo:
         patient_code=row.patient.code,
         browser_patient=row.patient_side.get("kind") == "browser",
         browser_therapist=row.therapist_side.get("kind") == "browser",
+        input_ttl=parameters.input_ttl(row.parameters),
     )
 
 

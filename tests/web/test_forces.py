@@ -36,8 +36,11 @@ class Recorder:
         self.sent: list[tuple[tuple[float, float], object]] = []
         self.released: list[object] = []
 
-    def spring(self) -> DragSpring:
-        return DragSpring(lambda f, o: self.sent.append((f, o)), self.released.append)
+    def spring(self, clock: list[float] | None = None) -> DragSpring:
+        now = clock if clock is not None else [1000.0]
+        return DragSpring(
+            lambda f, o: self.sent.append((f, o)), self.released.append, clock=lambda: now[0]
+        )
 
 
 def test_grab_move_release_sends_forces_then_clears() -> None:
@@ -72,18 +75,55 @@ def test_tick_recomputes_the_force_from_where_the_handle_is_now() -> None:
     assert rec.sent[-1][0] == pytest.approx((100.0 * (0.7 - 0.62), 0.0))
 
 
-def test_a_drag_without_client_events_is_released_after_the_hold_limit(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
+def test_a_drag_without_client_events_is_released_after_the_hold_limit() -> None:
     rec = Recorder()
-    spring = rec.spring()
     now = [1000.0]
-    monkeypatch.setattr(forces.time, "monotonic", lambda: now[0])
+    spring = rec.spring(now)
     spring.grab(1, "ther", (0, 0, 0), (0.1, 0, 0), (0, 0, 0))
     now[0] += forces.HOLD_LIMIT + 0.1
+    spring.alive(1)  # answering heartbeats does not keep a drag that never moves for ever
     spring.tick((0, 0, 0))
     assert rec.released == ["ther"]
     assert not spring.active
+
+
+def test_a_silent_client_loses_its_force_after_the_liveness_bound() -> None:
+    rec = Recorder()
+    now = [1000.0]
+    spring = rec.spring(now)
+    spring.grab(1, "ther", (0, 0, 0), (0.1, 0, 0), (0, 0, 0))
+    now[0] += forces.LIVENESS - 0.01
+    spring.tick((0, 0, 0))
+    assert len(rec.sent) == 2  # still fresh: re-sent
+    now[0] += 0.02
+    spring.tick((0, 0, 0))
+    spring.tick((0, 0, 0))
+    assert rec.released == ["ther"]  # released once, and nothing re-sent
+    assert len(rec.sent) == 2
+    assert spring.last_force == (0.0, 0.0)
+    assert spring.active  # the grip stays: the mouse button may still be down
+
+
+def test_a_heartbeat_answer_keeps_the_drag_and_revives_a_suspended_one() -> None:
+    rec = Recorder()
+    now = [1000.0]
+    spring = rec.spring(now)
+    spring.grab(1, "ther", (0, 0, 0), (0.1, 0, 0), (0, 0, 0))
+    for _ in range(10):  # 2 s without drag events, the client answering every 0.2 s
+        now[0] += 0.2
+        spring.alive(1)
+        spring.tick((0, 0, 0))
+    assert rec.released == []
+    assert len(rec.sent) == 11
+    now[0] += 1.0
+    spring.tick((0, 0, 0))
+    assert rec.released == ["ther"]
+    spring.alive(2)  # another client's answer proves nothing about this drag
+    spring.tick((0, 0, 0))
+    assert len(rec.sent) == 11
+    spring.alive(1)
+    spring.tick((0, 0, 0))
+    assert len(rec.sent) == 12
 
 
 def test_let_go_of_nobody_releases_whoever_holds_the_handle() -> None:
