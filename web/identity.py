@@ -7,8 +7,9 @@ a one-time ticket for the authenticated :class:`Viewer`, and sends the ticket up
 ``X-Telerehab-Viewer`` header of its WebSocket handshake to viser. When that client becomes
 a viser client, :meth:`Admissions.bind_client` looks the header up and binds the client id to
 the viewer. A client without a valid ticket (a local process talking to the loopback port
-directly, a replayed or expired ticket) stays anonymous: it may watch, but its drags and
-button presses are ignored.
+directly, a replayed or expired ticket), or one whose handshake carries an ``Origin`` (only
+browsers send one; the proxy never does), is closed by the view before viser sends it
+anything: the loopback ports serve the proxy only.
 """
 
 from __future__ import annotations
@@ -84,6 +85,18 @@ class Admissions:
         """Everyone connected right now (one entry per connection)."""
         with self._lock:
             return list(self._clients.values())
+
+
+def live_connection(server: Any, client_id: int) -> Any | None:
+    """The raw ``websockets`` connection of viser client ``client_id`` (None if gone).
+
+    viser 1.1.1 keeps it in ``ViserServer._websock_server._live_connections`` (private; the
+    version is pinned in pyproject.toml and ``tests/web`` checks this lookup).
+    """
+    try:
+        return server._websock_server._live_connections[client_id]
+    except (AttributeError, KeyError, TypeError):
+        return None
 
 
 def handshake_ticket(server: Any, client_id: int) -> str | None:

@@ -24,7 +24,7 @@ import viser
 from control.geometry import SceneGeometry
 from control.state import IterationOverlay, LiveFrame
 from web.forces import DragSpring
-from web.identity import Admissions, Viewer, handshake_ticket
+from web.identity import Admissions, Viewer, handshake_ticket, live_connection
 from web.liveness import Liveness
 from web.panels import PatientPanel, SessionInfo, TherapistPanel
 from web.robot import add_robot, body_node, move_bodies
@@ -34,6 +34,7 @@ Role = Literal["patient", "therapist"]
 ROLES: tuple[Role, Role] = ("patient", "therapist")
 GRAB_NODE = {role: body_node(f"{role}/handle") + "/grab" for role in ("patient", "therapist")}
 PROBE_NODE = "/probe"  # hidden latency probe: position.x = probe_time() at each publish
+UNADMITTED_CODE = 4403  # close code for a connection that did not come through the proxy
 PROBE_PERIOD = 100.0  # [s] the probe carries perf_counter() modulo this (see probe_time)
 STYLES = {
     "patient": LayerStyle(marker_radius=0.022, line=0.006, history=False, model=False),
@@ -98,6 +99,9 @@ class RoleView:
         if isinstance(self.panel, TherapistPanel):
             self.panel.gain.on_update(self._gain_changed)
         self._add_grab_handle()
+        # viser's private connection-level hook (viser 1.1.1 is pinned): runs before the
+        # scene is sent, unlike on_client_connect (which waits for the first camera message)
+        self.server._websock_server.on_client_connect(self._gate)
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
 
@@ -177,16 +181,27 @@ class RoleView:
         self.server.stop()
 
     # ------------------------------------------------------------------ clients
-    async def _on_connect(self, client: Any) -> None:
+    async def _gate(self, connection: Any) -> None:
+        """viser's connection-level hook, before it sends the client anything: bind the client
+        to the viewer of its proxy ticket, or close it (a local process or a browser page
+        that reached the loopback port directly, a replayed or expired ticket)."""
+        raw = live_connection(self.server, connection.client_id)
         viewer = self.admissions.bind_client(
-            client.client_id, handshake_ticket(self.server, client.client_id)
+            connection.client_id, handshake_ticket(self.server, connection.client_id)
         )
-        who = (
-            f"Signed in as **{viewer.username}** ({viewer.role})."
-            if viewer
-            else "**View only**: this connection did not come through the log-in."
-        )
-        client.gui.add_markdown(who, order=-1.0)
+        browser = raw is not None and raw.request.headers.get("Origin")
+        if viewer is not None and raw is not None and not browser:
+            return
+        self.admissions.forget(connection.client_id)
+        if raw is not None:
+            await raw.close(UNADMITTED_CODE, "open this view through the server")
+
+    async def _on_connect(self, client: Any) -> None:
+        viewer = self.admissions.viewer_of(client.client_id)
+        if viewer is not None:
+            client.gui.add_markdown(
+                f"Signed in as **{viewer.username}** ({viewer.role}).", order=-1.0
+            )
 
     async def _on_disconnect(self, client: Any) -> None:
         self.spring.let_go(client.client_id)

@@ -3,6 +3,7 @@ the subprotocol echo, and that a drag counts only for a viewer the proxy admitte
 
 from __future__ import annotations
 
+import asyncio
 import time
 
 import httpx
@@ -105,13 +106,51 @@ def test_a_therapist_drag_through_the_proxy_becomes_a_therapist_force(world: Wor
     assert (world.session_id, "therapist") in world.manager.clears  # released on 'end'
 
 
-def test_a_client_that_bypasses_the_proxy_can_watch_but_not_push(world: World) -> None:
+@pytest.mark.parametrize("origin", [None, "http://evil.example", "http://127.0.0.1"])
+def test_a_client_that_bypasses_the_proxy_is_closed_before_it_sees_anything(
+    world: World, origin: str | None
+) -> None:
+    """The viser loopback ports are for the proxy only (issue 11, item 7): a connection
+    without the proxy's one-time ticket is closed with 4403 before any scene data."""
     world.manager.inputs.clear()
     views = world.live.app.state.views.views(world.session_id)
     direct = f"ws://127.0.0.1:{views.port('therapist')}"
-    windows = in_thread(lambda: drag_session(direct, GRAB_NODE["therapist"], GRAB, PULL))
-    assert windows > 5
+
+    async def attempt() -> tuple[int, int | None]:
+        windows, end = 0, time.monotonic() + 3.0
+        async with connect(direct, origin=origin) as ws:
+            try:
+                while time.monotonic() < end:
+                    await asyncio.wait_for(ws.recv(), 5.0)
+                    windows += 1
+            except websockets.ConnectionClosed as exc:
+                return windows, exc.rcvd.code if exc.rcvd else None
+        return windows, None
+
+    windows, code = in_thread(attempt)
+    assert (windows, code) == (0, 4403)
     assert _inputs(world) == []
+
+
+def test_a_replayed_ticket_does_not_open_the_loopback_port(world: World) -> None:
+    views = world.live.app.state.views.views(world.session_id)
+    from web import TICKET_HEADER, Viewer
+
+    ticket = views.admit("therapist", Viewer(1, "ther", "therapist"))
+    direct = f"ws://127.0.0.1:{views.port('therapist')}"
+
+    async def twice() -> list[int | None]:
+        codes: list[int | None] = []
+        for _ in range(2):
+            async with connect(direct, headers={TICKET_HEADER: ticket}) as ws:
+                try:
+                    await asyncio.wait_for(ws.recv(), 2.0)
+                    codes.append(None)  # the first use streams
+                except websockets.ConnectionClosed as exc:
+                    codes.append(exc.rcvd.code if exc.rcvd else None)
+        return codes
+
+    assert in_thread(twice) == [None, 4403]
 
 
 def test_a_therapist_cannot_push_the_patient_handle_on_the_patient_view(world: World) -> None:
