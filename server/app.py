@@ -25,6 +25,7 @@ from server.db.crud.sessions import mark_running_sessions_interrupted
 from server.db.engine import make_engine, make_session_factory
 from server.db.migrate import upgrade_to_head
 from server.db.models import TherapySession
+from server.files import private_directory
 from server.logs import configure_logging, get_logger
 from server.runner import RunnerContext, RunnerFactory, SessionRunner
 from server.security import PasswordService, TokenService, load_or_create_secret_key
@@ -87,6 +88,7 @@ def create_app(
         lifespan=lifespan,
         max_body_size=settings.max_request_bytes,
     )
+    private_directory(settings.data_dir)  # 0700: keys, database, demo log-ins
     engine = make_engine(settings.effective_database_url)
     app.state.settings = settings
     app.state.engine = engine

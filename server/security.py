@@ -26,6 +26,7 @@ from sqlalchemy.orm import Session
 
 from server.db.models import User
 from server.db.types import utcnow
+from server.files import private_directory
 from server.settings import MIN_SECRET_KEY_LENGTH, Settings
 
 T = TypeVar("T")
@@ -189,7 +190,7 @@ def load_or_create_secret_key(settings: Settings) -> str:
 
 def _read_or_create_key_file(path: Path) -> str:
     """Create the key file atomically (write a temporary file, then hard-link it)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    private_directory(path.parent)
     if not path.exists():
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
@@ -201,6 +202,7 @@ def _read_or_create_key_file(path: Path) -> str:
             pass  # another process won the race; use its key
         finally:
             tmp.unlink()
+    os.chmod(path, 0o600)  # a key file copied in with a looser mode is tightened
     key = path.read_text().strip()
     if len(key) < MIN_SECRET_KEY_LENGTH:
         raise ValueError(

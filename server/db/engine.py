@@ -17,6 +17,7 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db.audit import guard_append_only
+from server.files import private_directory, private_sqlite
 
 SQLITE_BUSY_TIMEOUT = 15_000  # [ms]
 
@@ -38,7 +39,10 @@ def make_engine(url: str, *, echo: bool = False) -> Engine:
 
 def _sqlite_engine(url: str, database: str | None, *, echo: bool) -> Engine:
     if database and database != ":memory:":
-        Path(database).parent.mkdir(parents=True, exist_ok=True)
+        path = Path(database)
+        if not path.parent.exists():
+            private_directory(path.parent)
+        private_sqlite(path)  # 0600 before SQLite opens it; its -wal/-shm inherit the mode
     engine = create_engine(
         url,
         echo=echo,
