@@ -21,6 +21,8 @@ from server.api.errors import install_error_handlers
 from server.api.main import api_router
 from server.api.middleware import RequestContextMiddleware
 from server.api.sockets import OpenSockets
+from server.db.audit import ensure_head
+from server.db.audit_key import signer_for
 from server.db.crud.sessions import mark_running_sessions_interrupted
 from server.db.engine import make_engine, make_session_factory
 from server.db.migrate import upgrade_to_head
@@ -43,6 +45,7 @@ DESCRIPTION = (
 def _start(app: FastAPI) -> None:
     revision = upgrade_to_head(app.state.engine)
     with app.state.session_factory() as db:
+        adopted = ensure_head(db)
         interrupted = mark_running_sessions_interrupted(db)
     log.info(
         "database ready",
@@ -50,6 +53,7 @@ def _start(app: FastAPI) -> None:
             "fields": {
                 "revision": revision,
                 "interrupted_sessions": interrupted,
+                "audit_head_created": adopted,
                 "database": app.state.engine.url.render_as_string(hide_password=True),
             }
         },
@@ -92,7 +96,8 @@ def create_app(
     engine = make_engine(settings.effective_database_url)
     app.state.settings = settings
     app.state.engine = engine
-    app.state.session_factory = make_session_factory(engine)
+    signer = signer_for(settings.data_dir, _secret(settings.audit_key))
+    app.state.session_factory = make_session_factory(engine, signer)
     app.state.passwords = PasswordService.from_settings(settings)
     app.state.tokens = TokenService(load_or_create_secret_key(settings), settings.token_lifetime)
     app.state.login_throttle = LoginThrottle(
@@ -117,6 +122,10 @@ def create_app(
     app.add_middleware(RequestContextMiddleware)
     app.include_router(api_router)
     return app
+
+
+def _secret(value: Any) -> str | None:
+    return None if value is None else str(value.get_secret_value())
 
 
 def _session_manager_factory(context: RunnerContext) -> SessionRunner:

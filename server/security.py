@@ -185,10 +185,10 @@ def load_or_create_secret_key(settings: Settings) -> str:
         return settings.secret_key.get_secret_value()
     if not settings.loopback:  # Settings already refuse this; keep the guard local too
         raise ValueError("secret_key is required when the host is not loopback")
-    return _read_or_create_key_file(settings.data_dir / SECRET_KEY_FILE)
+    return read_or_create_key_file(settings.data_dir / SECRET_KEY_FILE)
 
 
-def _read_or_create_key_file(path: Path) -> str:
+def read_or_create_key_file(path: Path) -> str:
     """Create the key file atomically (write a temporary file, then hard-link it)."""
     private_directory(path.parent)
     if not path.exists():

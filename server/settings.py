@@ -53,6 +53,12 @@ class Settings(BaseSettings):
         description="JWT signing key (>= 32 characters). Required when host is not loopback; "
         "on loopback a random key is generated once and kept in data_dir/secret_key",
     )
+    audit_key: SecretStr | None = Field(
+        default=None,
+        description="HMAC key of the audit log's chain (>= 32 characters); default: a random "
+        "key generated once and kept in data_dir/audit_key (0600). Never store it in the "
+        "database; back it up with it",
+    )
     host: str = Field(default="127.0.0.1", description="interface uvicorn binds to")
     port: int = Field(default=8000, ge=0, le=65535, description="TCP port; 0 = any free port")
     token_lifetime: int = Field(
@@ -151,7 +157,7 @@ class Settings(BaseSettings):
                 raise ValueError(f"origin {origin!r} must not contain a path or query")
         return [o.rstrip("/") for o in value]
 
-    @field_validator("secret_key")
+    @field_validator("secret_key", "audit_key")
     @classmethod
     def _strong_secret_key(cls, value: SecretStr | None) -> SecretStr | None:
         if value is None or value.get_secret_value() == "":

@@ -40,6 +40,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _open(args: argparse.Namespace) -> Any:
+    from server.db.audit import ensure_head
+    from server.db.audit_key import signer_for
     from server.db.engine import make_engine, make_session_factory
     from server.db.migrate import upgrade_to_head
     from server.security import PasswordService
@@ -47,7 +49,11 @@ def _open(args: argparse.Namespace) -> Any:
     settings = settings_from(data_dir=args.data_dir, database_url=args.database_url)
     engine = make_engine(settings.effective_database_url)
     upgrade_to_head(engine)
-    return make_session_factory(engine), PasswordService.from_settings(settings), engine
+    key = settings.audit_key.get_secret_value() if settings.audit_key is not None else None
+    factory = make_session_factory(engine, signer_for(settings.data_dir, key))
+    with factory() as db:
+        ensure_head(db)
+    return factory, PasswordService.from_settings(settings), engine
 
 
 def _run(args: argparse.Namespace) -> int:

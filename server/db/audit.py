@@ -1,14 +1,23 @@
-"""The append-only, hash-chained audit log.
+"""The append-only, signed, hash-chained audit log.
 
-Each entry's ``hash`` is SHA-256 over the previous entry's hash and a canonical JSON of the
-entry, so removing or editing a row breaks the chain (``verify_chain``). Appends are
-serialised: ``BEGIN IMMEDIATE`` on SQLite, a transaction-scoped advisory lock on PostgreSQL.
-UPDATE/DELETE are refused by database triggers (migration 0001) and by ``guard_append_only``
-for ORM sessions.
+Each entry's ``hash`` (its chain link) is HMAC-SHA256, under a key the database does not
+hold (:mod:`server.db.audit_key`), of the previous entry's link and a canonical JSON of the
+entry; a head record outside the database names the newest committed entry. So editing a
+row (even recomputing every link after it), removing one, or deleting the newest entries
+fails ``verify_chain``. Entries written by earlier versions carry plain SHA-256 links; they
+verify as long as they come before the first signed entry, which then protects them, and the
+first start-up of this version writes a head record for them (:func:`ensure_head`).
+Appends are serialised: ``BEGIN IMMEDIATE`` on SQLite, a transaction-scoped advisory lock on
+PostgreSQL. UPDATE/DELETE are refused by database triggers (migration 0001) and by
+``guard_append_only`` for ORM sessions.
+
+The signer travels with the ORM session (``Session.info["audit_signer"]``, set by
+``server.db.engine.make_session_factory``); appending without one is refused.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 from collections.abc import Sequence
@@ -19,6 +28,7 @@ from typing import Any
 from sqlalchemy import func, select, text
 from sqlalchemy.orm import Session
 
+from server.db.audit_key import AuditHead, AuditHeadInvalid, AuditSigner
 from server.db.jsonsafe import json_safe
 from server.db.models import AuditEntry, User
 from server.db.types import iso_z, utcnow
@@ -31,16 +41,24 @@ class AuditLogImmutableError(Exception):
     """Raised when code tries to change or delete an audit entry."""
 
 
+class AuditKeyMissing(Exception):
+    """An audit entry was to be written by a session without the audit signer."""
+
+
 @dataclass(frozen=True)
 class ChainReport:
-    """Result of ``verify_chain``: ``first_bad_id`` is None when the chain is intact."""
+    """Result of ``verify_chain``; ``problem`` says what failed (None: intact)."""
 
     entries: int
     first_bad_id: int | None
+    problem: str | None = None
+
+    @property
+    def intact(self) -> bool:
+        return self.problem is None
 
 
-def entry_hash(
-    prev_hash: str,
+def entry_payload(
     time: datetime,
     actor_id: int | None,
     actor: str | None,
@@ -48,14 +66,28 @@ def entry_hash(
     target: str | None,
     details: dict[str, Any],
 ) -> str:
-    """The chained SHA-256 of one entry."""
-    payload = json.dumps(
+    """The canonical JSON of one entry that its link covers."""
+    return json.dumps(
         [iso_z(time), actor_id, actor, action, target, details],
         sort_keys=True,
         separators=(",", ":"),
         allow_nan=False,
     )
+
+
+def legacy_link(prev_hash: str, payload: str) -> str:
+    """The unkeyed SHA-256 link of entries written before the log was signed."""
     return hashlib.sha256((prev_hash + payload).encode()).hexdigest()
+
+
+def signer_of(db: Session) -> AuditSigner:
+    signer = db.info.get("audit_signer")
+    if not isinstance(signer, AuditSigner):
+        raise AuditKeyMissing(
+            "this database session has no audit signer; build the session factory with "
+            "server.db.engine.make_session_factory(engine, signer)"
+        )
+    return signer
 
 
 def _lock(db: Session) -> None:
@@ -72,6 +104,7 @@ def append_audit(
     details: dict[str, Any] | None = None,
 ) -> AuditEntry:
     """Add an entry to the current transaction (the caller commits)."""
+    signer = signer_of(db)
     _lock(db)
     prev = db.scalar(select(AuditEntry.hash).order_by(AuditEntry.id.desc()).limit(1))
     safe_details = json_safe(details or {})
@@ -84,12 +117,24 @@ def append_audit(
         details=safe_details,
         prev_hash=prev or GENESIS_HASH,
     )
-    entry.hash = entry_hash(
-        entry.prev_hash, entry.time, entry.actor_id, entry.actor, action, target, safe_details
-    )
+    payload = entry_payload(entry.time, entry.actor_id, entry.actor, action, target, safe_details)
+    entry.hash = signer.link(entry.prev_hash, payload)
     db.add(entry)
     db.flush()
+    db.info.setdefault("audit_appended", []).append((entry.id, entry.hash))
     return entry
+
+
+def advance_head(session: Session) -> None:
+    """``after_commit`` hook: the head record names the newest entry this commit wrote."""
+    appended = session.info.pop("audit_appended", None)
+    if appended:
+        signer_of(session).advance(*max(appended))
+
+
+def forget_appended(session: Session, _previous: Any = None) -> None:
+    """``after_rollback`` hook: entries rolled back are not committed."""
+    session.info.pop("audit_appended", None)
 
 
 def list_audit(
@@ -106,18 +151,52 @@ def list_audit(
 
 
 def verify_chain(db: Session) -> ChainReport:
-    """Recompute every hash in id order; report the first entry that does not match."""
-    prev = GENESIS_HASH
-    count = 0
+    """Recompute every link in id order and check the head record; report the first entry
+    that does not match, or what else is wrong."""
+    signer = signer_of(db)
+    try:
+        head = signer.head()
+    except AuditHeadInvalid as exc:
+        return ChainReport(0, None, str(exc))
+    prev, count, signed, head_seen = GENESIS_HASH, 0, False, False
     for entry in db.scalars(select(AuditEntry).order_by(AuditEntry.id)).yield_per(500):
         count += 1
-        expected = entry_hash(
-            prev, entry.time, entry.actor_id, entry.actor, entry.action, entry.target, entry.details
+        payload = entry_payload(
+            entry.time, entry.actor_id, entry.actor, entry.action, entry.target, entry.details
         )
-        if entry.prev_hash != prev or entry.hash != expected:
-            return ChainReport(entries=count, first_bad_id=entry.id)
+        if entry.hash == signer.link(prev, payload) and entry.prev_hash == prev:
+            signed = True
+        elif signed or entry.prev_hash != prev or entry.hash != legacy_link(prev, payload):
+            return ChainReport(count, entry.id, f"entry {entry.id} was changed or removed")
+        if head is not None and entry.id == head.entry_id:
+            head_seen = entry.hash == head.link
         prev = entry.hash
-    return ChainReport(entries=count, first_bad_id=None)
+    return _head_report(count, head, head_seen, signed)
+
+
+def _head_report(count: int, head: AuditHead | None, seen: bool, signed: bool) -> ChainReport:
+    if head is not None and not seen:
+        problem = f"the newest entries (from id {head.entry_id} on) were removed or replaced"
+        return ChainReport(count, head.entry_id, problem)
+    if head is None and count > 0:
+        return ChainReport(count, None, "the audit head record is missing")
+    return ChainReport(count, None)
+
+
+def ensure_head(db: Session) -> bool:
+    """At start-up: a log without a head record (written by an earlier version) gets one
+    naming its newest entry; True when one was written."""
+    signer = signer_of(db)
+    with contextlib.suppress(AuditHeadInvalid):
+        if signer.head() is not None:
+            return False
+    newest = db.execute(
+        select(AuditEntry.id, AuditEntry.hash).order_by(AuditEntry.id.desc()).limit(1)
+    ).first()
+    if newest is None:
+        return False
+    signer.advance(int(newest[0]), str(newest[1]))
+    return True
 
 
 def guard_append_only(session: Session, _context: Any, _instances: Any) -> None:

@@ -16,7 +16,8 @@ from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
-from server.db.audit import guard_append_only
+from server.db.audit import advance_head, forget_appended, guard_append_only
+from server.db.audit_key import AuditSigner
 from server.files import private_directory, private_sqlite
 
 SQLITE_BUSY_TIMEOUT = 15_000  # [ms]
@@ -68,8 +69,14 @@ def _sqlite_on_begin(connection: Any) -> None:
     connection.exec_driver_sql("BEGIN IMMEDIATE")
 
 
-def make_session_factory(engine: Engine) -> sessionmaker[Session]:
-    """Sessions that keep attribute values after commit and refuse audit-log edits."""
-    factory = sessionmaker(bind=engine, expire_on_commit=False)
+def make_session_factory(
+    engine: Engine, signer: AuditSigner | None = None
+) -> sessionmaker[Session]:
+    """Sessions that keep attribute values after commit and refuse audit-log edits; with
+    ``signer`` they can append to the audit log and verify it (``server.db.audit``)."""
+    info = {"audit_signer": signer} if signer is not None else {}
+    factory = sessionmaker(bind=engine, expire_on_commit=False, info=info)
     event.listen(factory, "before_flush", guard_append_only)
+    event.listen(factory, "after_commit", advance_head)
+    event.listen(factory, "after_rollback", forget_appended)
     return factory

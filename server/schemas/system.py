@@ -37,8 +37,10 @@ class AuditPublic(PagePublic):
 
 
 class AuditVerifyPublic(PublicModel):
-    """``intact`` is false when an entry was changed or removed (``first_bad_id``)."""
+    """``intact`` is false when an entry was changed or removed (``first_bad_id``), the
+    newest entries were deleted, or the head record is missing or forged (``problem``)."""
 
     intact: bool
     entries: int
     first_bad_id: int | None
+    problem: str | None = None

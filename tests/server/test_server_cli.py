@@ -10,6 +10,7 @@ import pytest
 from sqlalchemy import func, select
 
 from server.cli import main
+from server.db.audit_key import signer_for
 from server.db.engine import make_engine, make_session_factory
 from server.db.migrate import upgrade_to_head
 from server.db.models import Patient, User
@@ -89,7 +90,7 @@ def test_serve_refuses_demo_and_default_key_beyond_loopback(
 def test_demo_accounts_are_idempotent_and_keep_their_passwords(tmp_path: Path) -> None:
     engine = make_engine(f"sqlite:///{tmp_path / 'demo.db'}")
     upgrade_to_head(engine)
-    factory = make_session_factory(engine)
+    factory = make_session_factory(engine, signer_for(tmp_path, None))
     passwords = PasswordService(1, 1024, 1)
     with factory() as db:
         first = ensure_demo_accounts(db, passwords, tmp_path)

@@ -31,8 +31,12 @@ def audit(
 
 @router.get("/api/audit/verify")
 def verify(admin: AdminUser, db: DbDep) -> AuditVerifyPublic:
-    """Recompute the hash chain; ``intact`` is false if any entry was altered or removed."""
+    """Recompute the signed chain and check its head record; ``intact`` is false if any
+    entry was altered or removed (``problem`` says what, ``first_bad_id`` where)."""
     report = verify_chain(db)
     return AuditVerifyPublic(
-        intact=report.first_bad_id is None, entries=report.entries, first_bad_id=report.first_bad_id
+        intact=report.intact,
+        entries=report.entries,
+        first_bad_id=report.first_bad_id,
+        problem=report.problem,
     )

@@ -1,0 +1,108 @@
+"""The audit log's key and head record, both kept outside the database.
+
+* The **key** (``TELEREHAB_AUDIT_KEY``, else a random key kept in ``data_dir/audit_key``,
+  0600) makes every chain link an HMAC-SHA256: someone who can write the database but not
+  read the key cannot rewrite an entry and recompute the links after it.
+* The **head record** (``data_dir/audit_head.json``, 0600, itself HMAC-signed) names the
+  newest committed entry (id and link). Deleting the newest entries leaves the chain
+  consistent but loses the entry the head names, so verification fails. It is advanced after
+  each commit that appended entries (monotonically, under a file lock, so concurrent writers
+  and other processes such as ``telerehab users`` never move it back). A crash between the
+  commit and the head update leaves the head one commit behind; the entries after it are
+  still verified by their signed links.
+
+Keep both files with the database's backups, and never in it: with the key, anyone can
+forge the chain; without it, the chain cannot be verified at all.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import hmac
+import json
+import os
+import threading
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from server.files import private_file
+from server.security import read_or_create_key_file
+
+AUDIT_KEY_FILE = "audit_key"
+AUDIT_HEAD_FILE = "audit_head.json"
+
+
+class AuditHeadInvalid(Exception):
+    """The head record exists but its signature or content is not valid."""
+
+
+@dataclass(frozen=True)
+class AuditHead:
+    """The newest committed audit entry, as the head record names it."""
+
+    entry_id: int
+    link: str  # the entry's hash (its chain link)
+
+
+class AuditSigner:
+    """Signs chain links and keeps the head record of one deployment's audit log."""
+
+    def __init__(self, key: str, head_path: Path | None) -> None:
+        self._key = key.encode()
+        self.head_path = head_path
+        self._lock = threading.Lock()
+
+    def link(self, prev_link: str, payload: str) -> str:
+        """The signed link of an entry: HMAC-SHA256(key, previous link + payload)."""
+        return hmac.new(self._key, (prev_link + payload).encode(), hashlib.sha256).hexdigest()
+
+    def _head_mac(self, entry_id: int, link: str) -> str:
+        return hmac.new(self._key, f"head:{entry_id}:{link}".encode(), hashlib.sha256).hexdigest()
+
+    def head(self) -> AuditHead | None:
+        """The signed head record (None when none was written yet)."""
+        if self.head_path is None or not self.head_path.exists():
+            return None
+        try:
+            raw = json.loads(self.head_path.read_text())
+            head = AuditHead(int(raw["entry_id"]), str(raw["link"]))
+            mac = str(raw["mac"])
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise AuditHeadInvalid(f"the audit head record is unreadable ({exc})") from None
+        if not hmac.compare_digest(mac, self._head_mac(head.entry_id, head.link)):
+            raise AuditHeadInvalid("the audit head record's signature does not match")
+        return head
+
+    def advance(self, entry_id: int, link: str) -> None:
+        """Record ``entry_id`` as the newest committed entry (never moves the head back)."""
+        if self.head_path is None:
+            return
+        with self._lock, self._file_lock():
+            with contextlib.suppress(AuditHeadInvalid):
+                current = self.head()
+                if current is not None and current.entry_id >= entry_id:
+                    return
+            record = {"entry_id": entry_id, "link": link, "mac": self._head_mac(entry_id, link)}
+            tmp = private_file(self.head_path.with_name(f".{self.head_path.name}.{os.getpid()}"))
+            tmp.write_text(json.dumps(record))
+            os.replace(tmp, self.head_path)
+
+    @contextlib.contextmanager
+    def _file_lock(self) -> Iterator[None]:
+        assert self.head_path is not None
+        lock = private_file(self.head_path.with_name(self.head_path.name + ".lock"))
+        with open(lock, "a") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def signer_for(data_dir: Path, key: str | None) -> AuditSigner:
+    """The deployment's signer: ``key`` if configured, else the key file in ``data_dir``."""
+    secret = key if key is not None else read_or_create_key_file(data_dir / AUDIT_KEY_FILE)
+    return AuditSigner(secret, data_dir / AUDIT_HEAD_FILE)
