@@ -2,14 +2,38 @@
 
 from __future__ import annotations
 
-from server.db.models import Patient, SkillModel, TherapySession
+from sqlalchemy.orm import object_session
+
+from server.db.crud.incidents import incident_summary
+from server.db.models import Incident, Patient, SkillModel, TherapySession
+from server.schemas.incidents import IncidentPublic
 from server.schemas.patients import PatientPublic
 from server.schemas.sessions import SessionPublic
 from server.schemas.skills import SkillPublic
 from server.sessions.state_machine import allowed_actions
 
 
+def incident_public(row: Incident) -> IncidentPublic:
+    return IncidentPublic(
+        id=row.id,
+        kind=row.kind,  # type: ignore[arg-type]  # the table's check constraint
+        actor=row.actor_id,
+        actor_role=row.actor_role,
+        at=row.at,
+        session_time=row.session_time,
+        iteration=row.iteration,
+        episode=row.episode,
+        reason_code=row.reason_code,
+        message=row.message,
+        ended_at=row.ended_at,
+        duration=row.duration,
+    )
+
+
 def session_public(row: TherapySession) -> SessionPublic:
+    """The public view of a session row (its incidents are read through the row's session)."""
+    db = object_session(row)
+    count, last = incident_summary(db, row.id) if db is not None else (0, None)
     return SessionPublic.model_validate(
         {
             "id": row.id,
@@ -29,6 +53,9 @@ def session_public(row: TherapySession) -> SessionPublic:
             "parameters": row.parameters,
             "status": row.status,
             "status_reason": row.status_reason,
+            "status_reason_code": row.status_reason_code,
+            "incident_count": count,
+            "last_incident": incident_public(last) if last is not None else None,
             "iteration": row.current_iteration,
             "episode": row.current_episode,
             "overrun_count": row.overrun_count,

@@ -14,6 +14,7 @@ from typing import Any, ClassVar
 from sqlalchemy import (
     JSON,
     CheckConstraint,
+    Float,
     ForeignKey,
     Integer,
     LargeBinary,
@@ -148,6 +149,8 @@ class TherapySession(Base):
     parameters: Mapped[dict[str, Any]] = mapped_column()
     status: Mapped[str] = mapped_column(String(16), default="created", index=True)
     status_reason: Mapped[str | None] = mapped_column(String(500))
+    #: stable code of status_reason (``server.sessions.reasons``), never raw exception text
+    status_reason_code: Mapped[str | None] = mapped_column(String(64))
     current_iteration: Mapped[int] = mapped_column(default=0)
     current_episode: Mapped[int] = mapped_column(default=0)
     overrun_count: Mapped[int] = mapped_column(default=0)
@@ -200,8 +203,58 @@ class Episode(Base):
     record: Mapped[bytes] = mapped_column(LargeBinary)
     record_sha256: Mapped[str] = mapped_column(String(64))
     record_meta: Mapped[dict[str, Any]] = mapped_column()
+    #: an episode cut short by a stop or e-stop: its samples are kept as evidence, but it
+    #: has no metrics and never enters the policy update
+    partial: Mapped[bool] = mapped_column(default=False, server_default="0")
     started_at: Mapped[datetime | None] = mapped_column()
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+INCIDENT_KINDS = (
+    "pause",
+    "resume",
+    "stop",
+    "estop",
+    "patient_stop",
+    "fault",
+    "safety_limit",
+    "interrupted",
+    "link_loss",
+)
+ACTOR_ROLES = (*ROLES, "system", "worker")
+
+
+class Incident(Base):
+    """Something that interrupted or limited a session: who or what, when, where, why.
+
+    ``at`` is the wall time (UTC); ``session_time`` the control worker's sample time then
+    (seconds into the episode), with ``iteration`` and ``episode`` (null when the session had
+    no live worker). Events that last (a safety limit engaged, a link loss) also have
+    ``ended_at`` and ``duration`` [s]. ``details`` keeps the evidence (peak values, counts).
+    """
+
+    __tablename__ = "incidents"
+    __table_args__ = (
+        CheckConstraint(_one_of("kind", INCIDENT_KINDS), name="kind"),
+        CheckConstraint(_one_of("actor_role", ACTOR_ROLES), name="actor_role"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    session_id: Mapped[int] = mapped_column(
+        ForeignKey("sessions.id", ondelete="CASCADE"), index=True
+    )
+    kind: Mapped[str] = mapped_column(String(16))
+    actor_id: Mapped[int | None] = mapped_column()
+    actor_role: Mapped[str] = mapped_column(String(16))
+    at: Mapped[datetime] = mapped_column(default=utcnow)
+    session_time: Mapped[float | None] = mapped_column(Float())
+    iteration: Mapped[int | None] = mapped_column()
+    episode: Mapped[int | None] = mapped_column()
+    reason_code: Mapped[str] = mapped_column(String(64))
+    message: Mapped[str] = mapped_column(String(500))
+    ended_at: Mapped[datetime | None] = mapped_column()
+    duration: Mapped[float | None] = mapped_column(Float())
+    details: Mapped[dict[str, Any]] = mapped_column(default=dict)
 
 
 class AuditEntry(Base):

@@ -3,7 +3,11 @@
 The driver owns the session's :class:`TherapyLoop` (Algorithm 1) and its worker process. It
 sends one episode at a time, commits each finished episode before the next starts, runs the
 policy update between iterations in this thread (never on the event loop), and reports
-completion or a fault. The worker steps physics; this thread never does.
+completion or a fault. An episode cut short by a stop or e-stop is stored as a *partial*
+record (no metrics, not in the policy update); each episode's safety-limit events and each
+fault become incidents (``server.execution.incidents``), faults with a stable reason code
+and message (``server.sessions.reasons``; the raw error goes to the log only). The worker
+steps physics; this thread never does.
 """
 
 from __future__ import annotations
@@ -16,12 +20,23 @@ from typing import Any
 
 from control.record import EpisodeRecord
 from control.state import IterationOverlay
+from server.db.crud.incidents import IncidentDraft
 from server.db.crud.sessions import get_session, set_session_status, update_progress
 from server.db.models import SkillModel
-from server.execution.persist import plan_for, restore, store_episode, store_iteration
+from server.execution import incidents
+from server.execution.incidents import reference_rejected, safety_incidents
+from server.execution.persist import (
+    plan_for,
+    restore,
+    store_episode,
+    store_incidents,
+    store_iteration,
+)
 from server.execution.shared import SharedBlock
 from server.execution.worker import EpisodeOrder, worker_main
 from server.runner import RunnerContext
+from server.sessions import reasons
+from server.sessions.reasons import Reason
 from server.sessions.state_machine import Status
 from server.therapy.algorithm import TherapyLoop
 
@@ -32,6 +47,10 @@ POLL = 0.05  # [s] how often the driver checks the worker while it runs an episo
 
 class WorkerDied(Exception):
     """The control worker process exited unexpectedly."""
+
+
+class WorkerError(Exception):
+    """The control worker reported an error (its text: exception and traceback)."""
 
 
 class SessionDriver(threading.Thread):
@@ -80,10 +99,14 @@ class SessionDriver(threading.Thread):
             self._start_worker()
             self._drive(loop, sides)
         except WorkerDied as exc:
-            self._report(Status.FAULTED, f"control worker died: {exc}")
+            log.error("session %s: control worker died (%s)", self.session_id, exc)
+            self._fault(reasons.WORKER_DIED, "worker")
+        except WorkerError as exc:
+            log.error("session %s: control worker error: %s", self.session_id, exc)
+            self._fault(reasons.classify_worker_error(str(exc)), "worker")
         except Exception as exc:
             log.exception("session %s failed", self.session_id)
-            self._report(Status.FAULTED, f"{type(exc).__name__}: {exc}")
+            self._fault(reasons.classify(exc), "system")
         finally:
             self._stop_worker()
 
@@ -110,23 +133,31 @@ class SessionDriver(threading.Thread):
                 return
             request = loop.next_episode()
             if request is None:
-                self.block.write_phase("update", loop.iteration, loop.episode)
-                result = loop.finish_iteration()
-                with self.context.session_factory() as db:
-                    store_iteration(db, self.session_id, result)
-                self._set_overlay(loop, result)
+                self._update(loop)
                 continue
             self._progress(request.iteration, request.episode)
-            record = self._run_episode(self._order(loop, request, sides))
-            if record is None:  # stopped or e-stopped mid-episode: nothing to keep
-                return
-            metrics = loop.record_episode(record)
+            record, partial = self._run_episode(self._order(loop, request, sides))
+            where = (request.iteration, request.episode)
+            drafts = safety_incidents(record.arrays(), record.meta, where, sides)
+            # a stopped or e-stopped episode is kept as evidence, outside metrics and policy
+            metrics = {} if partial else loop.record_episode(record)
             with self.context.session_factory() as db:
-                store_episode(
-                    db, self.session_id, request.iteration, request.episode, record, metrics
-                )
+                store_episode(db, self.session_id, *where, record, metrics, partial=partial)
+                store_incidents(db, self.session_id, drafts)
+            if partial:
+                return
         self._progress(loop.iteration, 0)
         self._report(Status.COMPLETED, None)
+
+    def _update(self, loop: TherapyLoop) -> None:
+        """The policy update after an iteration; a rejected reference is a safety incident."""
+        self.block.write_phase("update", loop.iteration, loop.episode)
+        result = loop.finish_iteration()
+        drafts = [] if not result.rejected else [reference_rejected(result.index, result.rejected)]
+        with self.context.session_factory() as db:
+            store_iteration(db, self.session_id, result)
+            store_incidents(db, self.session_id, drafts)
+        self._set_overlay(loop, result)
 
     def _order(self, loop: TherapyLoop, request: Any, sides: dict[str, bool]) -> EpisodeOrder:
         return EpisodeOrder(
@@ -148,7 +179,7 @@ class SessionDriver(threading.Thread):
         self.conn.send(("prepare", self._order(loop, request, sides)))
         kind, *rest = self._receive()
         if kind == "error":
-            raise RuntimeError(rest[0])
+            raise WorkerError(rest[0])
         self.worker_ready.set()
 
     def _hold_while_paused(self) -> None:
@@ -173,16 +204,16 @@ class SessionDriver(threading.Thread):
         if kind != "ready":
             raise WorkerDied(f"unexpected first message {kind!r}")
 
-    def _run_episode(self, order: EpisodeOrder) -> EpisodeRecord | None:
+    def _run_episode(self, order: EpisodeOrder) -> tuple[EpisodeRecord, bool]:
+        """The episode's record, and whether a stop or e-stop cut it short (partial)."""
         self.conn.send(("episode", order))
         kind, *rest = self._receive()
         if kind == "error":
-            raise RuntimeError(rest[0])
+            raise WorkerError(rest[0])
         _, _, arrays, meta = rest
         self.last_overruns = int(meta.get("overruns", 0))
-        if meta.get("estopped") or meta.get("stopped"):
-            return None
-        return EpisodeRecord.from_arrays(arrays, meta)
+        partial = bool(meta.get("estopped") or meta.get("stopped"))
+        return EpisodeRecord.from_arrays(arrays, meta), partial
 
     def _receive(self) -> tuple[Any, ...]:
         while not self.conn.poll(POLL):
@@ -216,15 +247,29 @@ class SessionDriver(threading.Thread):
                 overrun_count=self.overruns_total,
             )
 
-    def _report(self, status: Status, reason: str | None) -> None:
-        self.error = reason
+    def _report(
+        self, status: Status, reason: Reason | None, incident: IncidentDraft | None = None
+    ) -> None:
+        self.error = reason.message if reason is not None else None
         try:
             with self.context.session_factory() as db:
                 if get_session(db, self.session_id).status in (Status.RUNNING, Status.PAUSED):
-                    set_session_status(db, self.session_id, status, reason=reason)
+                    set_session_status(
+                        db,
+                        self.session_id,
+                        status,
+                        reason=self.error,
+                        reason_code=reason.code if reason is not None else None,
+                        incident=incident,
+                    )
                     self.status = status.value
         except Exception:  # the session may have been stopped meanwhile
             log.exception("could not report %s for session %s", status, self.session_id)
+
+    def _fault(self, reason: Reason, actor_role: str) -> None:
+        """End the session as faulted with a stable reason and a fault incident."""
+        frame = self.block.read(self.status)
+        self._report(Status.FAULTED, reason, incidents.fault(reason, frame, actor_role))
 
     def _set_overlay(self, loop: TherapyLoop, result: Any) -> None:
         import numpy as np

@@ -13,6 +13,7 @@ from control.config import EpisodeConfig, TherapistConfig
 from control.record import RECORD_UNITS, EpisodeRecord, PlanarTrajectory
 from control.tasks import DesiredMotion, named_task
 from server.db.crud import records as crud
+from server.db.crud.incidents import IncidentDraft, add_incident
 from server.db.models import SkillModel, TherapySession
 from server.sessions import parameters
 from server.therapy.algorithm import IterationResult, TherapyLoop, TherapyPlan
@@ -53,8 +54,11 @@ def store_episode(
     index: int,
     record: EpisodeRecord,
     metrics: dict[str, Any],
+    *,
+    partial: bool = False,
 ) -> None:
-    """Commit one finished episode (metrics + the 1 kHz record, checksummed)."""
+    """Commit one episode (metrics + the 1 kHz record, checksummed); ``partial``: cut short
+    by a stop or e-stop (kept as evidence, without metrics)."""
     meta = {k: v for k, v in record.meta.items() if isinstance(v, int | float | str | bool | list)}
     crud.add_episode(
         db,
@@ -64,7 +68,17 @@ def store_episode(
         {**metrics, "meta": meta},
         record.arrays(),
         units=RECORD_UNITS,
+        partial=partial,
     )
+
+
+def store_incidents(db: Session, session_id: int, drafts: list[IncidentDraft]) -> None:
+    """Commit incidents found by the driver (with their audit entries)."""
+    if not drafts:
+        return
+    for draft in drafts:
+        add_incident(db, session_id, draft)
+    db.commit()
 
 
 def store_iteration(db: Session, session_id: int, result: IterationResult) -> None:
@@ -130,6 +144,8 @@ def restore(db: Session, session_id: int, loop: TherapyLoop) -> None:
         samples = skill_samples(db, session_id) if loop.plan.method == "proposed" else []
         loop.resume(last.index + 1, reference, gmm, samples)
     for row in crud.list_episodes(db, session_id, iteration=loop.iteration):
+        if row.partial:  # evidence only: never part of the policy update
+            continue
         rec = crud.load_episode_record(db, session_id, row.iteration, row.index)
         demo = policy.Demonstration(
             rec["t"], rec["patient_pos"][:, :2], rec["f_ext_therapist"][:, :2]

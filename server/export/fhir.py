@@ -1,9 +1,22 @@
-"""HL7 FHIR R4 export: one ``Observation`` per stored episode metric, in a ``collection`` Bundle.
+"""HL7 FHIR R4 export: one ``Observation`` per metric of every complete episode and one per
+incident, in a ``collection`` Bundle.
 
-Codes come from a local CodeSystem (no standard LOINC code exists for SPARC or robot
-corrective force); units are UCUM (``N``, ``m``, ``1``). The subject is the pseudonymous
-patient code, never a name. Observation ids are deterministic (UUID v5 of the identifier),
-so re-exporting the same session yields the same ``fullUrl`` values.
+Codes come from local CodeSystems (no standard LOINC code exists for SPARC, robot
+corrective force or a therapy robot's stop events); units are UCUM (``N``, ``m``, ``1``,
+``s``). The subject is the pseudonymous patient code, never a name. Observation ids are
+deterministic (UUID v5 of the identifier), so re-exporting a session yields the same
+``fullUrl`` values. Episodes cut short by a stop (``partial``) have no metrics, so no metric
+Observation; their incidents say so.
+
+Incidents (pause, stop, e-stop, the patient's "Stop now", faults, safety-limit events,
+interruptions, link losses) are **Observations** (category ``safety``, code = the incident
+kind, ``valueString`` = the message, components: reason code, actor role, session time,
+iteration, episode, duration), not ``AdverseEvent`` or ``Flag`` resources: an AdverseEvent
+asserts harm or its potential with a seriousness and outcome that only a clinician can
+assess, and most incidents (a pause, a clamped force) are routine safety behaviour; a Flag
+is a prospective alert about the patient, not a record of what happened during a procedure.
+An Observation records what happened, when and by whom, and lets a receiving system select
+the kinds it treats as adverse events by code.
 """
 
 from __future__ import annotations
@@ -11,9 +24,9 @@ from __future__ import annotations
 import uuid
 from collections.abc import Sequence
 from datetime import timedelta
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
-from server.db.models import Episode, TherapySession
+from server.db.models import Episode, Incident, TherapySession
 from server.db.types import iso_z, utcnow
 from server.export.metrics import numeric
 from server.schemas.fhir import (
@@ -31,6 +44,8 @@ from server.schemas.fhir import (
 
 CATEGORY_SYSTEM = "http://terminology.hl7.org/CodeSystem/observation-category"
 METRICS_SYSTEM = "urn:telerehab:codesystem:metrics"
+INCIDENTS_SYSTEM = "urn:telerehab:codesystem:incidents"
+INCIDENT_CATEGORY = "urn:telerehab:codesystem:observation-category"
 OBSERVATION_ID_SYSTEM = "urn:telerehab:observation"
 BUNDLE_ID_SYSTEM = "urn:telerehab:export"
 DEVICE = Reference(display="patient-side robot (simulated Franka Emika Panda, MuJoCo)")
@@ -101,15 +116,67 @@ def _observation(
     return BundleEntry(fullUrl=full_url, resource=observation)
 
 
-def session_bundle(session: TherapySession, episodes: Sequence[Episode]) -> Bundle:
-    """The Bundle for every finite, known metric of every stored episode of ``session``."""
+def _incident_components(incident: Incident) -> list[ObservationComponent]:
+    def text(label: str) -> CodeableConcept:
+        return CodeableConcept(text=label)
+
+    parts = [
+        ObservationComponent(code=text("reason code"), valueString=incident.reason_code),
+        ObservationComponent(code=text("actor role"), valueString=incident.actor_role),
+    ]
+    for label, number in (("iteration", incident.iteration), ("episode", incident.episode)):
+        if number is not None:
+            parts.append(ObservationComponent(code=text(label), valueInteger=number))
+    for label, seconds in (
+        ("session time", incident.session_time),
+        ("duration", incident.duration),
+    ):
+        if seconds is not None:
+            quantity = Quantity(value=seconds, unit="s", code="s")
+            parts.append(ObservationComponent(code=text(label), valueQuantity=quantity))
+    return parts
+
+
+def _incident_observation(session: TherapySession, incident: Incident, issued: str) -> BundleEntry:
+    ident = f"session-{session.id}-incident-{incident.id}"
+    timing: dict[str, Any] = (
+        {"effectivePeriod": Period(start=iso_z(incident.at), end=iso_z(incident.ended_at))}
+        if incident.ended_at is not None
+        else {"effectiveDateTime": iso_z(incident.at)}
+    )
+    observation = Observation(
+        identifier=[Identifier(system=OBSERVATION_ID_SYSTEM, value=ident)],
+        category=[CodeableConcept(coding=[Coding(system=INCIDENT_CATEGORY, code="safety")])],
+        code=CodeableConcept(
+            coding=[Coding(system=INCIDENTS_SYSTEM, code=incident.kind, display=incident.kind)]
+        ),
+        subject=Reference(reference=f"Patient/{session.patient.code}"),
+        issued=issued,
+        valueString=incident.message,
+        device=DEVICE,
+        component=_incident_components(incident),
+        **timing,
+    )
+    full_url = f"urn:uuid:{uuid.uuid5(uuid.NAMESPACE_URL, OBSERVATION_ID_SYSTEM + ':' + ident)}"
+    return BundleEntry(fullUrl=full_url, resource=observation)
+
+
+def session_bundle(
+    session: TherapySession,
+    episodes: Sequence[Episode],
+    incidents: Sequence[Incident] = (),
+) -> Bundle:
+    """The Bundle for every finite, known metric of every complete episode of ``session``
+    and for each of its incidents."""
     issued = iso_z(utcnow())
     entries = [
         _observation(session, episode, key, value, issued)
         for episode in episodes
+        if not episode.partial
         for key in METRIC_CODES
         if (value := numeric(episode.metrics.get(key))) is not None
     ]
+    entries += [_incident_observation(session, i, issued) for i in incidents]
     return Bundle(
         identifier=Identifier(system=BUNDLE_ID_SYSTEM, value=str(uuid.uuid4())),
         timestamp=issued,

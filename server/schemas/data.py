@@ -65,6 +65,11 @@ class EpisodeMetricsPublic(PublicModel):
     interventions: float | None = None
     path_length_ratio: float | None = None
     n_samples: int
+    partial: bool = Field(
+        default=False,
+        description="cut short by a stop or e-stop: the samples are kept as evidence, but the "
+        "episode has no metrics and is in no mean, SD or policy update",
+    )
     record_sha256: str
     started_at: datetime | None
     created_at: datetime

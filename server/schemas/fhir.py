@@ -1,4 +1,8 @@
-"""The subset of HL7 FHIR R4 used by the export (Bundle of Observation resources)."""
+"""The subset of HL7 FHIR R4 used by the export (Bundle of Observation resources).
+
+An Observation has exactly one ``effective[x]`` (Period or DateTime) and at most one
+``value[x]`` (Quantity for metrics, String for incidents).
+"""
 
 from __future__ import annotations
 
@@ -48,6 +52,8 @@ class ObservationComponent(FhirModel):
     code: CodeableConcept
     valueInteger: int | None = None
     valueString: str | None = None
+    valueQuantity: Quantity | None = None
+    valueDateTime: str | None = None
 
 
 class Observation(FhirModel):
@@ -57,9 +63,11 @@ class Observation(FhirModel):
     category: list[CodeableConcept]
     code: CodeableConcept
     subject: Reference
-    effectivePeriod: Period
+    effectivePeriod: Period | None = None
+    effectiveDateTime: str | None = None
     issued: str
-    valueQuantity: Quantity
+    valueQuantity: Quantity | None = None
+    valueString: str | None = None
     device: Reference
     component: list[ObservationComponent]
 

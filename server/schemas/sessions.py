@@ -18,6 +18,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Discriminator, Field, Tag, field_validator, model_validator
 
 from server.schemas.common import Id, PagePublic, PublicModel, StrictModel
+from server.schemas.incidents import IncidentPublic
 from server.sessions import parameters, tasks
 
 Seed = Annotated[int, Field(ge=0, le=2**32 - 1, description="numpy Generator seed")]
@@ -247,7 +248,13 @@ class SessionPublic(PublicModel):
     seeds: dict[str, int | None]
     parameters: dict[str, float | int]
     status: StatusName
-    status_reason: str | None
+    status_reason: str | None = Field(description="why it has this status, for people")
+    status_reason_code: str | None = Field(
+        description="stable code of status_reason, e.g. disk_full, worker_died, "
+        "emergency_stop (see server/sessions/reasons.py)"
+    )
+    incident_count: int
+    last_incident: IncidentPublic | None
     iteration: int
     episode: int
     overrun_count: int

@@ -45,7 +45,13 @@ def test_security_and_clinical_events_are_audited(live: LiveServer, activity: in
     estop = next(e for e in entries if e["action"] == "session.estop")
     assert estop["actor"] == "therapist-a"
     assert estop["target"] == f"session:{activity}"
-    assert estop["details"] == {"from": "running", "to": "stopped"}
+    assert estop["details"] == {
+        "from": "running",
+        "to": "stopped",
+        "reason": "Emergency stop by the therapist.",
+        "reason_code": "emergency_stop",
+    }
+    assert "incident.estop" in actions  # the incident is audited too
     change = next(e for e in entries if e["action"] == "session.parameters")
     assert change["details"] == {"old": {}, "new": {"via_point_delay": 0.1}}
     assert all(e["time"].endswith("Z") for e in entries)

@@ -254,6 +254,7 @@ ROUTES = [
         query="?format=npz",
     ),
     Route("GET", "/api/sessions/{sa}/summary", clinical_read),
+    Route("GET", "/api/sessions/{sa}/incidents", clinical_read),
     Route("GET", "/api/sessions/{sa}/export", clinical_read, query="?format=fhir"),
     Route("POST", "/api/skills", therapist_only, body=lambda w: {"task": "triangle"}),
     Route("GET", "/api/skills", therapist_only),

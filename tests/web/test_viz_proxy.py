@@ -235,3 +235,22 @@ def test_a_view_socket_closes_with_4401_when_its_token_expires(world: World) -> 
     assert windows > 0  # it streamed while the token was valid
     assert code == 4401
     assert 0.5 < after < 4.0
+
+
+def test_an_unreachable_view_answers_503_with_a_stable_reason_not_the_socket_error(
+    world: World, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """issue 11, item 7: the 503 carried the raw connection error text."""
+    import socket
+
+    with socket.socket() as probe:  # a port nothing listens on
+        probe.bind(("127.0.0.1", 0))
+        dead = probe.getsockname()[1]
+    views = world.live.app.state.views.views(world.session_id)
+    monkeypatch.setattr(views, "port", lambda role: dead)
+    token = world.live.login("ther")  # a fresh one: an earlier test cached a short-lived token
+    status, detail = refusal(world.ws_url("therapist", token=token))
+    assert status == 503
+    assert detail == "The live 3D view is not reachable right now; try again in a moment."
+    assert "Errno" not in detail
+    assert str(dead) not in detail

@@ -11,7 +11,7 @@ database disagree) before the 409.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Body
 from pydantic import Field
@@ -20,12 +20,14 @@ from sqlalchemy.orm import Session
 from server.api.deps import ClinicalUser, DbDep, RunnerDep
 from server.api.errors import ApiError, not_found
 from server.api.public import session_public
+from server.db.crud.incidents import IncidentDraft, add_incident
 from server.db.crud.sessions import apply_transition, get_visible_session
 from server.db.models import TherapySession, User
 from server.logs import get_logger
 from server.runner import RunnerError, SessionRunner
 from server.schemas.common import ERROR_RESPONSES, IdPath, StrictModel
 from server.schemas.sessions import SessionPublic
+from server.sessions import reasons
 from server.sessions.state_machine import IllegalTransitionError, Transition, is_allowed
 
 router = APIRouter(tags=["session lifecycle"], responses=ERROR_RESPONSES)
@@ -56,13 +58,51 @@ def _tell_runner(
 ) -> None:
     try:
         getattr(runner, action.value)(row.id)
-    except RunnerError as exc:
+    except RunnerError as exc:  # its text is written for people (server.runner)
         message = f"runner could not {action.value} the session: {exc}"
         log.error(message, extra={"fields": {"session_id": row.id}})
+        code = reasons.RUNNER_UNREACHABLE.code
         if is_allowed(row.status, Transition.FAULT):
-            apply_transition(db, row, Transition.FAULT, actor=user, reason=message)
+            apply_transition(db, row, Transition.FAULT, reason=message, reason_code=code)
+            add_incident(db, row.id, IncidentDraft("fault", code, message))
             db.commit()
         raise ApiError(503, message) from None
+
+
+#: lifecycle action -> (incident kind, reason code, what happened); START is no incident
+ACTION_INCIDENTS = {
+    Transition.PAUSE: ("pause", "paused_by_user", "Paused"),
+    Transition.RESUME: ("resume", "resumed_by_user", "Resumed"),
+    Transition.STOP: ("stop", "stopped_by_user", "Stopped"),
+    Transition.ESTOP: ("estop", "emergency_stop", "Emergency stop"),
+}
+PATIENT_STOP = ("patient_stop", "patient_stop_now", "The patient pressed Stop now")
+IN_EPISODE = ("episode", "paused")  # worker phases in which its sample time is meaningful
+
+
+def action_incident(
+    action: Transition, user: User, reason: str | None, state: Any
+) -> IncidentDraft | None:
+    """The incident a user's lifecycle action records, placed by the live state (if any)."""
+    spec = ACTION_INCIDENTS.get(action)
+    if spec is None:
+        return None
+    if action == Transition.ESTOP and user.role == "patient":
+        spec = PATIENT_STOP
+    kind, code, what = spec
+    message = what if kind == "patient_stop" else f"{what} by the {user.role}"
+    message += f": {reason}" if reason else "."
+    in_episode = isinstance(state, dict) and state.get("phase") in IN_EPISODE
+    where = state if in_episode else {}
+    return IncidentDraft(
+        kind,
+        code,
+        message,
+        actor=user,
+        session_time=where.get("time"),
+        iteration=state.get("iteration") if isinstance(state, dict) else None,
+        episode=state.get("episode") if isinstance(state, dict) else None,
+    )
 
 
 def perform(
@@ -73,16 +113,26 @@ def perform(
     runner: SessionRunner,
     body: LifecycleRequest | None,
 ) -> SessionPublic:
-    """Validate, commit and forward one lifecycle action."""
+    """Validate, commit (with the action's incident) and forward one lifecycle action."""
     row = _locked_session(db, session_id, user, action)
     reason = body.reason if body is not None else None
+    incident = action_incident(action, user, reason, runner.latest_state(session_id))
     try:
-        apply_transition(db, row, action, actor=user, reason=reason)
+        apply_transition(
+            db,
+            row,
+            action,
+            actor=user,
+            reason=reason or (incident.message if incident is not None else None),
+            reason_code=incident.reason_code if incident is not None else None,
+        )
     except IllegalTransitionError as exc:
         db.rollback()
         if action == Transition.ESTOP:
             runner.estop(session_id)
         raise ApiError(409, str(exc), allowed_actions=[a.value for a in exc.allowed]) from None
+    if incident is not None:
+        add_incident(db, row.id, incident)
     db.commit()
     if action == Transition.ESTOP:
         log.warning("e-stop", extra={"fields": {"session_id": row.id, "by": user.username}})

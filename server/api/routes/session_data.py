@@ -19,6 +19,7 @@ from server.api.errors import ApiError, not_found
 from server.api.public import session_public
 from server.db.arrays import ArrayDict, RecordCorruptError, decode_arrays
 from server.db.audit import append_audit
+from server.db.crud.incidents import list_incidents
 from server.db.crud.records import (
     get_episode,
     get_iteration,
@@ -124,6 +125,7 @@ def _episode_public(ep: Episode) -> EpisodeMetricsPublic:
         **known,
         keypoint_error_at_time=ep.metrics.get("keypoint_error_at_time"),
         n_samples=int(ep.record_meta.get("n_samples", 0)),
+        partial=ep.partial,
         record_sha256=ep.record_sha256,
         started_at=ep.started_at,
         created_at=ep.created_at,
@@ -139,10 +141,10 @@ def _iteration_metrics(db: DbDep, session: TherapySession) -> list[IterationMetr
     return [
         IterationMetricsPublic(
             index=i,
-            n_episodes=len(eps),
+            n_episodes=sum(not e.partial for e in eps),  # partial episodes are evidence only
             iteration_metrics=stored.get(i),
             episodes=[_episode_public(e) for e in eps],
-            **aggregate([e.metrics for e in eps], METRIC_KEYS),
+            **aggregate([e.metrics for e in eps if not e.partial], METRIC_KEYS),
         )
         for i, eps in sorted(by_iteration.items())
     ]
@@ -174,7 +176,8 @@ def record(
     db: DbDep,
     format: Literal["csv", "npz"] = "csv",
 ) -> Response:
-    """The episode's 1 kHz record; ``X-Checksum-SHA256`` is the stored npz's digest."""
+    """The episode's 1 kHz record; ``X-Checksum-SHA256`` is the stored npz's digest and
+    ``X-Episode-Partial: true`` marks an episode cut short by a stop or e-stop."""
     ep = _stored_episode(db, row.id, index, episode)
     try:
         blob = verify_episode(ep)
@@ -201,6 +204,7 @@ def record(
         headers={
             "Content-Disposition": f'attachment; filename="{name}"',
             "X-Checksum-SHA256": ep.record_sha256,
+            "X-Episode-Partial": "true" if ep.partial else "false",
         },
     )
 
@@ -236,14 +240,20 @@ def summary(row: VisibleSession, db: DbDep) -> SessionSummaryPublic:
 def export(
     row: VisibleSession, user: ClinicalUser, db: DbDep, format: Literal["fhir"] = "fhir"
 ) -> Bundle:
-    """HL7 FHIR R4 Bundle (collection) of Observations for every episode metric."""
-    bundle = session_bundle(row, list_episodes(db, row.id))
+    """HL7 FHIR R4 Bundle (collection): an Observation for every metric of every complete
+    episode and one for every incident (see ``server/export/fhir.py``)."""
+    incidents = list_incidents(db, row.id)
+    bundle = session_bundle(row, list_episodes(db, row.id), incidents)
     append_audit(
         db,
         "session.export",
         actor=user,
         target=f"session:{row.id}",
-        details={"format": format, "observations": len(bundle.entry)},
+        details={
+            "format": format,
+            "observations": len(bundle.entry),
+            "incidents": len(incidents),
+        },
     )
     db.commit()
     return bundle

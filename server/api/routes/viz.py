@@ -51,6 +51,7 @@ from server.api.sockets import (
 from server.db.crud.sessions import get_visible_session
 from server.logs import get_logger
 from server.security import token_account
+from server.sessions import reasons
 from web import SUBPROTOCOL, TICKET_HEADER, Viewer, viser_client_index
 
 router = APIRouter(tags=["live views"])
@@ -198,10 +199,13 @@ async def view_socket(websocket: WebSocket, session_id: int, role: str) -> None:
         await _bridge(websocket, views.port(role), ticket, credential, watch)
 
 
-async def _deny(websocket: WebSocket, status: int, detail: str) -> None:
+async def _deny(
+    websocket: WebSocket, status: int, detail: str, reason_code: str | None = None
+) -> None:
     """Refuse the handshake with an HTTP answer (close 1008 where that is unsupported)."""
+    body = {"detail": detail, **({"reason_code": reason_code} if reason_code else {})}
     try:
-        await websocket.send_denial_response(JSONResponse({"detail": detail}, status_code=status))
+        await websocket.send_denial_response(JSONResponse(body, status_code=status))
     except RuntimeError:
         await websocket.close(code=1008, reason=detail[:120])
 
@@ -223,7 +227,9 @@ async def _bridge(
             open_timeout=10,
         )
     except (OSError, websockets.WebSocketException, TimeoutError) as exc:
-        await _deny(websocket, 503, f"the live view is not reachable right now ({exc})")
+        log.warning("view on port %s not reachable: %r", port, exc)  # the cause: log only
+        reason = reasons.VIEW_UNREACHABLE
+        await _deny(websocket, 503, reason.message, reason.code)
         return
     await websocket.accept(subprotocol=upstream.subprotocol)
     valid = functools.partial(credential_valid, websocket.app.state.session_factory, credential)

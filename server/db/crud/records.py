@@ -55,6 +55,7 @@ def add_episode(
     units: Mapping[str, str] | None = None,
     sample_rate: float = DEFAULT_SAMPLE_RATE,
     started_at: datetime | None = None,
+    partial: bool = False,
 ) -> Episode:
     """Store one finished episode and commit.
 
@@ -62,7 +63,8 @@ def add_episode(
     ``sample_rate`` [Hz]; ``units`` maps field names to unit strings (``"m"``, ``"N"``,
     ``"s"``...) and is used for CSV headers. NaN/inf metrics are stored as ``null``.
     Raises ``RecordShapeError`` for unequal lengths or non-numeric arrays and
-    ``DuplicateRecordError`` if (session, iteration, index) already exists.
+    ``DuplicateRecordError`` if (session, iteration, index) already exists. ``partial``
+    marks an episode cut short by a stop or e-stop (evidence, no metrics).
     """
     n_samples = validate_record(record)
     blob = encode_arrays(record)
@@ -82,6 +84,7 @@ def add_episode(
         record_sha256=sha256_hex(blob),
         record_meta=meta,
         started_at=started_at,
+        partial=partial,
     )
     _commit_new(db, row, f"episode {index} of iteration {iteration} in session {session_id}")
     return row

@@ -11,10 +11,12 @@ from sqlalchemy.orm import Session
 
 from server.db.audit import append_audit
 from server.db.crud.access import visible_sessions
+from server.db.crud.incidents import IncidentDraft, add_incident
 from server.db.crud.pagination import page
 from server.db.jsonsafe import json_safe
 from server.db.models import Patient, TherapySession, User
 from server.db.types import utcnow
+from server.sessions import reasons
 from server.sessions.state_machine import (
     FINAL,
     LIVE,
@@ -120,13 +122,18 @@ def apply_transition(
     actor: User | None = None,
     reason: str | None = None,
     details: dict[str, Any] | None = None,
+    reason_code: str | None = None,
 ) -> TherapySession:
-    """Move ``row`` through ``transition`` (state machine), stamp times, audit (no commit)."""
+    """Move ``row`` through ``transition`` (state machine), stamp times, audit (no commit).
+
+    ``reason`` is for people, ``reason_code`` its stable code (``server.sessions.reasons``).
+    """
     old = Status(row.status)
     new = next_status(old, transition)
     now = utcnow()
     row.status = new.value
     row.status_reason = reason[:500] if reason else None
+    row.status_reason_code = reason_code
     if new == Status.RUNNING and row.started_at is None:
         row.started_at = now
     if new in FINAL:
@@ -134,6 +141,8 @@ def apply_transition(
     audit_details = {"from": old.value, "to": new.value, **(details or {})}
     if reason:
         audit_details["reason"] = reason
+    if reason_code:
+        audit_details["reason_code"] = reason_code
     append_audit(
         db,
         f"session.{transition.value}",
@@ -152,14 +161,20 @@ def set_session_status(
     *,
     reason: str | None = None,
     actor: User | None = None,
+    reason_code: str | None = None,
+    incident: IncidentDraft | None = None,
 ) -> TherapySession:
-    """Runner-side status report (e.g. ``completed``, ``faulted``); commits.
+    """Runner-side status report (e.g. ``completed``, ``faulted``), with the incident that
+    caused it, if any, in the same transaction; commits.
 
     Raises ``IllegalTransitionError`` when the state machine does not lead there from the
     current status, and ``SessionNotFoundError`` for an unknown id.
     """
     row = get_session(db, session_id, for_update=True)
-    apply_transition(db, row, transition_to(row.status, status), actor=actor, reason=reason)
+    move = transition_to(row.status, status)
+    apply_transition(db, row, move, actor=actor, reason=reason, reason_code=reason_code)
+    if incident is not None:
+        add_incident(db, session_id, incident)
     db.commit()
     return row
 
@@ -205,11 +220,19 @@ def mark_running_sessions_interrupted(db: Session) -> list[int]:
     rows = db.scalars(
         select(TherapySession).where(TherapySession.status.in_(live)).order_by(TherapySession.id)
     ).all()
+    reason = reasons.SERVER_RESTARTED
     for row in rows:
         was = row.status
-        apply_transition(
-            db, row, Transition.INTERRUPT, reason=f"server restarted while the session was {was}"
+        message = f"The server restarted while the session was {was}. {reason.message}"
+        apply_transition(db, row, Transition.INTERRUPT, reason=message, reason_code=reason.code)
+        draft = IncidentDraft(
+            "interrupted",
+            reason.code,
+            message,
+            iteration=row.current_iteration,
+            episode=row.current_episode,
         )
+        add_incident(db, row.id, draft)
     db.commit()
     return [row.id for row in rows]
 

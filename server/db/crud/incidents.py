@@ -1,0 +1,99 @@
+"""Incidents of a session: recorded with an audit entry, listed, summarised."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from server.db.audit import append_audit
+from server.db.jsonsafe import json_safe
+from server.db.models import Incident, User
+from server.db.types import utcnow
+
+
+@dataclass(frozen=True)
+class IncidentDraft:
+    """An incident before it is stored (see :class:`server.db.models.Incident`)."""
+
+    kind: str
+    reason_code: str
+    message: str
+    actor: User | None = None
+    actor_role: str = "system"  # a user's role, or "system" / "worker"
+    at: datetime | None = None  # default: now
+    session_time: float | None = None  # [s] worker sample time (into the episode)
+    iteration: int | None = None
+    episode: int | None = None
+    ended_at: datetime | None = None
+    duration: float | None = None  # [s]
+    details: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class WhereInSession:
+    """Where a live session was when something happened (None: no live worker)."""
+
+    session_time: float | None = None  # [s] worker sample time
+    iteration: int | None = None
+    episode: int | None = None
+
+
+def add_incident(db: Session, session_id: int, draft: IncidentDraft) -> Incident:
+    """Store one incident and audit it (flushes; the caller commits)."""
+    role = draft.actor.role if draft.actor is not None else draft.actor_role
+    row = Incident(
+        session_id=session_id,
+        kind=draft.kind,
+        actor_id=draft.actor.id if draft.actor is not None else None,
+        actor_role=role,
+        at=draft.at or utcnow(),
+        session_time=draft.session_time,
+        iteration=draft.iteration,
+        episode=draft.episode,
+        reason_code=draft.reason_code,
+        message=draft.message[:500],
+        ended_at=draft.ended_at,
+        duration=draft.duration,
+        details=json_safe(draft.details),
+    )
+    db.add(row)
+    db.flush()
+    append_audit(
+        db,
+        f"incident.{draft.kind}",
+        actor=draft.actor,
+        target=f"session:{session_id}",
+        details={
+            "incident_id": row.id,
+            "reason_code": row.reason_code,
+            "actor_role": role,
+            "iteration": row.iteration,
+            "episode": row.episode,
+        },
+    )
+    return row
+
+
+def list_incidents(db: Session, session_id: int) -> Sequence[Incident]:
+    """A session's incidents, oldest first."""
+    query = select(Incident).where(Incident.session_id == session_id).order_by(Incident.id)
+    return db.scalars(query).all()
+
+
+def incident_summary(db: Session, session_id: int) -> tuple[int, Incident | None]:
+    """(number of incidents, the newest one) of a session."""
+    count = db.scalar(
+        select(func.count()).select_from(Incident).where(Incident.session_id == session_id)
+    )
+    last = db.scalar(
+        select(Incident)
+        .where(Incident.session_id == session_id)
+        .order_by(Incident.id.desc())
+        .limit(1)
+    )
+    return int(count or 0), last

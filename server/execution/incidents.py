@@ -1,0 +1,134 @@
+"""Incidents the session driver records from what the control worker reports.
+
+Safety-limit events are derived from each episode's record (complete or partial) and the
+limits the worker reports having enforced (``server.execution.worker.applied_limits``):
+
+* ``human_force_clamped``: a browser human's force reached the worker's clamp
+  (``limit_human_force``); the record holds the force *applied*, so reaching the clamp
+  means more was asked for;
+* ``corrective_force_cap``: the patient-side corrective force reached its cap
+  (``limit_corrective_force``) on a planar axis;
+* ``reference_rejected``: the policy update's new reference failed validation and the
+  last valid one was kept (from the iteration result).
+
+One incident per limit and episode: ``at``/``session_time`` is the first sample at the
+limit, ``ended_at`` the last, ``duration`` the time spent at it; ``details`` keeps the peak
+and the number of samples. Faults become ``fault`` incidents with a stable reason.
+"""
+
+from __future__ import annotations
+
+import time
+from datetime import datetime, timedelta
+from typing import Any
+
+import numpy as np
+
+from control.state import LiveFrame
+from server.db.crud.incidents import IncidentDraft
+from server.db.types import utcnow
+from server.sessions.reasons import Reason
+
+AT_LIMIT = 1.0 - 1e-6  # a value within 1 ppm of its limit counts as at the limit
+SIDE_WORDS = {"patient": "patient's", "therapist": "therapist's"}
+
+
+def wall_start(meta: dict[str, Any]) -> datetime:
+    """Wall time (UTC) of an episode's first sample, from its monotonic start time."""
+    started = meta.get("started_monotonic")
+    if not isinstance(started, int | float):
+        return utcnow()
+    return utcnow() - timedelta(seconds=max(0.0, time.monotonic() - float(started)))
+
+
+def _at_limit(
+    mask: np.ndarray, t: np.ndarray, start: datetime, where: tuple[int, int]
+) -> dict[str, Any] | None:
+    hits = np.flatnonzero(mask)
+    if hits.size == 0:
+        return None
+    dt = float(t[1] - t[0]) if len(t) > 1 else 0.001
+    first, last = float(t[hits[0]]), float(t[hits[-1]])
+    return {
+        "at": start + timedelta(seconds=first),
+        "ended_at": start + timedelta(seconds=last),
+        "session_time": first,
+        "duration": float(hits.size * dt),
+        "iteration": where[0],
+        "episode": where[1],
+    }
+
+
+def _human(
+    arrays: dict[str, np.ndarray], limit: float, side: str, start: datetime, where: tuple[int, int]
+) -> IncidentDraft | None:
+    force = np.linalg.norm(np.asarray(arrays[f"{side}_force"])[:, :2], axis=1)
+    span = _at_limit(force >= limit * AT_LIMIT, arrays["t"], start, where)
+    if span is None:
+        return None
+    message = (
+        f"The {SIDE_WORDS[side]} browser force reached the worker's clamp of {limit:g} N "
+        f"for {span['duration']:.2f} s; no more than that was applied."
+    )
+    details = {"side": side, "limit": limit, "peak": float(force.max())}
+    return IncidentDraft("safety_limit", "human_force_clamped", message, details=details, **span)
+
+
+def _corrective(
+    arrays: dict[str, np.ndarray], cap: float, start: datetime, where: tuple[int, int]
+) -> IncidentDraft | None:
+    axes = np.abs(np.asarray(arrays["corrective_force"])[:, :2])
+    span = _at_limit(np.any(axes >= cap * AT_LIMIT, axis=1), arrays["t"], start, where)
+    if span is None:
+        return None
+    message = (
+        f"The robot's corrective force reached its cap of {cap:g} N per axis for "
+        f"{span['duration']:.2f} s; it pushed no harder."
+    )
+    details = {"limit": cap, "peak": float(axes.max())}
+    return IncidentDraft("safety_limit", "corrective_force_cap", message, details=details, **span)
+
+
+def safety_incidents(
+    arrays: dict[str, np.ndarray],
+    meta: dict[str, Any],
+    where: tuple[int, int],
+    browser_sides: dict[str, bool],
+) -> list[IncidentDraft]:
+    """The safety-limit incidents of one episode (``where`` = (iteration, episode))."""
+    start = wall_start(meta)
+    found: list[IncidentDraft | None] = []
+    human = meta.get("limit_human_force")
+    if isinstance(human, int | float):
+        for side, browser in browser_sides.items():
+            if browser:
+                found.append(_human(arrays, float(human), side, start, where))
+    cap = meta.get("limit_corrective_force")
+    if isinstance(cap, int | float):
+        found.append(_corrective(arrays, float(cap), start, where))
+    return [f for f in found if f is not None]
+
+
+def reference_rejected(iteration: int, why: str) -> IncidentDraft:
+    """The policy update's new reference failed validation; the last valid one is kept."""
+    message = (
+        f"The reference computed after iteration {iteration} failed its safety check and was "
+        f"not used; the previous reference is kept ({why[:300]})."
+    )
+    return IncidentDraft(
+        "safety_limit", "reference_rejected", message, iteration=iteration, details={"why": why}
+    )
+
+
+def fault(reason: Reason, frame: LiveFrame | None, actor_role: str) -> IncidentDraft:
+    """A fault incident, placed by the worker's newest sample when there is one."""
+    live = frame is not None and frame.phase in ("episode", "paused")
+    return IncidentDraft(
+        "fault",
+        reason.code,
+        reason.message,
+        actor_role=actor_role,
+        session_time=frame.time if live and frame is not None else None,
+        iteration=frame.iteration if frame is not None else None,
+        episode=frame.episode if frame is not None else None,
+    )
