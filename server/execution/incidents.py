@@ -120,6 +120,29 @@ def reference_rejected(iteration: int, why: str) -> IncidentDraft:
     )
 
 
+def link_loss(
+    started_at: datetime,
+    ended_at: datetime,
+    where: tuple[int | None, int | None],
+    session_time: float | None = None,
+) -> IncidentDraft:
+    """A loss of the link between the sites (for the link supervisor): when it began and
+    ended, and for how long [s]."""
+    seconds = max(0.0, (ended_at - started_at).total_seconds())
+    return IncidentDraft(
+        "link_loss",
+        "link_lost",
+        f"The link between the sites was lost for {seconds:.2f} s.",
+        actor_role="system",
+        at=started_at,
+        ended_at=ended_at,
+        duration=seconds,
+        session_time=session_time,
+        iteration=where[0],
+        episode=where[1],
+    )
+
+
 def fault(reason: Reason, frame: LiveFrame | None, actor_role: str) -> IncidentDraft:
     """A fault incident, placed by the worker's newest sample when there is one."""
     live = frame is not None and frame.phase in ("episode", "paused")

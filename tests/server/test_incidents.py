@@ -264,3 +264,26 @@ def test_a_server_restart_under_a_live_session_is_an_interruption(tmp_path: Any)
         session = client.get(f"/api/sessions/{sid}").json()
         assert session["status_reason_code"] == "server_restarted"
         assert session["last_incident"]["kind"] == "interrupted"
+
+
+def test_a_link_loss_incident_has_its_start_end_and_duration(tmp_path: Any) -> None:
+    from datetime import timedelta
+
+    from server.db.crud.incidents import add_incident
+    from server.db.types import utcnow
+    from server.execution.incidents import link_loss
+
+    with run_server(make_settings(tmp_path, None)) as live:
+        live.add_user("ther-l", "therapist")
+        client = live.as_user("ther-l")
+        patient = client.post("/api/patients", json={"code": "INC-L"}).json()["id"]
+        sid = client.post("/api/sessions", json=plain_body(patient)).json()["id"]
+        began = utcnow()
+        with live.db() as db:
+            add_incident(db, sid, link_loss(began, began + timedelta(seconds=1.5), (0, 2), 3.25))
+            db.commit()
+        (item,) = _incidents(client, sid)
+    assert item["kind"] == "link_loss"
+    assert item["duration"] == pytest.approx(1.5)
+    assert item["ended_at"] > item["at"]
+    assert (item["iteration"], item["episode"], item["session_time"]) == (0, 2, 3.25)

@@ -261,7 +261,7 @@ def test_a_fitted_skill_model_treats_a_new_patient_without_the_therapist(service
     assert episodes[0]["metrics"]["interventions"] == 0
 
 
-def test_estop_mid_episode_stops_the_session_keeps_no_partial_episode_and_is_audited(
+def test_estop_mid_episode_stops_the_session_keeps_the_episode_as_partial_and_is_audited(
     service,
 ) -> None:  # type: ignore[no-untyped-def]
     client = service.as_user("ther-a")
@@ -284,7 +284,10 @@ def test_estop_mid_episode_stops_the_session_keeps_no_partial_episode_and_is_aud
     assert not driver.is_alive()
     assert not driver.worker.is_alive()  # the worker was told to quit
     metrics = client.get(f"/api/sessions/{sid}/metrics").json()
-    assert metrics["iterations"] == []  # the e-stopped episode is not stored as finished
+    (iteration,) = metrics["iterations"]  # the e-stopped episode is kept as evidence ...
+    assert [e["partial"] for e in iteration["episodes"]] == [True]
+    assert iteration["n_episodes"] == 0  # ... but is no finished episode
+    assert iteration["M1_mean"] is None
     with service.db() as db:
         from sqlalchemy import text
 
