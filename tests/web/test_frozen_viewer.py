@@ -122,6 +122,9 @@ def test_a_client_that_stops_reading_and_writing_loses_its_force_within_the_ttl(
         worker.join(30)
     assert pushed > 5.0, f"the drag never pushed the arm ({pushed} N)"
     assert zero_at is not None, "the force stayed on the arm for 3 s after the client froze"
+    print(
+        f"frozen client: force zero {zero_at - stamp['last_message']:.3f} s after its last message"
+    )
     assert zero_at - stamp["last_message"] < BOUND + GUARD, zero_at - stamp["last_message"]
 
 
