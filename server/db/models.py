@@ -22,6 +22,7 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    false,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
@@ -205,7 +206,7 @@ class Episode(Base):
     record_meta: Mapped[dict[str, Any]] = mapped_column()
     #: an episode cut short by a stop or e-stop: its samples are kept as evidence, but it
     #: has no metrics and never enters the policy update
-    partial: Mapped[bool] = mapped_column(default=False, server_default="0")
+    partial: Mapped[bool] = mapped_column(default=False, server_default=false())
     started_at: Mapped[datetime | None] = mapped_column()
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 

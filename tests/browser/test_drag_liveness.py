@@ -35,12 +35,13 @@ def _press_and_pull(page: Any, iframe: Any, view: Any, live: Any, sid: int) -> b
     x, y = box["x"] + x, box["y"] + y
     page.mouse.move(x, y)
     page.mouse.down()
-    for k in range(1, 9):
-        page.mouse.move(x - 25 * k, y - 25 * k, steps=2)
-        time.sleep(0.15)
+    for k in range(1, 16):  # the pull of tests/browser/test_views.py, until it pushes
+        page.mouse.move(x - 5 * k, y - 8 * k, steps=2)
+        time.sleep(0.2)
         if _force(live, sid) > 3.0:
             return True
     page.mouse.up()
+    time.sleep(0.4)
     return False
 
 
