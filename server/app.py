@@ -21,11 +21,15 @@ from server import __version__
 from server.api.errors import install_error_handlers
 from server.api.main import api_router
 from server.api.middleware import RequestContextMiddleware
+from server.api.sockets import OpenSockets
 from server.api.state import AppState, app_state
+from server.db.audit import ensure_head
+from server.db.audit_key import signer_for
 from server.db.crud.sessions import mark_running_sessions_interrupted
 from server.db.engine import make_engine, make_session_factory
 from server.db.migrate import upgrade_to_head
 from server.db.models import TherapySession
+from server.files import private_directory
 from server.logs import configure_logging, get_logger
 from server.runner import RunnerContext, RunnerFactory, SessionRunner
 from server.security import PasswordService, TokenService, load_or_create_secret_key
@@ -43,6 +47,7 @@ DESCRIPTION = (
 def _start(state: AppState) -> None:
     revision = upgrade_to_head(state.engine)
     with state.session_factory() as db:
+        adopted = ensure_head(db)
         interrupted = mark_running_sessions_interrupted(db)
     log.info(
         "database ready",
@@ -50,6 +55,7 @@ def _start(state: AppState) -> None:
             "fields": {
                 "revision": revision,
                 "interrupted_sessions": interrupted,
+                "audit_head_created": adopted,
                 "database": state.engine.url.render_as_string(hide_password=True),
             }
         },
@@ -91,17 +97,25 @@ def create_app(
         docs_url=None,  # served offline by server/api/routes/docs.py
         redoc_url=None,
     )
+    private_directory(settings.data_dir)  # 0700: keys, database, demo log-ins
     engine = make_engine(settings.effective_database_url)
+    signer = signer_for(settings.data_dir, _secret(settings.audit_key))
     app.state = AppState(
         settings=settings,
         engine=engine,
-        session_factory=make_session_factory(engine),
+        session_factory=make_session_factory(engine, signer),
         passwords=PasswordService.from_settings(settings),
         tokens=TokenService(load_or_create_secret_key(settings), settings.token_lifetime),
         login_throttle=LoginThrottle(
             settings.login_max_failures, settings.login_failure_window, settings.login_lockout
         ),
+        address_throttle=LoginThrottle(
+            settings.login_max_failures_per_address,
+            settings.login_failure_window,
+            settings.login_lockout,
+        ),
         skill_fitter=skill_fitter or _pls_skill_fitter,
+        sockets=OpenSockets(),  # open live and /viz sockets per account
     )
     install_error_handlers(app)
     if settings.allowed_origins:
@@ -115,6 +129,10 @@ def create_app(
     app.add_middleware(RequestContextMiddleware)
     app.include_router(api_router)
     return app
+
+
+def _secret(value: Any) -> str | None:
+    return None if value is None else str(value.get_secret_value())
 
 
 def _session_manager_factory(context: RunnerContext) -> SessionRunner:

@@ -53,6 +53,12 @@ class Settings(BaseSettings):
         description="JWT signing key (>= 32 characters). Required when host is not loopback; "
         "on loopback a random key is generated once and kept in data_dir/secret_key",
     )
+    audit_key: SecretStr | None = Field(
+        default=None,
+        description="HMAC key of the audit log's chain (>= 32 characters); default: a random "
+        "key generated once and kept in data_dir/audit_key (0600). Never store it in the "
+        "database; back it up with it",
+    )
     host: str = Field(default="127.0.0.1", description="interface uvicorn binds to")
     port: int = Field(default=8000, ge=0, le=65535, description="TCP port; 0 = any free port")
     token_lifetime: int = Field(
@@ -70,6 +76,28 @@ class Settings(BaseSettings):
     )
     login_lockout: float = Field(
         default=60.0, gt=0, le=86400, description="how long a username stays locked [s]"
+    )
+    login_max_failures_per_address: int = Field(
+        default=30,
+        ge=1,
+        le=100_000,
+        description="failed log-ins from one client address within login_failure_window "
+        "that lock that address for login_lockout (any username; set it above the number "
+        "of people behind one clinic NAT)",
+    )
+    password_hash_concurrency: int = Field(
+        default=2,
+        ge=1,
+        le=64,
+        description="argon2 computations at once (each takes argon2_memory_cost of memory); "
+        "further log-ins queue",
+    )
+    password_hash_queue: int = Field(
+        default=64,
+        ge=1,
+        le=10_000,
+        description="log-ins that may wait for an argon2 slot; beyond that a log-in is "
+        "answered 503 with Retry-After at once",
     )
     allowed_origins: Annotated[list[str], NoDecode] = Field(
         default_factory=list,
@@ -129,7 +157,7 @@ class Settings(BaseSettings):
                 raise ValueError(f"origin {origin!r} must not contain a path or query")
         return [o.rstrip("/") for o in value]
 
-    @field_validator("secret_key")
+    @field_validator("secret_key", "audit_key")
     @classmethod
     def _strong_secret_key(cls, value: SecretStr | None) -> SecretStr | None:
         if value is None or value.get_secret_value() == "":

@@ -19,3 +19,19 @@ PACES: tuple[Pace, ...] = get_args(Pace)
 #: The patient's impaired arm(s), recorded on the patient record.
 AffectedSide = Literal["left", "right", "both"]
 AFFECTED_SIDES: tuple[AffectedSide, ...] = get_args(AffectedSide)
+#: What an incident on a session is (server/execution/incidents.py, the lifecycle routes).
+IncidentKind = Literal[
+    "pause",
+    "resume",
+    "stop",
+    "estop",
+    "patient_stop",
+    "fault",
+    "safety_limit",
+    "interrupted",
+    "link_loss",
+]
+INCIDENT_KINDS: tuple[IncidentKind, ...] = get_args(IncidentKind)
+#: Who caused an incident: an account's role, the service ("system") or the control worker.
+ActorRole = Literal["admin", "therapist", "patient", "system", "worker"]
+ACTOR_ROLES: tuple[ActorRole, ...] = get_args(ActorRole)

@@ -100,3 +100,7 @@ _.loading
 _.with_close_button
 _.auto_close_seconds
 _.up_direction
+
+# server/execution/incidents.py: the link-loss incident (start, end, duration), recorded by the
+# link supervisor of the live service (issue 13) and exercised in tests/server/test_incidents.py.
+_.link_loss

@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from starlette.applications import Starlette
 from starlette.datastructures import State
 
+from server.api.sockets import OpenSockets
 from server.runner import SessionRunner
 from server.security import PasswordService, TokenService
 from server.settings import Settings
@@ -45,7 +46,9 @@ class AppState(State):
     passwords: PasswordService
     tokens: TokenService
     login_throttle: LoginThrottle
+    address_throttle: LoginThrottle  # failed log-ins per client address
     skill_fitter: SkillFitter
+    sockets: OpenSockets  # open live and /viz sockets per account (closed on revocation)
     runner: SessionRunner  # set by the lifespan
     views: LiveViewHost | None  # set by the lifespan; None without live sessions (NullRunner)
 
@@ -58,12 +61,15 @@ class AppState(State):
         passwords: PasswordService,
         tokens: TokenService,
         login_throttle: LoginThrottle,
+        address_throttle: LoginThrottle,
         skill_fitter: SkillFitter,
+        sockets: OpenSockets,
     ) -> None:
         super().__init__()
         self.settings, self.engine, self.session_factory = settings, engine, session_factory
         self.passwords, self.tokens = passwords, tokens
-        self.login_throttle, self.skill_fitter = login_throttle, skill_fitter
+        self.login_throttle, self.address_throttle = login_throttle, address_throttle
+        self.skill_fitter, self.sockets = skill_fitter, sockets
 
 
 def app_state(app: Starlette) -> AppState:

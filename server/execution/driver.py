@@ -3,7 +3,11 @@
 The driver owns the session's :class:`TherapyLoop` (Algorithm 1) and its worker process. It
 sends one episode at a time, commits each finished episode before the next starts, runs the
 policy update between iterations in this thread (never on the event loop), and reports
-completion or a fault. The worker steps physics; this thread never does.
+completion or a fault. An episode cut short by a stop or e-stop is stored as a *partial*
+record (no metrics, not in the policy update); each episode's safety-limit events and each
+fault become incidents (``server.execution.incidents``), faults with a stable reason code
+and message (``server.sessions.reasons``; the raw error goes to the log only). The worker
+steps physics; this thread never does.
 """
 
 from __future__ import annotations
@@ -12,18 +16,29 @@ import contextlib
 import logging
 import multiprocessing as mp
 import threading
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any, TypeVar
 
 import numpy as np
 
 from control.record import EpisodeRecord
 from control.state import CorrectionNote, IterationOverlay
+from server.db.crud.incidents import IncidentDraft
 from server.db.crud.sessions import get_session, set_session_status, update_progress
-from server.db.models import SkillModel, TherapySession
-from server.execution.persist import plan_for, restore, store_episode, store_iteration
+from server.db.models import SkillModel
+from server.execution import incidents
+from server.execution.incidents import reference_rejected, safety_incidents
+from server.execution.persist import (
+    BrowserSides,
+    plan_for,
+    restore,
+    store_episode,
+    store_incidents,
+    store_iteration,
+)
 from server.execution.shared import SharedBlock
 from server.execution.worker import (
+    AppliedLimits,
     EpisodeDone,
     EpisodeOrder,
     Order,
@@ -37,6 +52,8 @@ from server.execution.worker import (
     worker_main,
 )
 from server.runner import LiveViaPoint, RunnerContext
+from server.sessions import reasons
+from server.sessions.reasons import Reason
 from server.sessions.state_machine import Status
 from server.therapy.algorithm import EpisodeRequest, IterationResult, TherapyLoop
 
@@ -50,20 +67,8 @@ class WorkerDied(Exception):
     """The control worker process exited unexpectedly."""
 
 
-@dataclass(frozen=True)
-class BrowserSides:
-    """Which of the session's humans act through a browser (the others are simulated/none)."""
-
-    patient: bool
-    therapist: bool
-
-    @classmethod
-    def of(cls, row: TherapySession) -> BrowserSides:
-        """The browser sides of a stored session."""
-        return cls(
-            patient=row.patient_side.get("kind") == "browser",
-            therapist=row.therapist_side.get("kind") == "browser",
-        )
+class WorkerError(Exception):
+    """The control worker reported an error (its text: exception and traceback)."""
 
 
 class SessionDriver(threading.Thread):
@@ -112,10 +117,14 @@ class SessionDriver(threading.Thread):
             self._start_worker()
             self._drive(loop, sides)
         except WorkerDied as exc:
-            self._report(Status.FAULTED, f"control worker died: {exc}")
+            log.error("session %s: control worker died (%s)", self.session_id, exc)
+            self._fault(reasons.WORKER_DIED, "worker")
+        except WorkerError as exc:
+            log.error("session %s: control worker error: %s", self.session_id, exc)
+            self._fault(reasons.classify_worker_error(str(exc)), "worker")
         except Exception as exc:
             log.exception("session %s failed", self.session_id)
-            self._report(Status.FAULTED, f"{type(exc).__name__}: {exc}")
+            self._fault(reasons.classify(exc), "system")
         finally:
             self._stop_worker()
 
@@ -139,23 +148,33 @@ class SessionDriver(threading.Thread):
                 return
             request = loop.next_episode()
             if request is None:
-                self.block.write_phase("update", loop.iteration, loop.episode)
-                result = loop.finish_iteration()
-                with self.context.session_factory() as db:
-                    store_iteration(db, self.session_id, result)
-                self._set_overlay(loop, result)
+                self._update(loop)
                 continue
             self._progress(request.iteration, request.episode)
-            record = self._run_episode(self._order(loop, request, sides))
-            if record is None:  # stopped or e-stopped mid-episode: nothing to keep
-                return
-            metrics = loop.record_episode(record)
+            record, partial, limits = self._run_episode(self._order(loop, request, sides))
+            where = (request.iteration, request.episode)
+            drafts = safety_incidents(record.arrays(), record.meta, limits, where, sides)
+            # a stopped or e-stopped episode is kept as evidence, outside metrics and policy
+            metrics = {} if partial else loop.record_episode(record)
             with self.context.session_factory() as db:
                 store_episode(
-                    db, self.session_id, request.iteration, request.episode, record, metrics
+                    db, self.session_id, *where, record, metrics, limits=limits, partial=partial
                 )
+                store_incidents(db, self.session_id, drafts)
+            if partial:
+                return
         self._progress(loop.iteration, 0)
         self._report(Status.COMPLETED, None)
+
+    def _update(self, loop: TherapyLoop) -> None:
+        """The policy update after an iteration; a rejected reference is a safety incident."""
+        self.block.write_phase("update", loop.iteration, loop.episode)
+        result = loop.finish_iteration()
+        drafts = [] if not result.rejected else [reference_rejected(result.index, result.rejected)]
+        with self.context.session_factory() as db:
+            store_iteration(db, self.session_id, result)
+            store_incidents(db, self.session_id, drafts)
+        self._set_overlay(loop, result)
 
     def _order(
         self, loop: TherapyLoop, request: EpisodeRequest, sides: BrowserSides
@@ -201,20 +220,21 @@ class SessionDriver(threading.Thread):
         if not isinstance(first, Ready):
             raise WorkerDied(f"unexpected first message {first!r}")
 
-    def _run_episode(self, order: EpisodeOrder) -> EpisodeRecord | None:
+    def _run_episode(self, order: EpisodeOrder) -> tuple[EpisodeRecord, bool, AppliedLimits]:
+        """The episode's record, whether a stop or e-stop cut it short (partial), and the
+        limits the worker enforced in it."""
         done = self._ask(RunEpisode(order), EpisodeDone)
-        arrays, meta = done.arrays, done.meta
+        meta = done.meta
         self.last_overruns = meta.overruns
-        if meta.estopped or meta.stopped:
-            return None
-        return EpisodeRecord.from_arrays(arrays, meta)
+        partial = meta.estopped or meta.stopped
+        return EpisodeRecord.from_arrays(done.arrays, meta), partial, done.limits
 
     def _ask(self, order: Order, expected: type[R]) -> R:
         """Send one order and wait for its answer (a worker-side error is raised here)."""
         self.conn.send(order)
         reply = self._receive()
         if isinstance(reply, WorkerFailed):
-            raise RuntimeError(reply.message)
+            raise WorkerError(reply.message)
         if not isinstance(reply, expected):
             raise WorkerDied(f"expected {expected.__name__}, got {reply!r}")
         return reply
@@ -252,15 +272,29 @@ class SessionDriver(threading.Thread):
                 overrun_count=self.overruns_total,
             )
 
-    def _report(self, status: Status, reason: str | None) -> None:
-        self.error = reason
+    def _report(
+        self, status: Status, reason: Reason | None, incident: IncidentDraft | None = None
+    ) -> None:
+        self.error = reason.message if reason is not None else None
         try:
             with self.context.session_factory() as db:
                 if get_session(db, self.session_id).status in (Status.RUNNING, Status.PAUSED):
-                    set_session_status(db, self.session_id, status, reason=reason)
+                    set_session_status(
+                        db,
+                        self.session_id,
+                        status,
+                        reason=self.error,
+                        reason_code=reason.code if reason is not None else None,
+                        incident=incident,
+                    )
                     self.status = status.value
         except Exception:  # the session may have been stopped meanwhile
             log.exception("could not report %s for session %s", status, self.session_id)
+
+    def _fault(self, reason: Reason, actor_role: str) -> None:
+        """End the session as faulted with a stable reason and a fault incident."""
+        frame = self.block.read(self.status)
+        self._report(Status.FAULTED, reason, incidents.fault(reason, frame, actor_role))
 
     def _set_overlay(self, loop: TherapyLoop, result: IterationResult | None) -> None:
         spec = loop.spec

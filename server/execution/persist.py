@@ -3,6 +3,7 @@ iterations, and rebuilding a loop's state after a restart."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -13,8 +14,11 @@ from control.config import EpisodeConfig, TherapistConfig
 from control.record import RECORD_UNITS, EpisodeRecord, PlanarTrajectory
 from control.tasks import DesiredMotion, named_task
 from server.db.crud import records as crud
+from server.db.crud.incidents import IncidentDraft, add_incident
 from server.db.models import SkillModel, TherapySession
-from server.therapy.algorithm import IterationResult, TherapyLoop, TherapyPlan, policy_config
+from server.execution.worker import AppliedLimits
+from server.sessions import parameters
+from server.therapy.algorithm import IterationResult, TherapyLoop, TherapyPlan
 
 
 def desired_motion(task: Any) -> DesiredMotion:
@@ -25,12 +29,29 @@ def desired_motion(task: Any) -> DesiredMotion:
     return DesiredMotion(corners, duration=float(task.get("duration", 10.0)), name="polygon")
 
 
+@dataclass(frozen=True)
+class BrowserSides:
+    """Which of the session's humans act through a browser (the others are simulated/none)."""
+
+    patient: bool
+    therapist: bool
+
+    @classmethod
+    def of(cls, row: TherapySession) -> BrowserSides:
+        """The browser sides of a stored session."""
+        return cls(
+            patient=row.patient_side.get("kind") == "browser",
+            therapist=row.therapist_side.get("kind") == "browser",
+        )
+
+
 def plan_for(row: TherapySession, skill: SkillModel | None) -> TherapyPlan:
-    """The TherapyPlan of a stored session."""
+    """The TherapyPlan of a stored session, with every session parameter applied (the
+    control ones reach the worker in each episode's EpisodeConfig)."""
     therapist = TherapistConfig() if row.therapist_side.get("kind") == "simulated" else None
     seed = int(row.patient_side.get("seed", row.seeds.get("patient", 0)) or 0)
-    config = policy_config(str(row.parameters.get("policy_variant", "default")))
     skill_model = policy.SkillModel.from_dict(skill.model["pls"]) if skill is not None else None
+    base = policy.PolicyConfig.study_default()
     return TherapyPlan(
         task=desired_motion(row.task),
         method=row.method,
@@ -38,8 +59,8 @@ def plan_for(row: TherapySession, skill: SkillModel | None) -> TherapyPlan:
         iterations=row.iterations,
         episodes=row.episodes,
         seed=seed,
-        episode=EpisodeConfig(therapist=therapist),
-        policy_config=config,
+        episode=parameters.episode_config(row.parameters, EpisodeConfig(therapist=therapist)),
+        policy_config=parameters.policy_config(row.parameters, base),
         skill_model=skill_model,
     )
 
@@ -51,17 +72,31 @@ def store_episode(
     index: int,
     record: EpisodeRecord,
     metrics: dict[str, Any],
+    *,
+    limits: AppliedLimits | None = None,
+    partial: bool = False,
 ) -> None:
-    """Commit one finished episode (metrics + the 1 kHz record, checksummed)."""
+    """Commit one episode (metrics + the 1 kHz record, checksummed, with the limits the worker
+    enforced); ``partial``: cut short by a stop or e-stop (kept as evidence, without metrics)."""
     crud.add_episode(
         db,
         session_id,
         iteration,
         index,
-        {**metrics, "meta": record.meta.to_json()},
+        {**metrics, "meta": {**record.meta.to_json(), **(limits.to_json() if limits else {})}},
         record.arrays(),
         units=RECORD_UNITS,
+        partial=partial,
     )
+
+
+def store_incidents(db: Session, session_id: int, drafts: list[IncidentDraft]) -> None:
+    """Commit incidents found by the driver (with their audit entries)."""
+    if not drafts:
+        return
+    for draft in drafts:
+        add_incident(db, session_id, draft)
+    db.commit()
 
 
 def store_iteration(db: Session, session_id: int, result: IterationResult) -> None:
@@ -127,6 +162,8 @@ def restore(db: Session, session_id: int, loop: TherapyLoop) -> None:
         samples = skill_samples(db, session_id) if loop.plan.method == "proposed" else []
         loop.resume(last.index + 1, reference, gmm, samples)
     for row in crud.list_episodes(db, session_id, iteration=loop.iteration):
+        if row.partial:  # evidence only: never part of the policy update
+            continue
         rec = crud.load_episode_record(db, session_id, row.iteration, row.index)
         demo = policy.Demonstration(
             rec["t"], rec["patient_pos"][:, :2], rec["f_ext_therapist"][:, :2]

@@ -94,6 +94,42 @@ class EpisodeDone:
     episode: int
     arrays: dict[str, FloatArray]
     meta: EpisodeMeta
+    limits: AppliedLimits
+
+
+@dataclass(frozen=True)
+class AppliedLimits:
+    """The limits and gains a worker enforced in an episode, stored with its record: the
+    evidence that a session's parameters reached the worker, and the thresholds of its
+    safety-limit incidents (``server.execution.incidents``)."""
+
+    corrective_force: float  # [N] per planar axis
+    input_ttl: float  # [s] a browser force older than this is dropped
+    human_force: float  # [N] browser-force clamp
+    patient_stiffness_xy: tuple[float, float]  # [N/m]
+    patient_damping_xy: tuple[float, float]  # [N s/m]
+
+    @classmethod
+    def of(cls, config: EpisodeConfig) -> AppliedLimits:
+        """What a worker running ``config`` enforces."""
+        k, d = config.patient_gains.stiffness, config.patient_gains.damping
+        return cls(
+            config.safety.corrective_force_max,
+            config.safety.human_input_ttl,
+            config.safety.human_force_max,
+            (float(k[0]), float(k[1])),
+            (float(d[0]), float(d[1])),
+        )
+
+    def to_json(self) -> dict[str, float | list[float]]:
+        """The keys stored in the episode's meta (``limit_*`` and the planar gains)."""
+        return {
+            "limit_corrective_force": self.corrective_force,
+            "limit_input_ttl": self.input_ttl,
+            "limit_human_force": self.human_force,
+            "patient_stiffness_xy": list(self.patient_stiffness_xy),
+            "patient_damping_xy": list(self.patient_damping_xy),
+        }
 
 
 @dataclass(frozen=True)
@@ -181,7 +217,8 @@ def _run(
         order.task, order.config, order.reference, realtime=order.realtime, live=live
     )
     block.write_phase("idle", order.iteration, order.episode)
-    return EpisodeDone(order.iteration, order.episode, record.arrays(), record.meta)
+    limits = AppliedLimits.of(order.config)
+    return EpisodeDone(order.iteration, order.episode, record.arrays(), record.meta, limits)
 
 
 class _Publisher:

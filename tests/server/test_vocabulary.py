@@ -28,7 +28,18 @@ from server.schemas.users import UserCreate
 from server.sessions.state_machine import Status
 from server.therapy.study.figures import STYLE
 from server.therapy.study.protocol import StudyConfig
-from server.vocabulary import AFFECTED_SIDES, PACES, ROLES, AffectedSide, Pace, Role
+from server.vocabulary import (
+    ACTOR_ROLES,
+    AFFECTED_SIDES,
+    INCIDENT_KINDS,
+    PACES,
+    ROLES,
+    ActorRole,
+    AffectedSide,
+    IncidentKind,
+    Pace,
+    Role,
+)
 
 EXPECTED: dict[tuple[str, str], tuple[str, ...]] = {
     ("users", "role"): ROLES,
@@ -36,6 +47,8 @@ EXPECTED: dict[tuple[str, str], tuple[str, ...]] = {
     ("sessions", "method"): METHODS,
     ("sessions", "pace"): PACES,
     ("patients", "affected_side"): AFFECTED_SIDES,
+    ("incidents", "kind"): INCIDENT_KINDS,
+    ("incidents", "actor_role"): ACTOR_ROLES,
 }
 CHECK = re.compile(r"CHECK \((?:\w+ IS NULL OR )?(\w+) IN \(([^)]*)\)\)")
 
@@ -74,6 +87,8 @@ def test_the_migrated_schema_checks_list_exactly_each_vocabulary(tmp_path: Path)
 def test_each_literal_type_and_its_tuple_agree() -> None:
     assert get_args(Method) == METHODS
     assert get_args(AffectedSide) == AFFECTED_SIDES
+    assert get_args(IncidentKind) == INCIDENT_KINDS
+    assert set(ROLES) < set(get_args(ActorRole)) == set(ACTOR_ROLES)
     assert get_args(Side) == SIDES
     assert get_args(Role) == ROLES
     assert get_args(Pace) == PACES

@@ -21,10 +21,18 @@ from typing import Annotated
 from fastapi import APIRouter, Depends
 from sqlalchemy.orm import Session
 
-from server.api.deps import AdminUser, DbDep, PasswordsDep, TherapistUser, require_role
+from server.api.deps import (
+    AdminUser,
+    DbDep,
+    PasswordsDep,
+    SocketsDep,
+    TherapistUser,
+    require_role,
+)
 from server.api.errors import ApiError, field_error, not_found
 from server.api.public import patient_public
 from server.api.routes.patients import HINT, OwnPatient
+from server.api.sockets import OpenSockets
 from server.credentials import first_password, patient_username
 from server.db.audit import append_audit
 from server.db.crud.invitations import create_invitation, mark_accepted, open_invitation
@@ -35,7 +43,13 @@ from server.db.crud.patients import (
     get_visible_patient,
     link_account,
 )
-from server.db.crud.users import UsernameTakenError, create_user, get_user, set_user_active
+from server.db.crud.users import (
+    UsernameTakenError,
+    create_user,
+    get_user,
+    set_password,
+    set_user_active,
+)
 from server.db.models import Patient, User
 from server.schemas.common import ERROR_RESPONSES, IdPath
 from server.schemas.patients import (
@@ -134,13 +148,15 @@ def reset_password(
     therapist: TherapistUser,
     db: DbDep,
     passwords: PasswordsDep,
+    sockets: SocketsDep,
 ) -> PatientCredentialsPublic:
-    """Give the patient's log-in a new password (shown once); the old one stops working."""
+    """Give the patient's log-in a new password (shown once); the old one stops working, its
+    tokens are revoked and its open sockets close."""
     _login_of(row)
     password, password_hash = _new_secret(db, passwords)
     patient = _relock(db, row, therapist)
     account = _login_of(patient)
-    account.password_hash = password_hash
+    set_password(db, account, password_hash)
     append_audit(
         db,
         "user.password_reset",
@@ -149,12 +165,15 @@ def reset_password(
         details={"username": account.username, "patient_id": patient.id},
     )
     db.commit()
+    sockets.revoke(account.id)
     return PatientCredentialsPublic(
         username=account.username, password=password, patient=patient_public(patient)
     )
 
 
-def _set_login_active(patient: Patient, active: bool, therapist: User, db: Session) -> Patient:
+def _set_login_active(
+    patient: Patient, active: bool, therapist: User, db: Session, sockets: OpenSockets
+) -> Patient:
     account = _login_of(patient)
     if account.active != active:
         set_user_active(db, account, active)
@@ -166,18 +185,26 @@ def _set_login_active(patient: Patient, active: bool, therapist: User, db: Sessi
             details={"username": account.username, "patient_id": patient.id},
         )
     db.commit()
+    if not active:
+        sockets.revoke(account.id)  # its tokens were revoked with the deactivation
     return patient
 
 
 @router.post("/api/patients/{patient_id}/account/deactivate")
-def deactivate_login(row: OwnPatient, therapist: TherapistUser, db: DbDep) -> PatientPublic:
-    """Block the patient's log-in (the record and its data stay)."""
-    return patient_public(_set_login_active(row, False, therapist, db))
+def deactivate_login(
+    row: OwnPatient, therapist: TherapistUser, db: DbDep, sockets: SocketsDep
+) -> PatientPublic:
+    """Block the patient's log-in, revoke its tokens and close its open live and view sockets
+    at once (the record and its data stay)."""
+    return patient_public(_set_login_active(row, False, therapist, db, sockets))
 
 
 @router.post("/api/patients/{patient_id}/account/activate")
-def activate_login(row: OwnPatient, therapist: TherapistUser, db: DbDep) -> PatientPublic:
-    return patient_public(_set_login_active(row, True, therapist, db))
+def activate_login(
+    row: OwnPatient, therapist: TherapistUser, db: DbDep, sockets: SocketsDep
+) -> PatientPublic:
+    """Allow the patient's log-in again (tokens from before the deactivation stay refused)."""
+    return patient_public(_set_login_active(row, True, therapist, db, sockets))
 
 
 @router.post("/api/patients/{patient_id}/invitations", status_code=201)
