@@ -191,7 +191,7 @@ def update_policy(
     reference : Reference
         x_r^i, the reference the episodes ran on (iteration 0: ``reference_from_desired``).
     config : PolicyConfig
-        ``PolicyConfig.study_default()`` or ``PolicyConfig.paper_literal()`` or a variant.
+        ``PolicyConfig.study_default()``, ``PolicyConfig.paper_literal()`` or a variant.
     previous_gmm : GMMParams, optional
         Last iteration's ``update.gmm`` for the warm start.
     via_source : {'therapist', 'skill', 'none'}
@@ -218,20 +218,36 @@ def update_policy(
         interior: ViaRequests | None = None
         unused: tuple[Correction, ...] = ()
         if via_source == "therapist":
-            first = len(older)
-            interior = therapist_requests(recent, task, reference, config, gmm, kmp_cov, first)
-            unused = unused_corrections(therapist_events(older, config), "older")
-            if interior is None:
-                unused += unused_corrections(therapist_events(recent, config, first), "edge")
+            interior, unused = _therapist_interior(
+                older, recent, task, reference, config, gmm, kmp_cov
+            )
         elif via_source == "skill" and skill_model is not None:
             interior = skill_requests(
                 skill_model, task, reference, config, gmm, grid, mu_w, kmp_cov
             )
         requests = endpoint_requests(task, config, gmr_covariance(gmm), kmp_cov)
-        if interior is not None:
-            requests = requests.plus(interior)
+        requests = requests if interior is None else requests.plus(interior)
         requests = replace(requests, corrections=unused + requests.corrections)
         return _finish(task, reference, config, gmm, prior, requests)
+
+
+def _therapist_interior(
+    older: list[Demonstration],
+    recent: list[Demonstration],
+    task: TaskSpec,
+    reference: Reference,
+    config: PolicyConfig,
+    gmm: GMMParams,
+    kmp_cov: CovarianceAt,
+) -> tuple[ViaRequests | None, tuple[Correction, ...]]:
+    """Interior via-points from the recent episodes' pushes, and the pushes left unused (in
+    older episodes, or at the task's edges when none made an interior via-point)."""
+    first = len(older)
+    interior = therapist_requests(recent, task, reference, config, gmm, kmp_cov, first)
+    unused = unused_corrections(therapist_events(older, config), "older")
+    if interior is None:
+        unused += unused_corrections(therapist_events(recent, config, first), "edge")
+    return interior, unused
 
 
 def _split_recent(

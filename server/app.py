@@ -97,10 +97,27 @@ def create_app(
         docs_url=None,  # served offline by server/api/routes/docs.py
         redoc_url=None,
     )
+    app.state = _services(settings, skill_fitter)
+    install_error_handlers(app)
+    if settings.allowed_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.allowed_origins,
+            allow_credentials=True,
+            allow_methods=["GET", "POST", "PATCH", "DELETE"],
+            allow_headers=["Authorization", "Content-Type"],
+        )
+    app.add_middleware(RequestContextMiddleware)
+    app.include_router(api_router)
+    return app
+
+
+def _services(settings: Settings, skill_fitter: SkillFitter | None) -> AppState:
+    """Everything the routes use, built once per app (the runner follows in the lifespan)."""
     private_directory(settings.data_dir)  # 0700: keys, database, demo log-ins
     engine = make_engine(settings.effective_database_url)
     signer = signer_for(settings.data_dir, _secret(settings.audit_key))
-    app.state = AppState(
+    return AppState(
         settings=settings,
         engine=engine,
         session_factory=make_session_factory(engine, signer),
@@ -117,18 +134,6 @@ def create_app(
         skill_fitter=skill_fitter or _pls_skill_fitter,
         sockets=OpenSockets(),  # open live and /viz sockets per account
     )
-    install_error_handlers(app)
-    if settings.allowed_origins:
-        app.add_middleware(
-            CORSMiddleware,
-            allow_origins=settings.allowed_origins,
-            allow_credentials=True,
-            allow_methods=["GET", "POST", "PATCH", "DELETE"],
-            allow_headers=["Authorization", "Content-Type"],
-        )
-    app.add_middleware(RequestContextMiddleware)
-    app.include_router(api_router)
-    return app
 
 
 def _secret(value: Any) -> str | None:

@@ -139,9 +139,7 @@ def test_the_overlay_draws_the_model_on_the_therapist_view_only(
     views, _ = setup
     t = np.linspace(0, 2 * np.pi, 50)
     path = np.column_stack([0.5 + 0.1 * np.cos(t), 0.1 * np.sin(t)])
-    overlay = IterationOverlay(
-        1, path, path, path, np.full_like(path, 0.01), path[:2], np.array([1.0, 2.0])
-    )
+    overlay = IterationOverlay(1, path, path, path, np.full_like(path, 0.01), path[:2])
     views.show_overlay(overlay)
     therapist, patient = nodes(views, "therapist"), nodes(views, "patient")
     for name in ("/task/gmr_mean", "/task/gmr_band", "/task/via_points"):
