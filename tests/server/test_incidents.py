@@ -24,17 +24,6 @@ from typing import Any
 import httpx
 import pytest
 import websockets
-from server_testkit import LiveServer, make_settings, run_server
-from server_testkit import session_body as plain_body
-from service_kit import (
-    FINAL,
-    create_and_start,
-    manager,
-    new_patient,
-    run_service,
-    session_body,
-    wait_for,
-)
 
 import policy
 from server.db.crud.incidents import list_incidents
@@ -43,6 +32,17 @@ from server.db.crud.records import list_episodes
 from server.db.crud.sessions import mark_running_sessions_interrupted
 from server.db.crud.users import get_user_by_username
 from server.therapy import algorithm
+from tests.server.server_testkit import LiveServer, make_settings, run_server
+from tests.server.server_testkit import session_body as plain_body
+from tests.server.service_kit import (
+    FINAL,
+    create_and_start,
+    manager,
+    new_patient,
+    run_service,
+    session_body,
+    wait_for,
+)
 
 pytestmark = pytest.mark.timeout(300)
 REALTIME = {"pace": "realtime", "iterations": 1, "episodes": 3}
