@@ -164,21 +164,52 @@ class PatientConfig:
         require_range("spasticity_speed", self.spasticity_speed, 0.0, 1.0, "m/s")
 
 
+#: Simulated-therapist behaviours: ``reactive`` watches each approach and pushes only when the
+#: patient will miss the key point; ``scripted`` decides at the first sample of each watch
+#: window (the feasibility prototype's therapist, kept for comparison).
+THERAPIST_STYLES: tuple[str, ...] = ("reactive", "scripted")
+
+
 @dataclass(frozen=True)
 class TherapistConfig:
-    """Simulated therapist: passive except near the task's key points (interior corners)."""
+    """Simulated therapist: passive except near the task's key points (interior corners).
 
-    window: float = 0.3  # half-width of the watch window around a corner's time [s]
-    threshold: float = 0.015  # deviation of the reproduced motion that triggers a push [m]
-    reaction_delay: float = 0.2  # decision-to-force delay [s]
-    peak_force: float = 15.0  # raised-cosine pulse peak [N] (> the 10 N via-point threshold)
+    ``reactive`` (default): from ``window`` before to ``watch_after`` after a key point's time
+    the therapist watches the reproduced motion (the therapist arm's handle), estimating its
+    velocity from successive positions. It decides once the closest approach to the key point
+    is observed or predicted (straight-line extrapolation) to come within one reaction time;
+    if that closest approach misses by more than ``threshold`` it pushes toward the key point
+    after ``reaction_delay``, with a raised-cosine peak ``gain`` x miss clipped to
+    [``min_force``, ``peak_force``]. ``scripted``: decides at the first sample of +-``window``
+    (push of ``peak_force`` if farther than ``threshold``). One push per key point and episode.
+    """
+
+    style: str = "reactive"  # one of THERAPIST_STYLES
+    window: float = 0.3  # the watch starts this long before a corner's time (scripted: +-) [s]
+    watch_after: float = 0.6  # reactive: the watch ends this long after the corner's time [s]
+    threshold: float = 0.015  # miss of the reproduced motion that triggers a push [m]
+    reaction_delay: float = 0.2  # decision-to-force delay = the prediction horizon [s]
+    peak_force: float = 15.0  # pulse peak (scripted) / upper bound of the push (reactive) [N]
+    min_force: float = 12.0  # reactive: smallest push, above the 10 N via-point threshold [N]
+    gain: float = 400.0  # reactive: push peak per metre of predicted miss [N/m]
+    stall_speed: float = 0.01  # reactive: slower than this the approach is over [m/s]
+    velocity_tau: float = 0.03  # reactive: low-pass of the observed velocity [s]
     duration: float = 0.6  # pulse duration [s]
 
     def __post_init__(self) -> None:
+        require(
+            self.style in THERAPIST_STYLES,
+            f"therapist style = {self.style!r}; known: {', '.join(THERAPIST_STYLES)}",
+        )
         require_range("therapist window", self.window, 0.0, 2.0, "s")
+        require_range("therapist watch_after", self.watch_after, 0.0, 2.0, "s")
         require_range("therapist threshold", self.threshold, 0.0, 0.2, "m")
         require_range("therapist reaction_delay", self.reaction_delay, 0.0, 2.0, "s")
         require_range("therapist peak_force", self.peak_force, 0.0, 40.0, "N")
+        require_range("therapist min_force", self.min_force, 0.0, self.peak_force, "N")
+        require_range("therapist gain", self.gain, 0.0, 1e4, "N/m")
+        require_range("therapist stall_speed", self.stall_speed, 0.0, 1.0, "m/s")
+        require_range("therapist velocity_tau", self.velocity_tau, 0.0, 1.0, "s")
         require_range("therapist duration", self.duration, 0.05, 3.0, "s")
 
 
@@ -207,13 +238,19 @@ class Baseline1Config:
 
 @dataclass(frozen=True)
 class Baseline2Config:
-    """Baseline 2: zero-impedance patient arm, therapist force transmitted directly."""
+    """Baseline 2: zero-impedance patient arm, therapist force transmitted directly.
+
+    The force travels over the same therapist link as every other method's signals
+    (``EpisodeConfig.link_delay``, one control step by default): the paper's testbed had a
+    negligible delay for all methods, so baseline 2 gets no private delay. ``delay`` must
+    equal the episode's ``link_delay`` (raise both together to study a slower link).
+    """
 
     gate_on: float = 10.0  # [N]
     gate_off: float = 7.0  # [N]
     cutoff: float = 10.0  # first-order low-pass cut-off [Hz]
     max_force: float = 20.0  # cap on the transmitted planar force [N]
-    delay: float = 0.1  # link delay [s]
+    delay: float = 0.001  # the therapist link's delay [s] (= EpisodeConfig.link_delay)
 
     def __post_init__(self) -> None:
         require_range("baseline2 gate_on", self.gate_on, 0.0, 100.0, "N")
@@ -264,7 +301,9 @@ class EpisodeConfig:
     baseline1: Baseline1Config = field(default_factory=Baseline1Config)
     baseline2: Baseline2Config = field(default_factory=Baseline2Config)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
-    link_delay: float = 0.001  # patient pose to the therapist arm [s] (one control step)
+    #: the therapist link [s]: baseline 2's force path (= baseline2.delay); the pose mirror to
+    #: the therapist arm always runs one control step (1 ms) behind
+    link_delay: float = 0.001
     approach_time: float = 3.0  # min-jerk approach from home to the start [s]
     hold_time: float = 1.0  # hold at the start with the patient active [s]
 
@@ -276,6 +315,11 @@ class EpisodeConfig:
             f"seed = {self.seed!r}; use an integer in [0, 2^63)",
         )
         require_range("link_delay", self.link_delay, 0.001, 1.0, "s")
+        require(
+            math.isclose(self.baseline2.delay, self.link_delay, rel_tol=0.0, abs_tol=1e-12),
+            f"baseline2.delay = {self.baseline2.delay} s but link_delay = {self.link_delay} s: "
+            "baseline 2 transmits over the one therapist link; set both to the same value",
+        )
         require_range("approach_time", self.approach_time, 0.5, 20.0, "s")
         require_range("hold_time", self.hold_time, 0.0, 20.0, "s")
 

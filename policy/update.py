@@ -81,6 +81,9 @@ class UpdateDiagnostics:
         Therapist or skill via-points inserted.
     deformation_scale : float
         Speed-governor factor s in [0, 1] applied to the interior via offsets (1 = none).
+    kmp_peak_speed : float
+        Peak speed of the KMP reference *before* the speed governor and validation [m/s]
+        (what the policy asked for; the governed reference's peak is in ``reference_check``).
     gmm_iterations : int
         EM iterations.
     gmm_converged : bool
@@ -96,6 +99,7 @@ class UpdateDiagnostics:
     n_force_events: int
     n_interior_via_points: int
     deformation_scale: float
+    kmp_peak_speed: float
     gmm_iterations: int
     gmm_converged: bool
     kmp_points: int
@@ -265,7 +269,7 @@ def _finish(
     tol = config.kmp.replace_tol
     database = cleared.insert(requests.times, requests.means, requests.covs, tol)
     model = fit_kmp(database, config.kmp, task.duration)
-    position, velocity, scale = _sample(model, cleared, task, config, requests)
+    position, velocity, scale, kmp_peak = _sample(model, cleared, task, config, requests)
     new_reference = Reference(t=task.t, position=position, velocity=velocity)
     rejected: ReferenceRejected | None = None
     try:
@@ -278,6 +282,7 @@ def _finish(
         n_force_events=requests.n_events,
         n_interior_via_points=requests.interior_times().size,
         deformation_scale=scale,
+        kmp_peak_speed=kmp_peak,
         gmm_iterations=gmm.n_iter,
         gmm_converged=gmm.converged,
         kmp_points=model.database.size,
@@ -323,24 +328,27 @@ def _sample(
     task: TaskSpec,
     config: PolicyConfig,
     requests: ViaRequests,
-) -> tuple[FloatArray, FloatArray, float]:
-    """Reference position and velocity on ``task.t`` and the speed-governor scale s.
+) -> tuple[FloatArray, FloatArray, float, float]:
+    """Reference position and velocity on ``task.t``, the speed-governor scale s and the peak
+    speed of the KMP mean before the governor [m/s].
 
     KMP is linear in the database means, so the reference with the via offsets scaled by s is
     base + s (full - base), where base has every via-point at its neutral mean.
     """
     position, velocity = model.mean_and_velocity(task.t)
+    raw_peak = peak_speed(velocity)
     ratio = config.via.accumulation.max_speed_ratio
     if ratio is None or np.array_equal(requests.means, requests.neutral):
-        return position, velocity, 1.0
+        return position, velocity, 1.0, raw_peak
     # never plan above the validation bound either (fast tasks: ratio x peak can exceed it)
     limit = min(ratio * peak_speed(desired_velocity(task)), config.bounds.max_speed)
-    if peak_speed(velocity) <= limit:  # the governor cannot bind: skip the base reference
-        return position, velocity, 1.0
+    if raw_peak <= limit:  # the governor cannot bind: skip the base reference
+        return position, velocity, 1.0, raw_peak
     base_db = cleared.insert(
         requests.times, requests.neutral, requests.covs, config.kmp.replace_tol
     )
     alpha_base = model.solve_means(base_db.mean)
     pos_b, vel_b = predict_batch(model.database.t, model.rho, [alpha_base], task.t, model.offset)[0]
     scale = governor_scale(vel_b, velocity, limit)
-    return pos_b + scale * (position - pos_b), vel_b + scale * (velocity - vel_b), scale
+    governed = (pos_b + scale * (position - pos_b), vel_b + scale * (velocity - vel_b))
+    return governed[0], governed[1], scale, raw_peak

@@ -25,7 +25,31 @@ def register(subparsers: Any) -> None:
         "--quick", action="store_true", help="reduced protocol: 3 iterations x 2 episodes"
     )
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument("--seed", type=int, default=0, help="study seed")
+    p.add_argument("--seed", type=int, default=0, help="study seed (episode noise)")
+    p.add_argument(
+        "--population",
+        type=int,
+        default=0,
+        help="virtual patients drawn from the documented ranges (0: the reference patient)",
+    )
+    p.add_argument(
+        "--population-seed",
+        type=int,
+        default=None,
+        help="seed of the population (default: the tuning seed 1; held-out: 2, report only)",
+    )
+    p.add_argument(
+        "--therapist-style",
+        default="reactive",
+        help="simulated therapist: reactive (default) or scripted (the feasibility prototype's)",
+    )
+    p.add_argument("--engine", default="local", help="local (process pool, default) or ray")
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        help="Ray cluster to join (auto, ray://HOST:10001, HOST:6379); default: RAY_ADDRESS, "
+        "else a local Ray instance",
+    )
     p.add_argument("--no-ablation", action="store_true", help="skip the paper-literal ablation")
     p.add_argument(
         "--figures-only", action="store_true", help="re-render figures from OUT/results.json"
@@ -36,34 +60,63 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the study (or only redraw its figures); exit code 2 for bad parameters."""
-    from server.therapy.study.claims import check_claims, format_claims, observations
-    from server.therapy.study.figures import render_all
-    from server.therapy.study.results import summary_table
+    from server.therapy.study.render import render_all
 
     if args.figures_only:
-        results = json.loads((args.out / "results.json").read_text())
+        path = args.out / "results.json"
+        if not path.is_file():
+            print(f"telerehab study: no {path}; run the study with --out first", file=sys.stderr)
+            return 2
+        results = json.loads(path.read_text())
     else:
         try:
             config = _config(args)
         except ValueError as exc:
             print(f"telerehab study: {exc}", file=sys.stderr)
             return 2
+        _announce(config)
         results = _run_study(config, args.out)
-    paths = render_all(results, args.out)
-    print(summary_table(results))
-    print("\nclaims (spatial key-point errors):")
-    print(format_claims(check_claims(results)))
-    print("\nobservations (not asserted):")
-    print(observations(results))
-    timing = results.get("timing", {})
-    if timing:
-        print(
-            f"\nwall time {timing['wall_time_s']:.1f} s on {timing['workers']} workers; "
-            f"{timing['simulated_s']:.0f} simulated s, {timing['sim_s_per_wall_s']:.1f} "
-            "simulated s per wall s"
-        )
+    paths = render_all(results, args.out, workers=args.workers)
+    print(_report(results))
     print(f"outputs: {args.out}/results.json, episodes.csv, {len(paths)} figures")
     return 0
+
+
+def _announce(config: Any) -> None:
+    from server.therapy.study.population import seed_role
+
+    if config.population and seed_role(config.population_seed) == "held-out":
+        print(
+            "telerehab study: HELD-OUT population: report these results as they come out; "
+            "never choose a setting by looking at them",
+            file=sys.stderr,
+        )
+
+
+def _report(results: dict[str, Any]) -> str:
+    from server.therapy.study.claims import check_claims, format_claims, observations
+    from server.therapy.study.results import summary_table
+    from server.therapy.study.stats import format_statistics
+
+    population = results.get("population", {}).get("size", 0)
+    claims = check_claims(results)
+    first = claims[0].patient if claims else None
+    parts = [
+        ("patient 0 of the population:\n" if population else "") + summary_table(results),
+        "\nclaims (spatial key-point errors; at-time beside them):",
+        format_claims([c for c in claims if c.patient == first]),
+        "\nobservations (not asserted):\n" + observations(results),
+    ]
+    if population:
+        parts.append("\n" + format_statistics(results["statistics"]))
+    timing = results.get("timing", {})
+    if timing:
+        parts.append(
+            f"\nwall time {timing['wall_time_s']:.1f} s on {timing['workers']} workers "
+            f"({timing.get('engine', 'local')} engine); {timing['simulated_s']:.0f} simulated s, "
+            f"{timing['sim_s_per_wall_s']:.1f} simulated s per wall s"
+        )
+    return "\n".join(parts)
 
 
 def _config(args: argparse.Namespace) -> Any:
@@ -79,7 +132,15 @@ def _config(args: argparse.Namespace) -> Any:
         "episodes": episodes,
         "seed": args.seed,
         "ablation": not args.no_ablation,
+        "population": args.population,
+        "therapist_style": args.therapist_style,
+        "engine": args.engine,
+        "ray_address": args.ray_address,
     }
+    if args.population_seed is not None:
+        if args.population == 0:
+            raise ValueError("--population-seed needs --population N (N >= 1)")
+        kwargs["population_seed"] = args.population_seed
     if args.workers is not None:
         kwargs["workers"] = args.workers
     return StudyConfig(**kwargs)

@@ -9,8 +9,11 @@ import numpy as np
 import policy
 from control.record import EpisodeRecord, PlanarTrajectory
 from control.tasks import DesiredMotion
+from policy.events import rising_edges
 
 DT = 0.001  # control period [s]
+PUSH_LEVEL = 1.0  # a therapist push starts where |f_Th| rises above this [N]
+PUSH_GAP = 0.4  # pushes closer than this are one intervention [s] (as for via-points)
 
 
 def task_spec(task: DesiredMotion, dt: float = DT) -> policy.TaskSpec:
@@ -43,7 +46,10 @@ def episode_metrics(record: EpisodeRecord, spec: policy.TaskSpec) -> dict[str, A
 
     Keys: M1 [N], M2 (SPARC) [-], rms_error [m], keypoint_error (spatial) [m],
     keypoint_error_at_time [m], keypoint_errors (per key point) [m], therapist_force_mean [N],
-    interventions [-], path_length_ratio [-].
+    interventions [-] (rising edges of the estimated therapist force over 10 N, i.e. what
+    became via-point events), therapist_pushes [-] and therapist_impulse [N s] (what the
+    therapist applied: pushes and the integral of |f_Th| of the applied force), path_length_ratio
+    [-].
     """
     from policy.metrics import episode_metrics as compute
 
@@ -55,6 +61,7 @@ def episode_metrics(record: EpisodeRecord, spec: policy.TaskSpec) -> dict[str, A
         velocity=record.patient_vel[:, :2],
         f_therapist=record.f_ext_therapist[:, :2],
     )
+    pushes, impulse = therapist_interventions(record.t, record.therapist_force)
     return {
         "M1": m.m1_force,
         "M2": m.sparc,
@@ -64,5 +71,15 @@ def episode_metrics(record: EpisodeRecord, spec: policy.TaskSpec) -> dict[str, A
         "keypoint_errors": list(m.keypoint_errors_spatial),
         "therapist_force_mean": m.therapist_force,
         "interventions": m.n_interventions,
+        "therapist_pushes": pushes,
+        "therapist_impulse": impulse,
         "path_length_ratio": m.path_length_ratio,
     }
+
+
+def therapist_interventions(t: np.ndarray, force: np.ndarray) -> tuple[int, float]:
+    """Pushes (rising edges of |f| over PUSH_LEVEL, debounced) and impulse of ``force`` (T, 2)
+    [N] sampled at ``t`` [s]: (count, integral of |f| dt [N s])."""
+    norm = np.linalg.norm(force, axis=1)
+    pushes = len(rising_edges(t, norm, PUSH_LEVEL, PUSH_GAP))
+    return pushes, float(np.trapezoid(norm, t))

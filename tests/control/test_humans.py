@@ -7,9 +7,23 @@ import math
 import numpy as np
 import pytest
 
-from control.config import BandConfig, PatientConfig, TherapistConfig, band_for_stage
+from control.config import (
+    BandConfig,
+    Baseline2Config,
+    EpisodeConfig,
+    PatientConfig,
+    TherapistConfig,
+    band_for_stage,
+)
 from control.errors import ConfigError
-from control.humans import SimulatedTherapist, band_force, ou_noise, preferred_path, saturate
+from control.humans import (
+    SimulatedTherapist,
+    band_force,
+    closest_approach,
+    ou_noise,
+    preferred_path,
+    saturate,
+)
 from control.tasks import named_task
 
 
@@ -58,9 +72,9 @@ def test_ou_noise_has_the_configured_std_and_is_seeded() -> None:
     assert a.std(axis=0) == pytest.approx([1.0, 1.0], rel=0.15)
 
 
-def test_therapist_pushes_once_per_missed_key_point_toward_it() -> None:
+def test_scripted_therapist_pushes_once_per_missed_key_point_toward_it() -> None:
     task = named_task("triangle")
-    cfg = TherapistConfig()
+    cfg = TherapistConfig(style="scripted")
     th = SimulatedTherapist(task, cfg, 0.001, 10001)
     far = task.key_points[0] + np.array([-0.05, 0.0])  # 5 cm short of corner B, on C exactly
     near_b = task.key_times[0] + 1.0
@@ -77,11 +91,104 @@ def test_therapist_pushes_once_per_missed_key_point_toward_it() -> None:
     assert np.abs(f[:, 1]).max() < 1e-9
 
 
-def test_therapist_stays_passive_when_the_motion_hits_the_key_points() -> None:
+@pytest.mark.parametrize("style", ["scripted", "reactive"])
+def test_therapist_stays_passive_when_the_motion_hits_the_key_points(style: str) -> None:
     task = named_task("rectangle")
-    th = SimulatedTherapist(task, TherapistConfig(), 0.001, 10001)
+    th = SimulatedTherapist(task, TherapistConfig(style=style), 0.001, 10001)
     for k in range(10001):
         if th.busy[k]:
             i = int(np.argmin(np.abs(task.key_times - k * 0.001)))
             assert th.force(k, *task.key_points[i]) == (0.0, 0.0)
     assert th.interventions == 0
+    assert th.impulse == 0.0
+
+
+DT = 0.001
+
+
+def _pass_by_b(task, miss: float, speed: float = 0.1, late: float = 0.2):  # type: ignore[no-untyped-def]
+    """A straight pass by corner B at ``miss`` [m] (closest at B's time + ``late`` [s]), then
+    corner C exactly; returns the path function of the time [s]."""
+    b, c = task.key_points[0], task.key_points[1]
+    t_closest = task.key_times[0] + late
+
+    def path(t: float) -> tuple[float, float]:
+        if t > 0.5 * (task.key_times[0] + task.key_times[1]):
+            return float(c[0]), float(c[1])
+        return float(b[0] - miss), float(b[1] + speed * (t - t_closest))
+
+    return path, t_closest
+
+
+def _drive(th: SimulatedTherapist, path, n: int = 10001) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Feed the therapist the path on every step the loop would (its busy steps)."""
+    forces = np.zeros((n, 2))
+    for k in range(n):
+        if th.busy[k]:
+            forces[k] = th.force(k, *path(k * DT))
+    return forces
+
+
+def test_reactive_therapist_pushes_toward_the_key_point_only_when_the_pass_misses_it() -> None:
+    task = named_task("triangle")
+    cfg = TherapistConfig()
+    assert cfg.style == "reactive"  # the default
+    path, t_closest = _pass_by_b(task, miss=0.03)
+    th = SimulatedTherapist(task, cfg, DT, 10001)
+    f = _drive(th, path)
+    assert th.interventions == 1
+    start = int(np.flatnonzero(np.linalg.norm(f, axis=1) > 0)[0]) * DT
+    decided = start - cfg.reaction_delay
+    # it waits while the approach goes on and decides within one reaction time of the closest
+    assert t_closest - cfg.reaction_delay - 0.01 <= decided <= t_closest + 0.01
+    peak = np.linalg.norm(f, axis=1).max()
+    assert peak == pytest.approx(min(max(cfg.gain * 0.03, cfg.min_force), cfg.peak_force), rel=1e-2)
+    direction = f[np.argmax(np.linalg.norm(f, axis=1))] / peak
+    np.testing.assert_allclose(direction, [1.0, 0.0], atol=0.02)  # from the miss to corner B
+
+    near = SimulatedTherapist(task, cfg, DT, 10001)
+    _drive(near, _pass_by_b(task, miss=0.5 * cfg.threshold)[0])
+    assert near.interventions == 0  # it came within the threshold: nothing to correct
+
+
+@pytest.mark.parametrize(("miss", "expected"), [(0.02, 12.0), (0.035, 14.0), (0.10, 15.0)])
+def test_reactive_push_grows_with_the_miss_within_its_bounds(miss: float, expected: float) -> None:
+    task = named_task("triangle")
+    th = SimulatedTherapist(task, TherapistConfig(), DT, 10001)
+    f = _drive(th, _pass_by_b(task, miss=miss)[0])
+    assert np.linalg.norm(f, axis=1).max() == pytest.approx(expected, rel=1e-2)
+    assert expected > 10.0  # every push clears the 10 N via-point threshold
+
+
+def test_reactive_therapist_pushes_a_stalled_patient_and_reports_the_impulse() -> None:
+    task = named_task("triangle")
+    th = SimulatedTherapist(task, TherapistConfig(), DT, 10001)
+    b = task.key_points[0]
+    stalled = lambda t: (float(b[0] - 0.04), float(b[1]))  # noqa: E731 - 4 cm short, not moving
+    f = _drive(th, stalled)
+    assert th.interventions == 2  # B is missed by 4 cm; C by much more
+    impulse = float(np.linalg.norm(f, axis=1).sum() * DT)
+    assert th.impulse == pytest.approx(impulse, rel=1e-6)
+
+
+def test_closest_approach_waits_while_the_approach_goes_on_beyond_the_horizon() -> None:
+    # heading straight at the key point 0.1 m away at 0.1 m/s: closest in 1 s > 0.2 s horizon
+    assert closest_approach(0.0, 0.0, 0.1, 0.0, 0.1, 0.0, 0.2, 0.01) is None
+    # passing 2 cm beside it, 0.1 s before the closest approach
+    dist, cx, cy = closest_approach(0.0, 0.0, 0.1, 0.0, 0.01, 0.02, 0.2, 0.01)  # type: ignore[misc]
+    assert (dist, cx, cy) == pytest.approx((0.02, 0.01, 0.0))
+    # moving away or stalled: the closest approach is now
+    assert closest_approach(0.0, 0.0, -0.1, 0.0, 0.05, 0.0, 0.2, 0.01) == (0.05, 0.0, 0.0)
+    assert closest_approach(0.0, 0.0, 0.001, 0.0, 0.05, 0.0, 0.2, 0.01) == (0.05, 0.0, 0.0)
+
+
+def test_therapist_and_link_settings_say_what_would_have_worked() -> None:
+    with pytest.raises(ConfigError, match="known: reactive, scripted"):
+        TherapistConfig(style="eager")
+    with pytest.raises(ConfigError, match="therapist min_force"):
+        TherapistConfig(min_force=16.0, peak_force=15.0)
+    with pytest.raises(ConfigError, match="one therapist link"):
+        EpisodeConfig(baseline2=Baseline2Config(delay=0.1))
+    slow = EpisodeConfig(baseline2=Baseline2Config(delay=0.1), link_delay=0.1)
+    assert slow.baseline2.delay == slow.link_delay
+    assert EpisodeConfig().baseline2.delay == EpisodeConfig().link_delay == 0.001

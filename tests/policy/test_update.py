@@ -120,6 +120,12 @@ def test_speed_governor_scales_the_deformation(
         governed.diagnostics.reference_check.peak_speed
         < ungoverned.diagnostics.reference_check.peak_speed
     )
+    # the peak speed the KMP asked for is reported before the governor scaled it
+    assert governed.diagnostics.kmp_peak_speed == pytest.approx(
+        ungoverned.diagnostics.reference_check.peak_speed, rel=1e-9
+    )
+    assert governed.diagnostics.kmp_peak_speed > governed.diagnostics.reference_check.peak_speed
+    assert ungoverned.diagnostics.deformation_scale == 1.0
     scale = governed.diagnostics.deformation_scale
     for g, u in zip(_interior(governed), _interior(ungoverned), strict=True):
         neutral = gmr(governed.gmm, np.array([g.t]))[0][0]  # mu_w(t'): no deformation

@@ -5,7 +5,13 @@
   motion, the J actual paths, the GMR mean with a +-2 sigma band, the via-points and the next
   reference, above the therapist force profile;
 * ``metrics_<task>.png`` (paper Fig. 6): M1 and M2 (mean +- SD over episodes) of the methods
-  over the iterations, Stage 1 and Stage 2.
+  over the iterations, Stage 1 and Stage 2; for a population the median over patients with
+  the interquartile range as a band (:mod:`server.therapy.study.population_figures`);
+* ``interventions_<task>.png``, ``severity.png``: therapist pushes and impulse per iteration,
+  and the M1 reduction of ``proposed`` vs baseline 1 against band stiffness.
+
+Only the first patient of a population has traces (overlays). Every figure is drawn by
+:func:`server.therapy.study.render.render_all`.
 """
 
 from __future__ import annotations
@@ -27,13 +33,11 @@ STYLE = {
 }
 
 
-def render_all(results: dict[str, Any], out: Path) -> list[Path]:
-    """Write every figure into ``out``; returns their paths."""
-    out.mkdir(parents=True, exist_ok=True)
-    paths = [p for run in results["runs"] if (p := overlay_figure(run, out)) is not None]
-    for task in results["config"]["study"]["tasks"]:
-        paths.append(metrics_figure(results, task, out))
-    return paths
+def save(fig: Any, path: Path) -> Path:
+    """Save a figure as PNG (fast zlib level: the files are regenerated, not archived)."""
+    fig.savefig(path, dpi=100, pil_kwargs={"compress_level": 1})
+    plt.close(fig)
+    return path
 
 
 def overlay_figure(run: dict[str, Any], out: Path) -> Path | None:
@@ -49,12 +53,11 @@ def overlay_figure(run: dict[str, Any], out: Path) -> Path | None:
         _force_profile(axes[1, col], it)
     variant = "" if run["variant"] == "default" else f"_{run['variant']}"
     title = f"{run['task']} - {run['method']} - stage {run['stage']}{variant.replace('_', ' ')}"
+    if run.get("patient") is not None:
+        title += f" - patient {run['patient']}"
     fig.suptitle(title)
-    fig.tight_layout()
-    path = out / f"overlay_{run['task']}_{run['method']}_s{run['stage']}{variant}.png"
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    fig.subplots_adjust(left=0.06, right=0.99, top=0.92, bottom=0.07, wspace=0.28, hspace=0.3)
+    return save(fig, out / f"overlay_{run['task']}_{run['method']}_s{run['stage']}{variant}.png")
 
 
 def _overlay(ax: Any, it: dict[str, Any]) -> None:
@@ -82,24 +85,26 @@ def _overlay(ax: Any, it: dict[str, Any]) -> None:
 
 def _band(ax: Any, mu: np.ndarray, cov: np.ndarray, every: int = 4) -> None:
     """+-2 sigma band as the GMR covariance ellipses (2 sigma) along the mean path."""
-    from matplotlib.patches import Ellipse
+    from matplotlib.collections import EllipseCollection
 
-    for n in range(0, len(mu), every):
-        vals, vecs = np.linalg.eigh(cov[n])
-        width, height = 4.0 * np.sqrt(np.maximum(vals[::-1], 0.0))
-        angle = float(np.degrees(np.arctan2(vecs[1, -1], vecs[0, -1])))
-        ax.add_patch(
-            Ellipse(
-                tuple(mu[n]),
-                width,
-                height,
-                angle=angle,
-                color="tab:green",
-                alpha=0.12,
-                lw=0,
-                label="+-2 sigma" if n == 0 else None,
-            )
+    vals, vecs = np.linalg.eigh(cov[::every])
+    widths = 4.0 * np.sqrt(np.maximum(vals[:, 1], 0.0))
+    heights = 4.0 * np.sqrt(np.maximum(vals[:, 0], 0.0))
+    angles = np.degrees(np.arctan2(vecs[:, 1, 1], vecs[:, 0, 1]))
+    ax.add_collection(
+        EllipseCollection(
+            widths,
+            heights,
+            angles,
+            units="xy",
+            offsets=mu[::every],
+            offset_transform=ax.transData,
+            facecolors="tab:green",
+            alpha=0.12,
+            linewidths=0,
         )
+    )
+    ax.fill([], [], color="tab:green", alpha=0.12, lw=0, label="+-2 sigma")  # legend entry
 
 
 def _force_profile(ax: Any, it: dict[str, Any]) -> None:
@@ -121,8 +126,9 @@ def _force_profile(ax: Any, it: dict[str, Any]) -> None:
 def metrics_figure(results: dict[str, Any], task: str, out: Path) -> Path:
     """M1 and M2 over iterations (mean +- SD) of the task's default-variant runs."""
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    first = results["runs"][0].get("patient") if results["runs"] else None
     for run in results["runs"]:
-        if run["task"] != task or run["variant"] != "default":
+        if run["task"] != task or run["variant"] != "default" or run.get("patient") != first:
             continue
         color, marker = STYLE.get(run["method"], ("gray", "."))
         ls = "-" if run["stage"] == 1 else "--"
@@ -141,8 +147,5 @@ def metrics_figure(results: dict[str, Any], task: str, out: Path) -> Path:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     fig.suptitle(f"{task}: corrective force and smoothness")
-    fig.tight_layout()
-    path = out / f"metrics_{task}.png"
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    fig.subplots_adjust(left=0.07, right=0.99, top=0.9, bottom=0.12, wspace=0.25)
+    return save(fig, out / f"metrics_{task}.png")

@@ -7,9 +7,11 @@ For each task (triangle, rectangle):
   then the PLS skill model is fitted on the Stage-1 ``proposed`` run's skill dataset;
   Stage 2 (blue band, no therapist): ``reproduced`` (via-points from the PLS model) and
     ``baseline1`` for comparison.
-Seeds: one study seed; every episode's noise seed derives from (seed, stage, iteration,
-episode) (:func:`server.therapy.algorithm.episode_seed`), so methods of a stage share their noise
-and the results do not depend on how runs are scheduled.
+With ``population = N > 0`` the protocol runs once per virtual patient
+(:mod:`server.therapy.study.population`); ``population = 0`` is the single reference patient.
+Seeds: every episode's noise seed derives from (the patient's noise seed, stage, iteration,
+episode) (:func:`server.therapy.algorithm.episode_seed`), so methods of a stage share their
+noise and the results do not depend on how (or where) runs are scheduled.
 """
 
 from __future__ import annotations
@@ -18,15 +20,22 @@ import os
 from dataclasses import dataclass, field
 
 import policy
-from control.config import EpisodeConfig
+from control.config import THERAPIST_STYLES, EpisodeConfig
 from control.tasks import NAMED_TASKS, named_task
 from server.therapy.algorithm import TherapyPlan
+from server.therapy.study.population import (
+    TUNING_POPULATION_SEED,
+    VirtualPatient,
+    draw_population,
+)
 
 ALL_METHODS = ("proposed", "baseline1", "baseline2", "reproduced")
 STAGE1_METHODS = ("proposed", "baseline1", "baseline2")
 STAGE2_METHODS = ("reproduced", "baseline1")
 VARIANTS = ("default", "paper_literal")
 QUICK_ITERATIONS, QUICK_EPISODES = 3, 2
+ENGINES = ("local", "ray")
+MAX_POPULATION = 1000
 
 
 @dataclass(frozen=True)
@@ -43,8 +52,14 @@ class StudyConfig:
     workers: int = field(default_factory=lambda: os.cpu_count() or 1)
     duration: float = 10.0  # episode duration [s]
     figure_iterations: tuple[int, ...] = (1, 3, 6, 9)  # 1-based, as in the paper's figures
+    population: int = 0  # virtual patients; 0 = the single reference patient
+    population_seed: int = TUNING_POPULATION_SEED
+    therapist_style: str = "reactive"  # the simulated therapist of every patient
+    engine: str = "local"  # "local" process pool or "ray" tasks
+    ray_address: str | None = None  # None: a local Ray instance (or RAY_ADDRESS if set)
 
     def __post_init__(self) -> None:
+        self._check_population()
         _check_subset("task", self.tasks, tuple(NAMED_TASKS))
         _check_subset("method", self.methods, ALL_METHODS)
         _check_subset("stage", self.stages, (1, 2))
@@ -65,6 +80,19 @@ class StudyConfig:
         if self.workers < 1:
             raise ValueError(f"workers = {self.workers}; use 1 or more")
 
+    def _check_population(self) -> None:
+        if not 0 <= self.population <= MAX_POPULATION:
+            raise ValueError(f"population = {self.population}; use 0 .. {MAX_POPULATION}")
+        if self.population_seed < 0 or self.seed < 0:
+            raise ValueError("seed and population_seed must be non-negative integers")
+        _check_subset("therapist style", (self.therapist_style,), THERAPIST_STYLES)
+        _check_subset("engine", (self.engine,), ENGINES)
+
+    def patients(self) -> list[VirtualPatient]:
+        """The patients of this study, each treated by a therapist of ``therapist_style``."""
+        drawn = draw_population(self.population, self.population_seed, self.seed)
+        return [p.with_therapist_style(self.therapist_style) for p in drawn]
+
     @classmethod
     def quick(cls, **overrides: object) -> StudyConfig:
         """A reduced protocol (3 iterations x 2 episodes) that still runs every method/stage."""
@@ -84,6 +112,11 @@ class StudyConfig:
             "workers": self.workers,
             "duration": self.duration,
             "figure_iterations": list(self.figure_iterations),
+            "population": self.population,
+            "population_seed": self.population_seed,
+            "therapist_style": self.therapist_style,
+            "engine": self.engine,
+            "ray_address": self.ray_address,
         }
 
 
@@ -96,36 +129,54 @@ def _check_subset(what: str, values: tuple[object, ...], known: tuple[object, ..
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One arm of the study: a task, a method, a stage and a policy variant."""
+    """One arm of the study: a task, a method, a stage, a policy variant and a patient."""
 
     task: str
     method: str
     stage: int
     variant: str = "default"
+    patient: int | None = None  # index in the population; None: the reference patient
 
     @property
     def key(self) -> str:
-        """Stable identifier, e.g. ``triangle/proposed/s1/default``."""
-        return f"{self.task}/{self.method}/s{self.stage}/{self.variant}"
+        """Stable identifier, e.g. ``triangle/proposed/s1/default`` (``p3/...`` in a population)."""
+        head = "" if self.patient is None else f"p{self.patient}/"
+        return f"{head}{self.task}/{self.method}/s{self.stage}/{self.variant}"
 
     @property
     def depends_on(self) -> str | None:
         """Key of the run whose skill model this run needs (``reproduced`` only)."""
         if self.method != "reproduced":
             return None
-        return RunSpec(self.task, "proposed", 1).key
+        return RunSpec(self.task, "proposed", 1, patient=self.patient).key
+
+    @property
+    def critical(self) -> bool:
+        """On the critical path: a run another run waits for, or that waited (scheduled first)."""
+        learned = self.method == "proposed" and self.stage == 1 and self.variant == "default"
+        return learned or self.method == "reproduced"
 
 
 def study_runs(config: StudyConfig) -> list[RunSpec]:
-    """Every run of the protocol, in a stable order."""
+    """Every run of the protocol, in a stable order (patient by patient)."""
+    if config.population == 0:
+        return _patient_runs(config, None)
+    return [run for i in range(config.population) for run in _patient_runs(config, i)]
+
+
+def _patient_runs(config: StudyConfig, patient: int | None) -> list[RunSpec]:
     runs: list[RunSpec] = []
     for task in config.tasks:
         if 1 in config.stages:
-            runs += [RunSpec(task, m, 1) for m in STAGE1_METHODS if m in config.methods]
+            runs += [
+                RunSpec(task, m, 1, patient=patient) for m in STAGE1_METHODS if m in config.methods
+            ]
             if config.ablation and "proposed" in config.methods:
-                runs.append(RunSpec(task, "proposed", 1, "paper_literal"))
+                runs.append(RunSpec(task, "proposed", 1, "paper_literal", patient))
         if 2 in config.stages:
-            runs += [RunSpec(task, m, 2) for m in STAGE2_METHODS if m in config.methods]
+            runs += [
+                RunSpec(task, m, 2, patient=patient) for m in STAGE2_METHODS if m in config.methods
+            ]
     return runs
 
 
@@ -137,17 +188,23 @@ def policy_config(variant: str) -> policy.PolicyConfig:
 
 
 def therapy_plan(
-    spec: RunSpec, config: StudyConfig, skill_model: policy.SkillModel | None = None
+    spec: RunSpec,
+    config: StudyConfig,
+    patient: VirtualPatient,
+    skill_model: policy.SkillModel | None = None,
 ) -> TherapyPlan:
-    """The TherapyPlan of one run."""
+    """The TherapyPlan of one run for ``patient`` (its band at the run's stage, its therapist)."""
+    episode = EpisodeConfig(
+        patient=patient.patient, therapist=patient.therapist, band=patient.band(spec.stage)
+    )
     return TherapyPlan(
         task=named_task(spec.task, duration=config.duration),
         method=spec.method,
         stage=spec.stage,
         iterations=config.iterations,
         episodes=config.episodes,
-        seed=config.seed,
-        episode=EpisodeConfig(),
+        seed=patient.noise_seed,
+        episode=episode,
         policy_config=policy_config(spec.variant),
         skill_model=skill_model,
     )

@@ -11,26 +11,41 @@ from typing import Any
 import numpy as np
 
 from control.config import EpisodeConfig
+from server.therapy.study.population import population_record
 from server.therapy.study.protocol import StudyConfig, policy_config
 from server.therapy.study.scheduler import StudyOutcome
 from server.therapy.study.traces import METRIC_KEYS
 
-CSV_COLUMNS = ("task", "method", "stage", "variant", "iteration", "episode", *METRIC_KEYS)
+CSV_COLUMNS = (
+    "patient",
+    "task",
+    "method",
+    "stage",
+    "variant",
+    "iteration",
+    "episode",
+    *METRIC_KEYS,
+)
 
 
 def build_results(config: StudyConfig, outcome: StudyOutcome) -> dict[str, Any]:
-    """The results.json document (schema in the study issue, plus timing and variants)."""
+    """The results.json document: parameters, population, runs, summaries, statistics, timing."""
+    from server.therapy.study.stats import population_statistics
+
     variants = sorted({run["variant"] for run in outcome.runs})
-    return {
+    results: dict[str, Any] = {
         "config": {
             "study": config.to_dict(),
             "episode": _plain(dataclasses.asdict(EpisodeConfig())),
             "policy": {v: _plain(dataclasses.asdict(policy_config(v))) for v in variants},
             "seeds": {
                 "study_seed": config.seed,
-                "episode_seed": "SeedSequence(seed, (stage, i, j))",
+                "episode_seed": "SeedSequence(patient noise seed, (stage, i, j))",
             },
         },
+        "population": population_record(
+            config.patients(), config.population, config.population_seed
+        ),
         "runs": outcome.runs,
         "summary": [summary_row(run) for run in outcome.runs],
         "skill_models": outcome.skill_models,
@@ -39,8 +54,12 @@ def build_results(config: StudyConfig, outcome: StudyOutcome) -> dict[str, Any]:
             "simulated_s": round(outcome.sim_seconds, 3),
             "sim_s_per_wall_s": round(outcome.sim_seconds / max(outcome.wall_time, 1e-9), 3),
             "workers": config.workers,
+            "engine": config.engine,
+            "nodes": sorted({str(run.get("node")) for run in outcome.runs}),
         },
     }
+    results["statistics"] = population_statistics(results)
+    return results
 
 
 def _plain(value: Any) -> Any:
@@ -54,11 +73,16 @@ def _plain(value: Any) -> Any:
 
 
 def summary_row(run: dict[str, Any]) -> dict[str, Any]:
-    """Per-run summary: means over all episodes, first/last iteration values, peak speed."""
+    """Per-run summary: means over all episodes, first/last iteration values, peak speeds,
+    therapist interventions and what became of the policy updates."""
     its = run["iterations"]
     m1 = [it["summary"]["M1_mean"] for it in its]
     ke = [it["summary"]["keypoint_error_mean"] for it in its]
+    pushes = [it["summary"]["therapist_pushes_mean"] for it in its]
+    impulse = [it["summary"]["therapist_impulse_mean"] for it in its]
+    updates = [it["update"] for it in its if it.get("update")]
     return {
+        "patient": run.get("patient"),
         "task": run["task"],
         "method": run["method"],
         "stage": run["stage"],
@@ -73,10 +97,19 @@ def summary_row(run: dict[str, Any]) -> dict[str, Any]:
         ),
         "M1_first": m1[0],
         "M1_last": m1[-1],
+        "keypoint_error_at_time_first": its[0]["summary"]["keypoint_error_at_time_mean"],
+        "keypoint_error_at_time_last": its[-1]["summary"]["keypoint_error_at_time_mean"],
         "reference_peak_speed_max": max(it["reference_peak_speed"] for it in its),
+        "kmp_peak_speed_max": max((u["kmp_peak_speed"] for u in updates), default=None),
+        "governed_updates": sum(u["governed"] for u in updates),
+        "rejected_updates": sum(u["rejected"] for u in updates),
         "therapist_force_mean": float(
             np.mean([it["summary"]["therapist_force_mean_mean"] for it in its])
         ),
+        "pushes_first": pushes[0],
+        "pushes_last": pushes[-1],
+        "impulse_first": impulse[0],
+        "impulse_last": impulse[-1],
     }
 
 
@@ -91,6 +124,7 @@ def write_outputs(results: dict[str, Any], out: Path) -> None:
             for it in run["iterations"]:
                 for j, ep in enumerate(it["episodes"]):
                     head = [
+                        run.get("patient"),
                         run["task"],
                         run["method"],
                         run["stage"],
@@ -101,24 +135,41 @@ def write_outputs(results: dict[str, Any], out: Path) -> None:
                     writer.writerow(head + [ep[k] for k in METRIC_KEYS])
 
 
-def summary_table(results: dict[str, Any]) -> str:
-    """A fixed-width table of the summary rows."""
+def summary_table(results: dict[str, Any], patient: int | None = None) -> str:
+    """A fixed-width table of the summary rows of one patient (default: the first)."""
+    rows = [r for r in results["summary"] if r.get("patient") == _first_patient(results, patient)]
     head = (
         f"{'task':10} {'method':11} {'st':>2} {'variant':13} {'M1 first':>8} {'M1 last':>8} "
-        f"{'M1 mean':>8} {'SPARC':>7} {'kp err':>7} {'kp last':>7} {'kp@t':>6} {'v_ref':>6}"
+        f"{'M1 mean':>8} {'SPARC':>7} {'kp err':>7} {'kp last':>7} {'kp@t':>6} {'v_ref':>6} "
+        f"{'v_kmp':>6} {'gov':>3} {'rej':>3} {'push':>9} {'impulse':>11}"
     )
     units = (
         f"{'':10} {'':11} {'':>2} {'':13} {'[N]':>8} {'[N]':>8} {'[N]':>8} {'[-]':>7} "
-        f"{'[cm]':>7} {'[cm]':>7} {'[cm]':>6} {'[m/s]':>6}"
+        f"{'[cm]':>7} {'[cm]':>7} {'[cm]':>6} {'[m/s]':>6} {'[m/s]':>6} {'':>3} {'':>3} "
+        f"{'1st->last':>9} {'[N s]':>11}"
     )
     lines = [head, units, "-" * len(head)]
-    for row in results["summary"]:
-        lines.append(
-            f"{row['task']:10} {row['method']:11} {row['stage']:>2} {row['variant']:13} "
-            f"{row['M1_first']:8.2f} {row['M1_last']:8.2f} {row['M1_mean']:8.2f} "
-            f"{row['M2_mean']:7.3f} {100 * row['keypoint_error_mean']:7.2f} "
-            f"{100 * row['keypoint_error_last']:7.2f} "
-            f"{100 * row['keypoint_error_at_time_mean']:6.2f} "
-            f"{row['reference_peak_speed_max']:6.3f}"
-        )
+    lines += [_summary_line(row) for row in rows]
     return "\n".join(lines)
+
+
+def _first_patient(results: dict[str, Any], patient: int | None) -> int | None:
+    if patient is not None:
+        return patient
+    return results["summary"][0].get("patient") if results["summary"] else None
+
+
+def _summary_line(row: dict[str, Any]) -> str:
+    kmp = row.get("kmp_peak_speed_max")
+    kmp_text = f"{kmp:6.3f}" if kmp is not None else f"{'-':>6}"
+    pushes = f"{row['pushes_first']:.1f}->{row['pushes_last']:.1f}"
+    impulse = f"{row['impulse_first']:.1f}->{row['impulse_last']:.1f}"
+    return (
+        f"{row['task']:10} {row['method']:11} {row['stage']:>2} {row['variant']:13} "
+        f"{row['M1_first']:8.2f} {row['M1_last']:8.2f} {row['M1_mean']:8.2f} "
+        f"{row['M2_mean']:7.3f} {100 * row['keypoint_error_mean']:7.2f} "
+        f"{100 * row['keypoint_error_last']:7.2f} "
+        f"{100 * row['keypoint_error_at_time_mean']:6.2f} "
+        f"{row['reference_peak_speed_max']:6.3f} {kmp_text} {row['governed_updates']:>3} "
+        f"{row['rejected_updates']:>3} {pushes:>9} {impulse:>11}"
+    )

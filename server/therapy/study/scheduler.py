@@ -1,47 +1,38 @@
-"""Running the protocol on all cores: episodes in a process pool, therapy loops in the parent.
+"""Running the protocol: the ``local`` engine (a process pool) or ``ray`` (tasks on a cluster).
 
-Each run's iteration submits its J episodes at once; finished episodes are recorded in
-episode order (so floating-point sums, hence results, never depend on completion order);
-after the J-th the parent runs the policy update and submits the next iteration. When the
-Stage-1 ``proposed`` run of a task ends, its skill model is fitted and the task's
-``reproduced`` run starts. With ``workers=1`` everything runs in this process, and the
-results are identical to a parallel run.
+Local engine: the parent keeps one :class:`RunDriver` per run and a priority queue of episode
+jobs; a process pool runs the episodes. The critical path goes first: the Stage-1
+``proposed`` runs (their skill models gate the ``reproduced`` runs) and the ``reproduced``
+runs are served before the others, so the dependent runs start early and the last minutes
+are not spent on one run's serial iterations. At most ``2 x workers`` jobs are in flight, so
+the workers keep busy while the parent runs a policy update. When a ``proposed`` run ends its
+skill model is fitted and its ``reproduced`` run starts. With ``workers = 1`` everything runs
+in this process; results never depend on the engine, the worker count or completion order.
 """
 
 from __future__ import annotations
 
+import heapq
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any
 
-import numpy as np
-
 import policy
-from server.therapy.algorithm import TherapyLoop
 from server.therapy.study.jobs import EpisodeJob, EpisodeOutcome, init_worker, run_job
-from server.therapy.study.protocol import RunSpec, StudyConfig, study_runs, therapy_plan
-from server.therapy.study.traces import iteration_record
+from server.therapy.study.population import VirtualPatient
+from server.therapy.study.protocol import RunSpec, StudyConfig, study_runs
+from server.therapy.study.runs import RunDriver, RunOutput
 
 Progress = Callable[[int], None]
-
-
-@dataclass
-class _Run:
-    spec: RunSpec
-    loop: TherapyLoop | None = None
-    pending: dict[int, EpisodeOutcome] = field(default_factory=dict)
-    iterations: list[dict[str, Any]] = field(default_factory=list)
-    traces: list[list[dict[str, Any]]] = field(default_factory=list)
-    skill_model: policy.SkillModel | None = None
-    skill_loo: list[float] = field(default_factory=list)
+Priority = tuple[int, int, int, int]
 
 
 @dataclass
 class StudyOutcome:
-    """Per-run iteration records plus timing."""
+    """Per-run records plus timing."""
 
     runs: list[dict[str, Any]]
     wall_time: float
@@ -64,40 +55,74 @@ class _Inline:
 
 
 class StudyScheduler:
-    """Drives every run of a study to completion."""
+    """Drives every run of a study to completion on the configured engine."""
 
     def __init__(self, config: StudyConfig, progress: Progress | None = None) -> None:
         self.config = config
         self.progress = progress or (lambda n: None)
-        self.runs = {spec.key: _Run(spec) for spec in study_runs(config)}
-        self.futures: set[Future[EpisodeOutcome]] = set()
-        self.sim_seconds = 0.0
+        self.specs = study_runs(config)
+        self.patients = config.patients()
 
     @property
     def total_episodes(self) -> int:
         """Episodes the whole study will run."""
-        return len(self.runs) * self.config.iterations * self.config.episodes
+        return len(self.specs) * self.config.iterations * self.config.episodes
+
+    def patient_of(self, spec: RunSpec) -> VirtualPatient:
+        """The virtual patient of a run."""
+        return self.patients[0 if spec.patient is None else spec.patient]
 
     def run(self) -> StudyOutcome:
-        """Run all runs; returns their iteration records."""
+        """Run all runs; returns their records in protocol order."""
         start = time.perf_counter()
+        if self.config.engine == "ray":
+            from server.therapy.study.ray_engine import run_on_ray
+
+            outputs = run_on_ray(self)
+        else:
+            outputs = LocalEngine(self).run()
+        by_key = {o.key: o for o in outputs}
+        ordered = [by_key[s.key] for s in self.specs]
+        return StudyOutcome(
+            runs=[o.record for o in ordered],
+            wall_time=time.perf_counter() - start,
+            sim_seconds=sum(o.sim_seconds for o in ordered),
+            skill_models={o.key: o.skill_summary for o in ordered if o.skill_summary},
+        )
+
+    def dependents(self, key: str) -> list[RunSpec]:
+        """Runs that wait for run ``key``'s skill model."""
+        return [s for s in self.specs if s.depends_on == key]
+
+
+class LocalEngine:
+    """Episode jobs of all runs in one priority queue, executed by a process pool."""
+
+    def __init__(self, study: StudyScheduler) -> None:
+        self.study = study
+        self.config = study.config
+        self.order = {s.key: n for n, s in enumerate(study.specs)}
+        self.drivers: dict[str, RunDriver] = {}
+        self.outputs: list[RunOutput] = []
+        self.queue: list[tuple[Priority, EpisodeJob]] = []
+        self.inflight: set[Future[EpisodeOutcome]] = set()
+
+    def run(self) -> list[RunOutput]:
+        """Run every run to completion; returns their outputs."""
         pool = self._pool()
         try:
-            for run in self.runs.values():
-                if run.spec.depends_on is None:
-                    self._begin(run, None, pool)
-            while self.futures:
-                done, self.futures = wait(self.futures, return_when=FIRST_COMPLETED)
+            for spec in self.study.specs:
+                if spec.depends_on is None:
+                    self._begin(spec, None)
+            self._fill(pool)
+            while self.inflight:
+                done, self.inflight = wait(self.inflight, return_when=FIRST_COMPLETED)
                 for fut in sorted(done, key=lambda f: _order(f.result())):
-                    self._collect(fut.result(), pool)
+                    self._collect(fut.result())
+                self._fill(pool)
         finally:
             pool.shutdown()
-        return StudyOutcome(
-            runs=[self._run_record(r) for r in self.runs.values()],
-            wall_time=time.perf_counter() - start,
-            sim_seconds=self.sim_seconds,
-            skill_models={k: _skill_summary(r) for k, r in self.runs.items() if r.skill_model},
-        )
+        return self.outputs
 
     def _pool(self) -> Any:
         if self.config.workers == 1:
@@ -107,80 +132,38 @@ class StudyScheduler:
         ctx = get_context("fork")
         return ProcessPoolExecutor(self.config.workers, mp_context=ctx, initializer=init_worker)
 
-    def _begin(self, run: _Run, skill: policy.SkillModel | None, pool: Any) -> None:
-        run.loop = TherapyLoop(therapy_plan(run.spec, self.config, skill))
-        self._submit_iteration(run, pool)
+    def _begin(self, spec: RunSpec, skill: policy.SkillModel | None) -> None:
+        driver = RunDriver(spec, self.config, self.study.patient_of(spec), skill)
+        self.drivers[spec.key] = driver
+        self._enqueue(driver)
 
-    def _submit_iteration(self, run: _Run, pool: Any) -> None:
-        assert run.loop is not None
-        plotted = run.loop.iteration + 1 in self.config.figure_iterations
-        for req in run.loop.iteration_requests():
-            job = EpisodeJob(
-                run.spec.key,
-                req.iteration,
-                req.episode,
-                run.loop.plan.task,
-                req.config,
-                req.reference,
-                plotted,
-            )
-            self.futures.add(pool.submit(run_job, job))
+    def _enqueue(self, driver: RunDriver) -> None:
+        rank = 0 if driver.spec.critical else 1
+        for job in driver.jobs():
+            priority = (rank, self.order[job.run], job.iteration, job.episode)
+            heapq.heappush(self.queue, (priority, job))
 
-    def _collect(self, outcome: EpisodeOutcome, pool: Any) -> None:
-        run = self.runs[outcome.run]
-        run.pending[outcome.episode] = outcome
-        self.sim_seconds += outcome.sim_seconds
-        self.progress(1)
-        if len(run.pending) < self.config.episodes:
+    def _fill(self, pool: Any) -> None:
+        limit = 2 * self.config.workers
+        while self.queue and len(self.inflight) < limit:
+            _, job = heapq.heappop(self.queue)
+            self.inflight.add(pool.submit(run_job, job))
+
+    def _collect(self, outcome: EpisodeOutcome) -> None:
+        driver = self.drivers[outcome.run]
+        self.study.progress(1)
+        if not driver.add(outcome):
             return
-        self._finish_iteration(run, pool)
-
-    def _finish_iteration(self, run: _Run, pool: Any) -> None:
-        loop = run.loop
-        assert loop is not None
-        outcomes = [run.pending[j] for j in sorted(run.pending)]
-        run.pending = {}
-        for o in outcomes:
-            loop.record_outcome(policy.Demonstration(o.t, o.x, o.f_therapist), o.metrics)
-        result = loop.finish_iteration()
-        traces = [o.trace for o in outcomes if o.trace is not None]
-        run.iterations.append(iteration_record(result, loop, traces))
-        if not loop.done:
-            self._submit_iteration(run, pool)
+        driver.finish_iteration()
+        if not driver.done:
+            self._enqueue(driver)
             return
-        self._on_run_done(run, pool)
-
-    def _on_run_done(self, run: _Run, pool: Any) -> None:
-        dependents = [r for r in self.runs.values() if r.spec.depends_on == run.spec.key]
-        if not dependents:
-            return
-        assert run.loop is not None
-        run.skill_model = run.loop.fit_skill_model()
+        dependents = self.study.dependents(driver.spec.key)
+        output = driver.output(fit_skill=bool(dependents))
+        self.outputs.append(output)
         for dep in dependents:
-            self._begin(dep, run.skill_model, pool)
-
-    def _run_record(self, run: _Run) -> dict[str, Any]:
-        s = run.spec
-        return {
-            "key": s.key,
-            "task": s.task,
-            "method": s.method,
-            "stage": s.stage,
-            "variant": s.variant,
-            "iterations": run.iterations,
-        }
+            self._begin(dep, output.skill_model)
 
 
 def _order(outcome: EpisodeOutcome) -> tuple[str, int, int]:
     return (outcome.run, outcome.iteration, outcome.episode)
-
-
-def _skill_summary(run: _Run) -> dict[str, Any]:
-    model = run.skill_model
-    assert model is not None
-    loo = np.asarray(getattr(model, "loo_errors", []), dtype=float)
-    return {
-        "n_components": int(getattr(model, "n_components", 0) or 0),
-        "loo_errors": [round(float(v), 6) for v in loo],
-        "rows": len(run.loop.skill_samples) if run.loop else 0,
-    }

@@ -19,6 +19,8 @@ METRIC_KEYS = (
     "keypoint_error_at_time",
     "therapist_force_mean",
     "interventions",
+    "therapist_pushes",
+    "therapist_impulse",
     "path_length_ratio",
 )
 
@@ -34,6 +36,7 @@ def iteration_record(
             for v in result.via_points
         ],
         "rejected": result.rejected,
+        "update": _update_record(result),
         "reference_peak_speed": _peak_speed(result.reference.velocity),
         "next_reference_peak_speed": _peak_speed(result.next_reference.velocity),
         "episodes": [_episode(m) for m in result.metrics],
@@ -42,6 +45,27 @@ def iteration_record(
     if traces:
         record["trace"] = _figure_data(result, loop, traces)
     return record
+
+
+def _update_record(result: IterationResult) -> dict[str, Any] | None:
+    """What the update asked for and what became of it (learned methods only).
+
+    ``kmp_peak_speed``: the KMP reference's peak speed before the speed governor and
+    validation [m/s]; ``governor_scale`` < 1: the governor scaled the deformation;
+    ``rejected``: validation refused the reference (a failed update; the old one was kept).
+    """
+    update = result.update
+    if update is None or not result.learned:
+        return None
+    diag = update.diagnostics
+    return {
+        "kmp_peak_speed": round(float(diag.kmp_peak_speed), 5),
+        "governor_scale": round(float(diag.deformation_scale), 6),
+        "governed": bool(diag.deformation_scale < 1.0),
+        "rejected": result.rejected is not None,
+        "force_events": int(diag.n_force_events),
+        "interior_via_points": int(diag.n_interior_via_points),
+    }
 
 
 def _peak_speed(velocity: np.ndarray) -> float:

@@ -1,0 +1,103 @@
+"""The ``ray`` study engine: one Ray task per run, dependencies passed as ObjectRefs.
+
+Each run (all iterations and episodes of one task x method x stage x patient) is one task
+(``num_cpus=1``) that runs :func:`server.therapy.study.runs.execute_run`; a ``reproduced``
+run's task takes its ``proposed`` run's ObjectRef as an argument, so Ray starts it as soon as
+that run has finished and its skill model exists -- the driver submits everything at once and
+never waits on a stage. Critical runs are submitted first. Inside a task BLAS is pinned to one
+thread. Results are bit-identical to the local engine's (same code, same seeds); each run
+records the id of the Ray node it ran on.
+
+Connecting: no address starts a local Ray instance with ``workers`` CPUs (or joins the
+cluster named by ``RAY_ADDRESS`` if that is set); an address (``auto``, ``ray://head:10001``,
+``head:6379``) joins that cluster. Every node needs this project installed (same checkout,
+``uv sync``); Ray's ``uv run`` working-directory upload is switched off for that reason.
+If Ray is already initialised in this process (e.g. by a test), that connection is used.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import TYPE_CHECKING, Any
+
+import policy
+from server.therapy.study.population import VirtualPatient
+from server.therapy.study.protocol import RunSpec, StudyConfig
+from server.therapy.study.runs import RunOutput, execute_run
+
+if TYPE_CHECKING:
+    from server.therapy.study.scheduler import StudyScheduler
+
+BLAS_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def run_on_ray(study: StudyScheduler) -> list[RunOutput]:
+    """Submit every run of ``study`` as a Ray task; returns their outputs."""
+    ray = _ray()
+    started = _connect(ray, study.config)
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(_run_task)
+        refs: dict[str, Any] = {}
+        for spec in sorted(study.specs, key=lambda s: (not s.critical, s.depends_on is not None)):
+            upstream = refs.get(spec.depends_on) if spec.depends_on else None
+            fit = bool(study.dependents(spec.key))
+            refs[spec.key] = remote.remote(
+                spec, study.config, study.patient_of(spec), upstream, fit
+            )
+        return _gather(ray, list(refs.values()), study)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _gather(ray: Any, refs: list[Any], study: StudyScheduler) -> list[RunOutput]:
+    per_run = study.config.iterations * study.config.episodes
+    outputs: list[RunOutput] = []
+    pending = refs
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        outputs += ray.get(done)
+        study.progress(per_run * len(done))
+    return outputs
+
+
+def _run_task(
+    spec: RunSpec,
+    config: StudyConfig,
+    patient: VirtualPatient,
+    upstream: RunOutput | None,
+    fit_skill: bool,
+) -> RunOutput:
+    """The body of one Ray task: a whole run on one BLAS thread."""
+    import ray
+    from threadpoolctl import threadpool_limits
+
+    os.environ.update(BLAS_ENV)
+    skill: policy.SkillModel | None = None if upstream is None else upstream.skill_model
+    node = ray.get_runtime_context().get_node_id()
+    with threadpool_limits(1):
+        return execute_run(spec, config, patient, skill, fit_skill, node)
+
+
+def _ray() -> Any:
+    """Import Ray with its ``uv run`` working-directory upload off (nodes have the project)."""
+    os.environ.setdefault("RAY_ENABLE_UV_RUN_RUNTIME_ENV", "0")
+    try:
+        import ray
+    except ImportError as exc:  # pragma: no cover - ray is a dependency of the project
+        raise RuntimeError("the ray engine needs the 'ray' package (uv sync)") from exc
+    return ray
+
+
+def _connect(ray: Any, config: StudyConfig) -> bool:
+    """Connect to (or start) Ray; True if this call started the connection."""
+    if ray.is_initialized():
+        return False
+    runtime_env = {"env_vars": dict(BLAS_ENV)}
+    common = {"runtime_env": runtime_env, "log_to_driver": False, "configure_logging": False}
+    address = config.ray_address or os.environ.get("RAY_ADDRESS")
+    if address:
+        ray.init(address=address, **common)
+    else:
+        ray.init(num_cpus=config.workers, include_dashboard=False, **common)
+    return True

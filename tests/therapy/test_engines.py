@@ -1,0 +1,101 @@
+"""The study engines: a tiny population gives the same numbers on the local process pool and
+on Ray, and on a two-node Ray cluster (started here, one CPU per node) its runs use both
+nodes. One cluster serves the whole module; the protocol is tiny (4 s episodes, 3 iterations
+of 1 episode) so the module stays within a minute or so on two cores."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from server.therapy.study.protocol import StudyConfig
+from server.therapy.study.results import build_results, write_outputs
+from server.therapy.study.scheduler import StudyScheduler
+
+TINY = {
+    "tasks": ("triangle",),
+    "iterations": 3,
+    "episodes": 1,
+    "duration": 4.0,
+    "population": 2,
+    "ablation": False,
+    "workers": 2,
+}
+
+
+def _study(out: Path, **overrides: Any) -> dict[str, Any]:
+    config = StudyConfig(**{**TINY, **overrides})  # type: ignore[arg-type]
+    results = build_results(config, StudyScheduler(config).run())
+    write_outputs(results, out)
+    return results
+
+
+def _numbers(results: dict[str, Any]) -> dict[str, Any]:
+    """Everything but where and how fast it ran."""
+    runs = [{k: v for k, v in run.items() if k != "node"} for run in results["runs"]]
+    return {
+        "runs": runs,
+        "summary": results["summary"],
+        "statistics": results["statistics"],
+        "population": results["population"],
+    }
+
+
+@pytest.fixture(scope="module")
+def cluster() -> Iterator[Any]:
+    os.environ.setdefault("RAY_ENABLE_UV_RUN_RUNTIME_ENV", "0")
+    ray = pytest.importorskip("ray")
+    from ray.cluster_utils import Cluster
+
+    nodes = Cluster(
+        initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False}
+    )
+    nodes.add_node(num_cpus=1)
+    nodes.wait_for_nodes()
+    ray.init(address=nodes.address, log_to_driver=False, configure_logging=False)
+    yield nodes
+    ray.shutdown()
+    nodes.shutdown()
+
+
+@pytest.fixture(scope="module")
+def local_results(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    return _study(tmp_path_factory.mktemp("local"))
+
+
+def test_ray_cluster_runs_land_on_both_nodes_with_the_local_engines_numbers(
+    cluster: Any, local_results: dict[str, Any], tmp_path: Path
+) -> None:
+    results = _study(tmp_path, engine="ray", ray_address=cluster.address)
+    nodes = {run["node"] for run in results["runs"]}
+    assert len(nodes) == 2, nodes  # both single-CPU nodes ran runs
+    assert results["timing"]["nodes"] == sorted(nodes)
+    assert _numbers(results) == _numbers(local_results)
+    assert {run["node"] for run in local_results["runs"]} == {"local"}
+
+
+def test_local_engine_numbers_do_not_depend_on_the_worker_count(
+    local_results: dict[str, Any], tmp_path: Path
+) -> None:
+    assert _numbers(_study(tmp_path, workers=1)) == _numbers(local_results)
+
+
+def test_population_figures_regenerate_from_results_json(
+    local_results: dict[str, Any], tmp_path: Path
+) -> None:
+    import json
+
+    from server.therapy.study.population_figures import severity_points
+    from server.therapy.study.render import render_all
+
+    saved = json.loads(json.dumps(local_results))  # what --figures-only reads
+    names = {p.name for p in render_all(saved, tmp_path, workers=1)}
+    assert {"metrics_triangle.png", "interventions_triangle.png", "severity.png"} <= names
+    assert "overlay_triangle_proposed_s1.png" in names  # the first patient is traced
+    stiffness, reduction = severity_points(saved, "triangle")
+    assert stiffness.tolist() == [p["band_stiffness"] for p in saved["population"]["patients"]]
+    assert reduction.shape == (2,)

@@ -1,0 +1,121 @@
+"""Virtual patient populations: seeded, independent, inside their documented ranges; and the
+paired statistics across patients."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.stats import wilcoxon
+
+from control.config import STAGE_BANDS, PatientConfig, TherapistConfig
+from server.cli import main
+from server.therapy.study.population import (
+    HELD_OUT_POPULATION_SEED,
+    PARAMETER_RANGES,
+    STAGE2_FORCE_RATIO,
+    TUNING_POPULATION_SEED,
+    draw_patient,
+    draw_population,
+    seed_role,
+)
+from server.therapy.study.protocol import RunSpec, StudyConfig, study_runs
+from server.therapy.study.stats import paired_statistics
+
+
+def test_each_patient_is_its_own_stream_so_growing_the_population_keeps_the_others() -> None:
+    small = draw_population(3, TUNING_POPULATION_SEED)
+    large = draw_population(6, TUNING_POPULATION_SEED)
+    assert small == large[:3]
+    assert large[4] == draw_patient(4, TUNING_POPULATION_SEED)
+    assert len({p.noise_seed for p in large}) == 6
+
+
+def test_tuning_and_held_out_seeds_give_disjoint_patients() -> None:
+    assert TUNING_POPULATION_SEED != HELD_OUT_POPULATION_SEED
+    tuning = draw_population(16, TUNING_POPULATION_SEED)
+    held_out = draw_population(16, HELD_OUT_POPULATION_SEED)
+    for r in PARAMETER_RANGES:
+        a = {p.drawn[r.name] for p in tuning}
+        b = {p.drawn[r.name] for p in held_out}
+        assert not a & b, r.name
+    assert seed_role(TUNING_POPULATION_SEED) == "tuning"
+    assert seed_role(HELD_OUT_POPULATION_SEED) == "held-out"
+
+
+def test_every_drawn_parameter_lies_in_its_documented_range() -> None:
+    for r in PARAMETER_RANGES:
+        assert r.low < r.high
+        assert r.unit
+        assert len(r.why) > 40, f"{r.name}: say why this range"
+    for p in draw_population(32, TUNING_POPULATION_SEED):
+        for r in PARAMETER_RANGES:
+            assert r.low <= p.drawn[r.name] <= r.high, r.name
+        for r in PARAMETER_RANGES:
+            owner, field = r.name.split(".")
+            if owner == "patient":
+                assert getattr(p.patient, field) == pytest.approx(p.drawn[r.name])
+            elif owner == "therapist":
+                assert getattr(p.therapist, field) == pytest.approx(p.drawn[r.name])
+        assert p.band_stage1.force_100 == pytest.approx(p.drawn["band.force_100"])
+        assert p.band(2).force_100 == pytest.approx(STAGE2_FORCE_RATIO * p.band(1).force_100)
+        assert p.therapist.min_force > 10.0  # every push is a via-point event
+
+
+def test_population_zero_is_the_reference_patient_with_the_study_seed() -> None:
+    (ref,) = draw_population(0, TUNING_POPULATION_SEED, study_seed=7)
+    assert ref.index is None
+    assert ref.patient == PatientConfig()
+    assert ref.therapist == TherapistConfig()
+    assert (ref.band(1), ref.band(2)) == (STAGE_BANDS[1], STAGE_BANDS[2])
+    assert ref.noise_seed == 7
+    assert ref.drawn == {}
+
+
+def test_a_population_runs_the_protocol_per_patient_with_its_therapist_style() -> None:
+    config = StudyConfig(population=3, therapist_style="scripted", ablation=False)
+    runs = study_runs(config)
+    assert len(runs) == 3 * 10
+    assert RunSpec("triangle", "reproduced", 2, patient=2) in runs
+    assert RunSpec("triangle", "reproduced", 2, patient=2).depends_on == (
+        RunSpec("triangle", "proposed", 1, patient=2).key
+    )
+    assert {p.therapist.style for p in config.patients()} == {"scripted"}
+    assert config.patients()[1].patient == draw_patient(1, TUNING_POPULATION_SEED).patient
+
+
+def test_bad_population_settings_say_what_would_have_worked(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ValueError, match="population = -1"):
+        StudyConfig(population=-1)
+    with pytest.raises(ValueError, match="known: reactive, scripted"):
+        StudyConfig(therapist_style="eager")
+    with pytest.raises(ValueError, match="known: local, ray"):
+        StudyConfig(engine="spark")
+    assert main(["study", "--population-seed", "2", "--out", str(tmp_path)]) == 2
+    assert main(["study", "--figures-only", "--out", str(tmp_path / "none")]) == 2
+
+
+def test_paired_statistics_match_scipy_and_are_reproducible() -> None:
+    d = np.array([-1.2, -0.8, -1.5, -0.3, 0.2, -0.9, -1.1, -0.7])
+    stats = paired_statistics(d)
+    assert stats == paired_statistics(d)  # seeded bootstrap
+    assert stats["n"] == 8
+    assert stats["mean"] == pytest.approx(d.mean(), abs=1e-6)
+    assert stats["median"] == pytest.approx(np.median(d), abs=1e-6)
+    low, high = stats["ci95"]
+    assert low < d.mean() < high
+    assert stats["wilcoxon_p"] == pytest.approx(wilcoxon(d).pvalue, abs=1e-6)
+    # ranks of |d|: 0.2 -> 1 is the only positive one; r = (1 - 35) / 36
+    assert stats["rank_biserial"] == pytest.approx((1 - 35) / 36, abs=1e-6)
+    same = paired_statistics(np.zeros(5))
+    assert (same["wilcoxon_p"], same["rank_biserial"]) == (1.0, 0.0)
+
+
+def test_virtual_patients_are_frozen_and_serialisable() -> None:
+    patient = draw_patient(0, TUNING_POPULATION_SEED)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        patient.index = 3  # type: ignore[misc]
+    data = patient.to_dict()
+    assert data["band_stiffness"] == pytest.approx(patient.band_stiffness, rel=1e-6)
+    assert set(data["drawn"]) == {r.name for r in PARAMETER_RANGES}
