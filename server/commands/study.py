@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the study (or only redraw its figures); exit code 2 for bad parameters."""
     from server.therapy.study.render import render_all
 
+    started = time.perf_counter()
     if args.figures_only:
         path = args.out / "results.json"
         if not path.is_file():
@@ -76,9 +78,14 @@ def run(args: argparse.Namespace) -> int:
             return 2
         _announce(config)
         results = _run_study(config, args.out)
+    drawn = time.perf_counter()
     paths = render_all(results, args.out, workers=args.workers)
     print(_report(results))
-    print(f"outputs: {args.out}/results.json, episodes.csv, {len(paths)} figures")
+    end = time.perf_counter()
+    print(
+        f"outputs: {args.out}/results.json, episodes.csv, {len(paths)} figures "
+        f"(this command: {end - started:.1f} s, of which figures {end - drawn:.1f} s)"
+    )
     return 0
 
 

@@ -10,7 +10,8 @@ episode does not depend on which process ran it or what it ran before.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -51,6 +52,9 @@ class EpisodeOutcome:
     metrics: dict[str, Any]
     trace: dict[str, list[Any]] | None
     sim_seconds: float
+    #: wall seconds of the job's parts (testbed, snapshot, episode, metrics, reduce); for the
+    #: study's profile only, never part of the results
+    timing: dict[str, float] = field(default_factory=dict)
 
 
 def init_worker() -> None:
@@ -67,24 +71,37 @@ def run_job(job: EpisodeJob) -> EpisodeOutcome:
     from control.episode import Testbed
     from server.therapy.bridge import episode_metrics, task_spec
 
+    clock = _Clock()
     bed = _BEDS.get(job.config.plant)
     if bed is None:
         bed = _BEDS[job.config.plant] = Testbed(job.config)
+    clock.lap("testbed")
+    bed.prepare(job.task, job.config)  # the start snapshot (cached per patient, task, band)
+    clock.lap("snapshot")
     record = bed.run_episode(job.task, job.config, job.reference)
+    clock.lap("episode")
     metrics = episode_metrics(record, task_spec(job.task))
+    clock.lap("metrics")
     trace = _trace(record) if job.trace else None
     t, x, f = record.to_policy()
-    return EpisodeOutcome(
-        job.run,
-        job.iteration,
-        job.episode,
-        t,
-        x.copy(),
-        f.copy(),
-        metrics,
-        trace,
-        float(record.t[-1]),
+    outcome = EpisodeOutcome(
+        job.run, job.iteration, job.episode, t, x.copy(), f.copy(), metrics, trace, float(t[-1])
     )
+    clock.lap("reduce")
+    return replace(outcome, timing=clock.laps)
+
+
+class _Clock:
+    """Wall-clock laps [s] (perf_counter)."""
+
+    def __init__(self) -> None:
+        self.laps: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = self.laps.get(name, 0.0) + now - self._last
+        self._last = now
 
 
 def _trace(record: Any) -> dict[str, list[Any]]:

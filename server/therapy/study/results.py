@@ -56,6 +56,7 @@ def build_results(config: StudyConfig, outcome: StudyOutcome) -> dict[str, Any]:
             "workers": config.workers,
             "engine": config.engine,
             "nodes": sorted({str(run.get("node")) for run in outcome.runs}),
+            "profile_s": outcome.profile,
         },
     }
     results["statistics"] = population_statistics(results)

@@ -9,6 +9,7 @@ task with :func:`execute_run`. Both go through the same code, so their results a
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,6 +32,7 @@ class RunOutput:
     skill_model: policy.SkillModel | None
     skill_summary: dict[str, Any] | None
     sim_seconds: float
+    profile: dict[str, float]  # summed wall seconds per part (see StudyOutcome.profile)
 
 
 class RunDriver:
@@ -51,6 +53,7 @@ class RunDriver:
         self.pending: dict[int, EpisodeOutcome] = {}
         self.iterations: list[dict[str, Any]] = []
         self.sim_seconds = 0.0
+        self.profile: dict[str, float] = {}
 
     @property
     def done(self) -> bool:
@@ -75,10 +78,12 @@ class RunDriver:
             )
         self.pending[outcome.episode] = outcome
         self.sim_seconds += outcome.sim_seconds
+        _add(self.profile, outcome.timing)
         return len(self.pending) == self.episodes
 
     def finish_iteration(self) -> None:
         """Record the outcomes in episode order and run the policy update."""
+        start = time.perf_counter()
         outcomes = [self.pending[j] for j in sorted(self.pending)]
         self.pending = {}
         for o in outcomes:
@@ -86,12 +91,16 @@ class RunDriver:
         result = self.loop.finish_iteration()
         traces = [o.trace for o in outcomes if o.trace is not None]
         self.iterations.append(iteration_record(result, self.loop, traces))
+        _add(self.profile, {"update": time.perf_counter() - start})
 
     def output(self, fit_skill: bool, node: str = "local") -> RunOutput:
         """The finished run; ``fit_skill`` fits the PLS model its dependents need."""
+        start = time.perf_counter()
         model = self.loop.fit_skill_model() if fit_skill else None
         summary = None if model is None else _skill_summary(model, len(self.loop.skill_samples))
-        return RunOutput(self.spec.key, self._record(node), model, summary, self.sim_seconds)
+        _add(self.profile, {"skill_fit": time.perf_counter() - start})
+        record = self._record(node)
+        return RunOutput(self.spec.key, record, model, summary, self.sim_seconds, self.profile)
 
     def _record(self, node: str) -> dict[str, Any]:
         s = self.spec
@@ -122,6 +131,11 @@ def execute_run(
             driver.add(run_job(job))
         driver.finish_iteration()
     return driver.output(fit_skill, node)
+
+
+def _add(total: dict[str, float], part: dict[str, float]) -> None:
+    for key, value in part.items():
+        total[key] = total.get(key, 0.0) + value
 
 
 def _skill_summary(model: policy.SkillModel, rows: int) -> dict[str, Any]:

@@ -16,7 +16,7 @@ import heapq
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from multiprocessing import get_context
 from typing import Any
 
@@ -38,6 +38,10 @@ class StudyOutcome:
     wall_time: float
     sim_seconds: float
     skill_models: dict[str, dict[str, Any]]
+    #: where the time went [s]: summed over episodes (testbed, snapshot, episode, metrics,
+    #: reduce: in the workers), over updates (update, skill_fit), and for the local engine the
+    #: parent's time waiting for workers (parent_wait)
+    profile: dict[str, float] = field(default_factory=dict)
 
 
 class _Inline:
@@ -62,6 +66,7 @@ class StudyScheduler:
         self.progress = progress or (lambda n: None)
         self.specs = study_runs(config)
         self.patients = config.patients()
+        self.engine_profile: dict[str, float] = {}
 
     @property
     def total_episodes(self) -> int:
@@ -83,11 +88,16 @@ class StudyScheduler:
             outputs = LocalEngine(self).run()
         by_key = {o.key: o for o in outputs}
         ordered = [by_key[s.key] for s in self.specs]
+        profile = dict(self.engine_profile)
+        for o in ordered:
+            for key, value in o.profile.items():
+                profile[key] = profile.get(key, 0.0) + value
         return StudyOutcome(
             runs=[o.record for o in ordered],
             wall_time=time.perf_counter() - start,
             sim_seconds=sum(o.sim_seconds for o in ordered),
             skill_models={o.key: o.skill_summary for o in ordered if o.skill_summary},
+            profile={k: round(v, 3) for k, v in sorted(profile.items())},
         )
 
     def dependents(self, key: str) -> list[RunSpec]:
@@ -115,13 +125,17 @@ class LocalEngine:
                 if spec.depends_on is None:
                     self._begin(spec, None)
             self._fill(pool)
+            waited = 0.0
             while self.inflight:
+                start = time.perf_counter()
                 done, self.inflight = wait(self.inflight, return_when=FIRST_COMPLETED)
+                waited += time.perf_counter() - start
                 for fut in sorted(done, key=lambda f: _order(f.result())):
                     self._collect(fut.result())
                 self._fill(pool)
         finally:
             pool.shutdown()
+        self.study.engine_profile["parent_wait"] = waited
         return self.outputs
 
     def _pool(self) -> Any:
