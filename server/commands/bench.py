@@ -1,4 +1,5 @@
-"""``telerehab bench sim|policy|live|sessions|viz [--json]``: benchmarks printing their figures."""
+"""``telerehab bench sim|policy|live|sessions|viz|engines [--json]``: benchmarks printing their
+figures."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import json
 from collections.abc import Callable
 from typing import Any
 
-TARGETS = ("sim", "policy", "live", "sessions", "viz")
+TARGETS = ("sim", "policy", "live", "sessions", "viz", "engines")
 
 
 def register(subparsers: Any) -> None:
@@ -18,6 +19,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--repeats", type=int, default=None, help="repetitions (sim, policy)")
     p.add_argument("--clients", type=int, default=4, help="live: WebSocket clients")
     p.add_argument("--counts", default="4,8,12,16,20", help="sessions: comma list of N")
+    p.add_argument("--patients", type=int, default=4, help="engines: quick-population size")
     p.set_defaults(func=run)
 
 
@@ -38,6 +40,10 @@ def _target(args: argparse.Namespace) -> tuple[Callable[[], dict[str, Any]], Cal
         from policy.benchmark import format_policy_benchmark, run_policy_benchmark
 
         return lambda: run_policy_benchmark(repeats=args.repeats or 15), format_policy_benchmark
+    if args.target == "engines":  # local pool vs Ray on a quick population (issue 12)
+        from server.bench.engines import format_engines_benchmark, run_engines_benchmark
+
+        return lambda: run_engines_benchmark(args.patients), format_engines_benchmark
     if args.target == "viz":  # the 3D views through the proxy, 1 and 4 viewers (issue 6)
         from server.bench.viz import format_viz_benchmark, run_viz_benchmark
 

@@ -4,6 +4,7 @@ paired statistics across patients."""
 from __future__ import annotations
 
 import dataclasses
+import heapq
 
 import numpy as np
 import pytest
@@ -119,3 +120,18 @@ def test_virtual_patients_are_frozen_and_serialisable() -> None:
     data = patient.to_dict()
     assert data["band_stiffness"] == pytest.approx(patient.band_stiffness, rel=1e-6)
     assert set(data["drawn"]) == {r.name for r in PARAMETER_RANGES}
+
+
+def test_local_engine_serves_the_critical_path_first() -> None:
+    from server.therapy.study.scheduler import LocalEngine, StudyScheduler
+
+    study = StudyScheduler(StudyConfig(population=2, iterations=3, episodes=2))
+    engine = LocalEngine(study)
+    for spec in study.specs:
+        if spec.depends_on is None:
+            engine._begin(spec, None)
+    order = [heapq.heappop(engine.queue)[1].run for _ in range(len(engine.queue))]
+    critical = [s.key for s in study.specs if s.critical and s.depends_on is None]
+    # every Stage-1 proposed episode of iteration 1 comes before any other run's episode
+    assert set(order[: 2 * len(critical)]) == set(critical)
+    assert all(s.method == "proposed" for s in study.specs if s.key in critical)

@@ -78,7 +78,7 @@ PARAMETER_RANGES: tuple[ParameterRange, ...] = (
         0.78,
         0.92,
         "-",
-        "Scale of the preferred path about the centroid: cuts the corners by 1.3-3.7 cm, so the "
+        "Scale of the preferred path about the centroid: cuts the corners by 1.3-4.0 cm, so the "
         "deviations stay at a few cm, where the methods can be told apart (a much stronger "
         "impairment masks every comparison); reference 0.85.",
     ),
