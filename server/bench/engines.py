@@ -24,6 +24,9 @@ def run_engines_benchmark(patients: int = 4, workers: int | None = None) -> dict
     remote = _measure(StudyConfig.quick(population=patients, workers=cpus, engine="ray"))
     out |= {"local": local, "ray": remote, "load_after": _load()}
     out["ray_over_local"] = round(remote["sim_s_per_wall_s"] / local["sim_s_per_wall_s"], 3)
+    out["ray_over_local_after_start"] = round(
+        remote["sim_s_per_wall_s_after_start"] / local["sim_s_per_wall_s"], 3
+    )
     out["identical"] = local.pop("numbers") == remote.pop("numbers")
     return out
 
@@ -35,10 +38,13 @@ def _measure(config: Any) -> dict[str, Any]:
     outcome = StudyScheduler(config).run()
     wall = time.perf_counter() - start
     numbers = [{k: v for k, v in run.items() if k != "node"} for run in outcome.runs]
+    start = outcome.profile.get("ray_start", 0.0)
     return {
         "wall_s": round(wall, 2),
+        "start_s": round(start, 2),
         "simulated_s": round(outcome.sim_seconds, 1),
         "sim_s_per_wall_s": round(outcome.sim_seconds / wall, 2),
+        "sim_s_per_wall_s_after_start": round(outcome.sim_seconds / (wall - start), 2),
         "numbers": numbers,
     }
 
@@ -55,12 +61,14 @@ def format_engines_benchmark(result: dict[str, Any]) -> str:
     ]
     for name in ("local", "ray"):
         r = result[name]
+        extra = f" (incl. starting Ray: {r['start_s']:.1f} s)" if name == "ray" else ""
         lines.append(
             f"  {name:5}  {r['wall_s']:7.1f} s wall  {r['sim_s_per_wall_s']:6.2f} simulated s "
-            "per wall s" + ("  (incl. starting Ray)" if name == "ray" else "")
+            f"per wall s{extra}"
         )
     lines.append(
-        f"  ray / local throughput {result['ray_over_local']:.3f}; "
+        f"  ray / local throughput {result['ray_over_local']:.3f} "
+        f"({result['ray_over_local_after_start']:.3f} after Ray has started); "
         f"identical numbers: {result['identical']}"
     )
     return "\n".join(lines)

@@ -79,8 +79,17 @@ def run(args: argparse.Namespace) -> int:
         _announce(config)
         results = _run_study(config, args.out)
     drawn = time.perf_counter()
-    paths = render_all(results, args.out, workers=args.workers)
-    print(_report(results))
+    try:
+        paths = render_all(results, args.out, workers=args.workers)
+        report = _report(results)
+    except KeyError as exc:
+        print(
+            f"telerehab study: {args.out}/results.json lacks {exc}; it was written by an older "
+            "version: run the study again with --out",
+            file=sys.stderr,
+        )
+        return 2
+    print(report)
     end = time.perf_counter()
     print(
         f"outputs: {args.out}/results.json, episodes.csv, {len(paths)} figures "

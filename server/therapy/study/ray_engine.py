@@ -18,6 +18,7 @@ If Ray is already initialised in this process (e.g. by a test), that connection 
 from __future__ import annotations
 
 import os
+import time
 from typing import TYPE_CHECKING, Any
 
 import policy
@@ -34,7 +35,9 @@ BLAS_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREAD
 def run_on_ray(study: StudyScheduler) -> list[RunOutput]:
     """Submit every run of ``study`` as a Ray task; returns their outputs."""
     ray = _ray()
+    start = time.perf_counter()
     started = _connect(ray, study.config)
+    study.engine_profile["ray_start"] = time.perf_counter() - start
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(_run_task)
         refs: dict[str, Any] = {}

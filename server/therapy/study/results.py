@@ -117,7 +117,8 @@ def summary_row(run: dict[str, Any]) -> dict[str, Any]:
 def write_outputs(results: dict[str, Any], out: Path) -> None:
     """results.json and episodes.csv in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps(results, indent=1))
+    # compact: the file is read by programs (figures, statistics); indenting tripled it
+    (out / "results.json").write_text(json.dumps(results, separators=(",", ":")))
     with (out / "episodes.csv").open("w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(CSV_COLUMNS)
