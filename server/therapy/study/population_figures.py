@@ -75,7 +75,10 @@ def _method_stages(results: dict[str, Any], task: str) -> list[tuple[str, int]]:
 
 
 def _finish_axes(axes: tuple[Any, ...]) -> None:
+    from matplotlib.ticker import MaxNLocator
+
     for ax in axes:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("therapy iteration")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
