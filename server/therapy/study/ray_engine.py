@@ -19,20 +19,32 @@ from __future__ import annotations
 
 import os
 import time
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import policy
 from server.therapy.study.population import VirtualPatient
 from server.therapy.study.protocol import RunSpec, StudyConfig
 from server.therapy.study.runs import RunOutput, execute_run
 
-if TYPE_CHECKING:
-    from server.therapy.study.scheduler import StudyScheduler
+
+class Study(Protocol):
+    """What the engine needs of :class:`server.therapy.study.scheduler.StudyScheduler`."""
+
+    config: StudyConfig
+    specs: list[RunSpec]
+    engine_profile: dict[str, float]
+    progress: Callable[[int], None]
+
+    def patient_of(self, spec: RunSpec) -> VirtualPatient: ...
+
+    def dependents(self, key: str) -> list[RunSpec]: ...
+
 
 BLAS_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-def run_on_ray(study: StudyScheduler) -> list[RunOutput]:
+def run_on_ray(study: Study) -> list[RunOutput]:
     """Submit every run of ``study`` as a Ray task; returns their outputs."""
     ray = _ray()
     start = time.perf_counter()
@@ -53,7 +65,7 @@ def run_on_ray(study: StudyScheduler) -> list[RunOutput]:
             ray.shutdown()
 
 
-def _gather(ray: Any, refs: list[Any], study: StudyScheduler) -> list[RunOutput]:
+def _gather(ray: Any, refs: list[Any], study: Study) -> list[RunOutput]:
     per_run = study.config.iterations * study.config.episodes
     outputs: list[RunOutput] = []
     pending = refs
