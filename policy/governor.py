@@ -41,6 +41,7 @@ class Governed:
     fraction: float = 1.0
     anchor: str = "preference"
     fit: Fit = field(default_factory=lambda: Fit(1.0))
+    kmp_peak_speed: float = float("nan")  # [m/s] of the KMP mean before any scaling
 
 
 def govern(
@@ -54,6 +55,20 @@ def govern(
     """The new reference on ``task.t``, scaled to fit the bounds when the governor is on."""
     position, velocity = model.mean_and_velocity(task.t)
     full = Reference(t=task.t, position=position, velocity=velocity)
+    governed = _fit(full, model, cleared, task, reference, config, requests)
+    return replace(governed, kmp_peak_speed=peak_speed(velocity))
+
+
+def _fit(
+    full: Reference,
+    model: KMPModel,
+    cleared: KMPDatabase,
+    task: TaskSpec,
+    reference: Reference,
+    config: PolicyConfig,
+    requests: ViaRequests,
+) -> Governed:
+    """``full`` itself when it keeps every bound, else scaled from the first valid anchor."""
     ratio = config.via.accumulation.max_speed_ratio
     if ratio is None:  # governor off (paper-literal): validation alone decides
         return Governed(full, requests)

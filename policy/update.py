@@ -79,6 +79,9 @@ class UpdateDiagnostics:
         The bound that made the governor scale (e.g. 'max_speed'); None when nothing did.
     limit : float
         That bound's limit in its unit (NaN when ``limited_by`` is None).
+    kmp_peak_speed : float
+        Peak speed of the KMP reference *before* the governor and validation [m/s] (what the
+        policy asked for; the governed reference's peak is in ``reference_check``).
     gmm_iterations : int
         EM iterations.
     gmm_converged : bool
@@ -94,6 +97,7 @@ class UpdateDiagnostics:
     n_force_events: int
     n_interior_via_points: int
     deformation_scale: float
+    kmp_peak_speed: float
     gmm_iterations: int
     gmm_converged: bool
     kmp_points: int
@@ -342,6 +346,7 @@ def _diagnostics(
         n_force_events=requests.n_events,
         n_interior_via_points=requests.interior_times().size,
         deformation_scale=governed.scale,
+        kmp_peak_speed=governed.kmp_peak_speed,
         gmm_iterations=gmm.n_iter,
         gmm_converged=gmm.converged,
         kmp_points=model.database.size,

@@ -1,5 +1,5 @@
-"""``telerehab bench sim|policy|live|sessions|viz|estop [--json]``: benchmarks printing their
-figures."""
+"""``telerehab bench sim|policy|live|sessions|viz|estop|engines [--json]``: benchmarks
+printing their figures."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import json
 from collections.abc import Callable
 from typing import Any
 
-TARGETS = ("sim", "policy", "live", "sessions", "viz", "estop")
+TARGETS = ("sim", "policy", "live", "sessions", "viz", "estop", "engines")
 
 
 def register(subparsers: Any) -> None:
@@ -25,6 +25,7 @@ def register(subparsers: Any) -> None:
         default="paced,unpaced,hidden",
         help="estop: comma list of paced, unpaced, hidden",
     )
+    p.add_argument("--patients", type=int, default=4, help="engines: quick-population size")
     p.set_defaults(func=run)
 
 
@@ -50,6 +51,10 @@ def _target(args: argparse.Namespace) -> tuple[Callable[[], dict[str, Any]], Cal
 
         modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
         return lambda: run_estop_benchmark(args.runs, modes), format_estop_benchmark
+    if args.target == "engines":  # local pool vs Ray on a quick population (issue 12)
+        from server.bench.engines import format_engines_benchmark, run_engines_benchmark
+
+        return lambda: run_engines_benchmark(args.patients), format_engines_benchmark
     if args.target == "viz":  # the 3D views through the proxy, 1 and 4 viewers (issue 6)
         from server.bench.viz import format_viz_benchmark, run_viz_benchmark
 
