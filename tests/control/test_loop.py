@@ -10,7 +10,7 @@ from typing import Literal
 import numpy as np
 import pytest
 
-from control.config import ControllerConfig, EpisodeConfig
+from control.config import ControllerConfig, EpisodeConfig, TherapistConfig
 from control.episode import Testbed
 from control.live import LiveLink, LiveView
 from control.loop import pace, run_loop
@@ -28,7 +28,9 @@ from control.tasks import DesiredMotion, named_task
 GOLDEN = {
     "proposed": "7a9bcc45cb35fc6fca3619ab605eda01e1a1c70322d8a07ce567a36584da616e",
     "baseline1": "d3c1921c38f0f80bca865fc9e0f702541ddcb4b966c2a80f43ec5edd14f1a72b",
-    "baseline2": "abc1051e0fa00c544c4176a5a20cc84a848ef4e6bd8fad43d4657d6894213964",
+    # baseline 2 re-pinned when issue 12 put it on the shared 1 ms therapist link (it had a
+    # private 0.1 s delay at the base commit: abc1051e0fa00c544c4176a5a20cc84a...)
+    "baseline2": "0033837ad4f1615114abf42016f29f6a708e17fdf0e626d23ef22857fb784b1d",
     "estop": "e2a97dfa8669efceb9c7125ccc1125273b1c4e7af828a1df1db1b54975037165",
     "active_estop_b1": "d4d4ac8db41177bedbf289e477cb56345f19c202ea66300dc90c11f0acb8b96a",
 }
@@ -71,11 +73,17 @@ def short() -> DesiredMotion:
     return DesiredMotion(named_task("triangle").corners, duration=4.0, name="triangle")
 
 
-def test_short_episodes_are_bit_identical_to_the_code_before_the_untangling(short) -> None:  # type: ignore[no-untyped-def]
+def test_short_episodes_are_bit_identical_to_the_code_before_the_untangling(
+    short: DesiredMotion,
+) -> None:
     bed = Testbed()
-    runs = {m: bed.run_episode(short, EpisodeConfig(method=m, seed=7)) for m in GOLDEN_METHODS}
+    scripted = TherapistConfig(style="scripted")  # the therapist of the base commit
+    runs = {
+        m: bed.run_episode(short, EpisodeConfig(method=m, seed=7, therapist=scripted))
+        for m in GOLDEN_METHODS
+    }
     live = LiveLink(callback=_estop_at_1500, every=100, live_observer=True)
-    runs["estop"] = bed.run_episode(short, EpisodeConfig(seed=7), live=live)
+    runs["estop"] = bed.run_episode(short, EpisodeConfig(seed=7, therapist=scripted), live=live)
     active = EpisodeConfig(
         method="baseline1", seed=7, controller=ControllerConfig(rate_limit_mode="active")
     )
@@ -126,8 +134,10 @@ def test_a_stop_between_batches_ends_the_run_after_the_callback_step(short) -> N
     assert outcome.record.n_samples == 301
 
 
-def test_the_loop_returns_its_outcome_instead_of_writing_into_the_testbed(short) -> None:  # type: ignore[no-untyped-def]
-    cfg = EpisodeConfig(method="proposed", seed=7)
+def test_the_loop_returns_its_outcome_instead_of_writing_into_the_testbed(
+    short: DesiredMotion,
+) -> None:
+    cfg = EpisodeConfig(method="proposed", seed=7, therapist=TherapistConfig(style="scripted"))
     bed = Testbed(cfg)
     outcome = run_loop(bed.start_episode(short, cfg, live=LiveLink(callback=_estop_at_1500)))
     assert outcome.record is not None
