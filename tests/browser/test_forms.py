@@ -46,9 +46,11 @@ def test_the_patient_code_field_uses_the_servers_rule_and_errors_read_cleanly(
     assert not page.evaluate(validity, "p_1")  # the server refuses "_" too
     assert not page.evaluate(validity, "-p1")
     assert not any("not a valid regular expression" in m for m in page.console), page.console
-    for _ in range(2):  # the second time the server refuses the code with a plain reason
-        page.fill("#patient-code", "F-1")
-        page.click("text=Add patient")
+    page.fill("#patient-code", "F-1")
+    page.click("text=Add patient")
+    page.wait_for_selector("text=Added F-1")
+    page.fill("#patient-code", "F-1")  # again: the server refuses the code with a plain reason
+    page.click("text=Add patient")
     error = page.locator("form .error-text")
     error.wait_for(state="visible")
     text = error.inner_text()

@@ -10,6 +10,7 @@ from sqlalchemy import select
 
 from server.cli import main
 from server.db.audit import append_audit
+from server.db.audit_key import signer_for
 from server.db.crud.patients import create_patient
 from server.db.crud.users import create_user
 from server.db.engine import make_engine, make_session_factory
@@ -24,7 +25,7 @@ def record(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> int:
     monkeypatch.delenv("TELEREHAB_DATABASE_URL", raising=False)
     engine = make_engine(f"sqlite:///{tmp_path / 'telerehab.db'}")
     upgrade_to_head(engine)
-    with make_session_factory(engine)() as db:
+    with make_session_factory(engine, signer_for(tmp_path, None))() as db:
         therapist = create_user(db, "ther", "therapist", "x")
         create_user(db, "pat", "patient", "x")
         patient = create_patient(db, "p-1", therapist)
@@ -38,7 +39,7 @@ def record(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> int:
 def _linked_user_ids(tmp_path: Path) -> tuple[list[int | None], list[dict[str, object]]]:
     """Each record's linked account, and the details of every ``patient.link`` audit entry."""
     engine = make_engine(f"sqlite:///{tmp_path / 'telerehab.db'}")
-    with make_session_factory(engine)() as db:
+    with make_session_factory(engine, signer_for(tmp_path, None))() as db:
         ids = list(db.scalars(select(Patient.user_id)))
         links = db.scalars(select(AuditEntry).where(AuditEntry.action == "patient.link")).all()
         details = [entry.details for entry in links]

@@ -27,7 +27,7 @@ import websockets
 
 import policy
 from server.db.crud.incidents import list_incidents
-from server.db.crud.patients import create_patient
+from server.db.crud.patients import create_patient, link_account
 from server.db.crud.records import list_episodes
 from server.db.crud.sessions import mark_running_sessions_interrupted
 from server.db.crud.users import get_user_by_username
@@ -57,7 +57,8 @@ def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
         with live.db() as db:
             therapist = get_user_by_username(db, "ther-i")
             assert therapist is not None
-            record = create_patient(db, "INC-1", therapist, account)
+            record = create_patient(db, "INC-1", therapist)
+            link_account(db, record, account, None, how="test")
             db.commit()
             live.tokens["patient_id"] = str(record.id)
         yield live

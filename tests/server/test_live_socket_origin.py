@@ -18,7 +18,7 @@ import httpx
 import pytest
 import websockets
 
-from server.db.crud.patients import create_patient
+from server.db.crud.patients import create_patient, link_account
 from server.db.crud.users import get_user_by_username
 from tests.server.server_testkit import PASSWORD, LiveServer, session_body
 
@@ -35,7 +35,8 @@ def _browser_patient_session(live: LiveServer) -> int:
         account = get_user_by_username(db, "pat-o")
         assert therapist is not None
         assert account is not None
-        record = create_patient(db, "ORIGIN-1", therapist, account)
+        record = create_patient(db, "ORIGIN-1", therapist)
+        link_account(db, record, account, None, how="test")
         db.commit()
         patient_id = record.id
     body = session_body(patient_id, patient={"kind": "browser"}, pace="realtime")

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import websockets
 
-from server.db.crud.patients import create_patient
+from server.db.crud.patients import create_patient, link_account
 from server.db.crud.users import get_user_by_username
 from tests.web.fakes import FakeManager
 from tests.web.rawclient import CAMERA, connect, drag, encode_client_message, in_thread
@@ -58,7 +58,8 @@ def scene(tmp_path: Path, poses: np.ndarray) -> Iterator[Scene]:
         with live.db() as db:
             therapist = get_user_by_username(db, "ther")
             assert therapist is not None
-            record = create_patient(db, "REV-1", therapist, account)
+            record = create_patient(db, "REV-1", therapist)
+            link_account(db, record, account, None, how="test")
             db.commit()
             record_id = record.id
         body = {
