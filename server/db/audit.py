@@ -107,6 +107,7 @@ def append_audit(
     signer = signer_of(db)
     _lock(db)
     prev = db.scalar(select(AuditEntry.hash).order_by(AuditEntry.id.desc()).limit(1))
+    _check_head(db, signer)
     safe_details = json_safe(details or {})
     entry = AuditEntry(
         time=utcnow(),
@@ -123,6 +124,22 @@ def append_audit(
     db.flush()
     db.info.setdefault("audit_appended", []).append((entry.id, entry.hash))
     return entry
+
+
+def _check_head(db: Session, signer: AuditSigner) -> None:
+    """Before appending: the entry the head record names must still be there, unchanged;
+    else mark the head broken (an entry appended now would hide a deletion)."""
+    try:
+        head = signer.head()
+    except AuditHeadInvalid:
+        return  # verification reports the invalid head record itself
+    if head is None or head.broken is not None:
+        return
+    found = db.scalar(select(AuditEntry.hash).where(AuditEntry.id == head.entry_id))
+    if found != head.link:
+        signer.mark_broken(
+            f"the newest entries (from id {head.entry_id} on) were removed or replaced"
+        )
 
 
 def advance_head(session: Session) -> None:
@@ -175,6 +192,8 @@ def verify_chain(db: Session) -> ChainReport:
 
 
 def _head_report(count: int, head: AuditHead | None, seen: bool, signed: bool) -> ChainReport:
+    if head is not None and head.broken is not None:
+        return ChainReport(count, head.entry_id, head.broken)
     if head is not None and not seen:
         problem = f"the newest entries (from id {head.entry_id} on) were removed or replaced"
         return ChainReport(count, head.entry_id, problem)

@@ -10,6 +10,10 @@
   and other processes such as ``telerehab users`` never move it back). A crash between the
   commit and the head update leaves the head one commit behind; the entries after it are
   still verified by their signed links.
+* Every append checks that the entry the head names is still there with its link; when it is
+  not (the newest entries were deleted, and a later entry would otherwise continue the
+  shortened chain as if nothing happened), the head record is marked **broken**, for good:
+  verification reports it from then on.
 
 Keep both files with the database's backups, and never in it: with the key, anyone can
 forge the chain; without it, the chain cannot be verified at all.
@@ -45,6 +49,7 @@ class AuditHead:
 
     entry_id: int
     link: str  # the entry's hash (its chain link)
+    broken: str | None = None  # what an append found removed or replaced (kept for good)
 
 
 class AuditSigner:
@@ -59,8 +64,9 @@ class AuditSigner:
         """The signed link of an entry: HMAC-SHA256(key, previous link + payload)."""
         return hmac.new(self._key, (prev_link + payload).encode(), hashlib.sha256).hexdigest()
 
-    def _head_mac(self, entry_id: int, link: str) -> str:
-        return hmac.new(self._key, f"head:{entry_id}:{link}".encode(), hashlib.sha256).hexdigest()
+    def _head_mac(self, entry_id: int, link: str, broken: str | None = None) -> str:
+        text = f"head:{entry_id}:{link}" + ("" if broken is None else f":broken:{broken}")
+        return hmac.new(self._key, text.encode(), hashlib.sha256).hexdigest()
 
     def head(self) -> AuditHead | None:
         """The signed head record (None when none was written yet)."""
@@ -68,11 +74,12 @@ class AuditSigner:
             return None
         try:
             raw = json.loads(self.head_path.read_text())
-            head = AuditHead(int(raw["entry_id"]), str(raw["link"]))
+            broken = raw.get("broken")
+            head = AuditHead(int(raw["entry_id"]), str(raw["link"]), broken and str(broken))
             mac = str(raw["mac"])
-        except (OSError, ValueError, KeyError, TypeError) as exc:
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
             raise AuditHeadInvalid(f"the audit head record is unreadable ({exc})") from None
-        if not hmac.compare_digest(mac, self._head_mac(head.entry_id, head.link)):
+        if not hmac.compare_digest(mac, self._head_mac(head.entry_id, head.link, head.broken)):
             raise AuditHeadInvalid("the audit head record's signature does not match")
         return head
 
@@ -81,14 +88,33 @@ class AuditSigner:
         if self.head_path is None:
             return
         with self._lock, self._file_lock():
+            current = None
             with contextlib.suppress(AuditHeadInvalid):
                 current = self.head()
-                if current is not None and current.entry_id >= entry_id:
-                    return
-            record = {"entry_id": entry_id, "link": link, "mac": self._head_mac(entry_id, link)}
-            tmp = private_file(self.head_path.with_name(f".{self.head_path.name}.{os.getpid()}"))
-            tmp.write_text(json.dumps(record))
-            os.replace(tmp, self.head_path)
+            if current is not None and current.entry_id >= entry_id:
+                return
+            self._write(AuditHead(entry_id, link, current.broken if current else None))
+
+    def mark_broken(self, what: str) -> None:
+        """Mark the head record broken (the first finding is kept; the head does not move)."""
+        if self.head_path is None:
+            return
+        with self._lock, self._file_lock():
+            current = self.head()
+            if current is not None and current.broken is None:
+                self._write(AuditHead(current.entry_id, current.link, what))
+
+    def _write(self, head: AuditHead) -> None:
+        record = {
+            "entry_id": head.entry_id,
+            "link": head.link,
+            "broken": head.broken,
+            "mac": self._head_mac(head.entry_id, head.link, head.broken),
+        }
+        assert self.head_path is not None
+        tmp = private_file(self.head_path.with_name(f".{self.head_path.name}.{os.getpid()}"))
+        tmp.write_text(json.dumps(record))
+        os.replace(tmp, self.head_path)
 
     @contextlib.contextmanager
     def _file_lock(self) -> Iterator[None]:

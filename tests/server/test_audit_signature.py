@@ -18,7 +18,7 @@ import pytest
 from sqlalchemy import select, text
 
 from server.db.audit import ensure_head
-from server.db.models import AuditEntry
+from server.db.models import AuditEntry, Base
 from server.db.types import iso_z
 from tests.server.server_testkit import LiveServer, session_body
 
@@ -93,9 +93,11 @@ def test_deleting_the_newest_entries_is_detected(audited: LiveServer) -> None:
         newest = db.scalars(select(AuditEntry.id).order_by(AuditEntry.id.desc()).limit(2)).all()
         db.execute(text("DELETE FROM audit_log WHERE id >= :i"), {"i": min(newest)})
         db.commit()
-    report = _verify(audited)
+    report = _verify(audited)  # its own log-in appends after the gap: it must not hide it
     assert report["intact"] is False, report
     assert "newest" in str(report["problem"])
+    audited.login("ther-s")  # more entries later still do not heal the shortened chain
+    assert _verify(audited)["intact"] is False
 
 
 def test_the_key_lives_outside_the_database_owner_only(audited: LiveServer) -> None:
@@ -103,8 +105,11 @@ def test_the_key_lives_outside_the_database_owner_only(audited: LiveServer) -> N
     key_file = data / "audit_key"
     assert stat.S_IMODE(os.stat(key_file).st_mode) == 0o600
     key = key_file.read_text().strip()
-    database = (data / "telerehab.db").read_bytes() + (data / "telerehab.db-wal").read_bytes()
-    assert key.encode() not in database
+    with audited.db() as db:  # every row of every table, on SQLite and PostgreSQL alike
+        tables = [t.name for t in Base.metadata.sorted_tables]
+        rows = [repr(r) for t in tables for r in db.execute(text(f"SELECT * FROM {t}")).all()]
+    assert rows
+    assert not any(key in row for row in rows)
 
 
 def test_a_chain_from_before_signing_verifies_and_signed_entries_continue_it(
