@@ -5,7 +5,7 @@ from __future__ import annotations
 from sqlalchemy.orm import object_session
 
 from server.db.crud.incidents import incident_summary
-from server.db.models import Incident, Patient, SkillModel, TherapySession
+from server.db.models import Incident, Patient, SkillModel, TherapySession, User
 from server.schemas.incidents import IncidentPublic
 from server.schemas.patients import PatientPublic
 from server.schemas.sessions import SessionPublic
@@ -14,10 +14,15 @@ from server.sessions.state_machine import allowed_actions
 
 
 def incident_public(row: Incident) -> IncidentPublic:
+    """The public view of an incident, with the acting account's username (read through the
+    row's session; the identity map keeps repeated look-ups of one account cheap)."""
+    db = object_session(row)
+    account = db.get(User, row.actor_id) if db is not None and row.actor_id is not None else None
     return IncidentPublic(
         id=row.id,
         kind=row.kind,
         actor=row.actor_id,
+        actor_name=account.username if account is not None else None,
         actor_role=row.actor_role,
         at=row.at,
         session_time=row.session_time,

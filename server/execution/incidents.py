@@ -115,7 +115,7 @@ def safety_incidents(
 def reference_rejected(iteration: int, why: str) -> IncidentDraft:
     """The policy update's new reference failed validation; the last valid one is kept."""
     message = (
-        f"The reference computed after iteration {iteration} failed its safety check and was "
+        f"The reference computed after block {iteration + 1} failed its safety check and was "
         f"not used; the previous reference is kept ({why[:300]})."
     )
     return IncidentDraft(

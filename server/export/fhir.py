@@ -13,13 +13,14 @@ addresses it as ``/iterations/0/episodes/0``.
 
 Incidents (pause, stop, e-stop, the patient's "Stop now", faults, safety-limit events,
 interruptions, link losses) are **Observations** (category ``safety``, code = the incident
-kind, ``valueString`` = the message, components: reason code, actor role, session time,
-iteration, episode, duration), not ``AdverseEvent`` or ``Flag`` resources: an AdverseEvent
-asserts harm or its potential with a seriousness and outcome that only a clinician can
-assess, and most incidents (a pause, a clamped force) are routine safety behaviour; a Flag
-is a prospective alert about the patient, not a record of what happened during a procedure.
-An Observation records what happened, when and by whom, and lets a receiving system select
-the kinds it treats as adverse events by code.
+kind, ``valueString`` = the message, components: reason code, actor role, time into the
+episode, iteration, episode, duration; identifier ``session-7-incident-1`` for the session's
+first incident in the order they were recorded), not ``AdverseEvent`` or ``Flag``
+resources: an AdverseEvent asserts harm or its potential with a seriousness and outcome
+that only a clinician can assess, and most incidents (a pause, a clamped force) are routine
+safety behaviour; a Flag is a prospective alert about the patient, not a record of what
+happened during a procedure. An Observation records what happened, when and by whom, and
+lets a receiving system select the kinds it treats as adverse events by code.
 """
 
 from __future__ import annotations
@@ -128,11 +129,11 @@ def _incident_components(incident: Incident) -> list[ObservationComponent]:
         ObservationComponent(code=text("reason code"), valueString=incident.reason_code),
         ObservationComponent(code=text("actor role"), valueString=incident.actor_role),
     ]
-    for label, number in (("iteration", incident.iteration), ("episode", incident.episode)):
-        if number is not None:
-            parts.append(ObservationComponent(code=text(label), valueInteger=number))
+    for label, index in (("iteration", incident.iteration), ("episode", incident.episode)):
+        if index is not None:  # stored 0-based, exported from 1 like every other number here
+            parts.append(ObservationComponent(code=text(label), valueInteger=index + 1))
     for label, seconds in (
-        ("session time", incident.session_time),
+        ("time into episode", incident.session_time),
         ("duration", incident.duration),
     ):
         if seconds is not None:
@@ -141,8 +142,11 @@ def _incident_components(incident: Incident) -> list[ObservationComponent]:
     return parts
 
 
-def _incident_observation(session: TherapySession, incident: Incident, issued: str) -> BundleEntry:
-    ident = f"session-{session.id}-incident-{incident.id}"
+def _incident_observation(
+    session: TherapySession, incident: Incident, number: int, issued: str
+) -> BundleEntry:
+    """``number``: the incident's place among the session's incidents, from 1 (oldest)."""
+    ident = f"session-{session.id}-incident-{number}"
     timing: dict[str, Any] = (
         {"effectivePeriod": Period(start=iso_z(incident.at), end=iso_z(incident.ended_at))}
         if incident.ended_at is not None
@@ -180,7 +184,11 @@ def session_bundle(
         for key in METRIC_CODES
         if (value := numeric(episode.metrics.get(key))) is not None
     ]
-    entries += [_incident_observation(session, i, issued) for i in incidents]
+    in_order = sorted(incidents, key=lambda i: i.id)  # as recorded: append-only, numbers stay
+    entries += [
+        _incident_observation(session, incident, number, issued)
+        for number, incident in enumerate(in_order, start=1)
+    ]
     return Bundle(
         identifier=Identifier(system=BUNDLE_ID_SYSTEM, value=str(uuid.uuid4())),
         timestamp=issued,

@@ -1,8 +1,10 @@
 """A patient's progress across sessions: per task, one point per session.
 
-Each point is the mean over the session's stored repetitions (episodes) of robot assistance
+Each point is the mean over the session's complete repetitions (episodes) of robot assistance
 (M1 [N]), smoothness (M2, SPARC [1]) and corner accuracy (key-point error [m]), and the sum of
-therapist interventions [1]. Sessions that never started carry no point.
+therapist interventions [1]. Repetitions cut short by a stop or e-stop (``Episode.partial``)
+are in no number; each point counts them (``cut_short``). Sessions that never started carry
+no point.
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ class SessionProgress:
     date: datetime
     status: str
     method: str
-    repetitions: int
+    repetitions: int  # complete ones
+    cut_short: int  # stopped or e-stopped before their end (in no number)
     assistance: float | None  # [N] mean M1
     smoothness: float | None  # [1] mean SPARC
     corner_error: float | None  # [m] mean key-point error
@@ -59,14 +62,16 @@ def _total(metrics: Sequence[Mapping[str, Any]], key: str) -> float | None:
 
 
 def session_progress(session: TherapySession, episodes: Sequence[Episode]) -> SessionProgress:
-    """One session's point (metrics are ``None`` without stored repetitions)."""
-    metrics = [e.metrics for e in episodes]
+    """One session's point over its complete repetitions (metrics are ``None`` without)."""
+    done = [e for e in episodes if not e.partial]
+    metrics = [e.metrics for e in done]
     return SessionProgress(
         session_id=session.id,
         date=session_date(session),
         status=session.status,
         method=session.method,
-        repetitions=len(episodes),
+        repetitions=len(done),
+        cut_short=len(episodes) - len(done),
         assistance=_mean(metrics, "M1"),
         smoothness=_mean(metrics, "M2"),
         corner_error=_mean(metrics, "keypoint_error"),

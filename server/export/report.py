@@ -3,8 +3,12 @@
 Clinical words: a *block* is an iteration, a *repetition* an episode; both are numbered from 1
 here, as on every screen and in every export. Values stay in SI units (corner error [m]); the
 page and the PDF show centimetres. Each block is compared with the block of the same number in
-the patient's previous session of the same task (the newest earlier one with stored
+the patient's previous session of the same task (the newest earlier one with complete
 repetitions), and the whole session with that session's means.
+
+Repetitions cut short by a stop or e-stop (``Episode.partial``) are kept as evidence but are
+in no number: not in a block's means, the totals, the comparison or the top view; the report
+counts them (``cut_short``) so the reader sees they happened.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from control.tasks import NAMED_TASKS
-from server.db.models import Episode, TherapySession
+from server.db.models import Episode, Incident, TherapySession
 from server.export.metrics import mean_sd, numeric
 from server.export.progress import task_label
 from server.export.safety import SafetyEvent, safety_events
@@ -30,7 +34,8 @@ CORRECTIONS = ("therapist", "skill")  # via-point sources that are corrections (
 @dataclass(frozen=True)
 class BlockReport:
     number: int  # 1-based
-    repetitions: int
+    repetitions: int  # complete ones (in the numbers)
+    cut_short: int  # stopped or e-stopped before the end (in no number)
     assistance: float | None  # [N] mean M1 over the block's repetitions
     assistance_sd: float | None
     smoothness: float | None  # [1] mean SPARC
@@ -44,6 +49,7 @@ class BlockReport:
 @dataclass(frozen=True)
 class Totals:
     repetitions: int
+    cut_short: int
     assistance: float | None
     smoothness: float | None
     corner_error: float | None
@@ -88,7 +94,6 @@ class SessionReport:
     totals: Totals
     previous: PreviousSession | None
     safety_events: list[SafetyEvent]
-    safety_source: str  # "incidents" (the incident record) or "audit" (lifecycle audit log)
     overlay: Overlay | None
     generated_at: datetime
 
@@ -105,10 +110,18 @@ def _sum(metrics: Sequence[Mapping[str, Any]], key: str) -> float | None:
     return float(sum(values)) if values else None
 
 
+def complete(episodes: Sequence[Episode]) -> list[Episode]:
+    """The repetitions that ran to their end (a partial one is evidence, not a result)."""
+    return [e for e in episodes if not e.partial]
+
+
 def totals(episodes: Sequence[Episode]) -> Totals:
-    metrics = [e.metrics for e in episodes]
+    """The session's numbers over its complete repetitions."""
+    done = complete(episodes)
+    metrics = [e.metrics for e in done]
     return Totals(
-        repetitions=len(episodes),
+        repetitions=len(done),
+        cut_short=len(episodes) - len(done),
         assistance=mean_sd(m.get("M1") for m in metrics)[0],
         smoothness=mean_sd(m.get("M2") for m in metrics)[0],
         corner_error=mean_sd(m.get("keypoint_error") for m in metrics)[0],
@@ -119,10 +132,12 @@ def totals(episodes: Sequence[Episode]) -> Totals:
 def block_reports(
     episodes: Sequence[Episode], previous: Sequence[Episode] = ()
 ) -> list[BlockReport]:
-    """One row per block with stored repetitions, with the previous session's same block."""
+    """One row per block with stored repetitions, with the previous session's same block
+    (means over complete repetitions only)."""
     before = {i: totals(eps) for i, eps in _by_iteration(previous).items()}
     rows = []
-    for index, eps in _by_iteration(episodes).items():
+    for index, stored in _by_iteration(episodes).items():
+        eps = complete(stored)
         metrics = [e.metrics for e in eps]
         assistance = mean_sd(m.get("M1") for m in metrics)
         corner = mean_sd(m.get("keypoint_error") for m in metrics)
@@ -131,6 +146,7 @@ def block_reports(
             BlockReport(
                 number=index + 1,
                 repetitions=len(eps),
+                cut_short=len(stored) - len(eps),
                 assistance=assistance[0],
                 assistance_sd=assistance[1],
                 smoothness=mean_sd(m.get("M2") for m in metrics)[0],
@@ -193,13 +209,14 @@ def session_report(
     *,
     therapist: str,
     previous: tuple[TherapySession, Sequence[Episode]] | None,
-    incidents: Sequence[Mapping[str, Any]],
-    safety_source: str,
+    incidents: Sequence[Incident],
+    usernames: Mapping[int, str],
     overlay: Overlay | None,
     now: datetime,
 ) -> SessionReport:
-    """Assemble the report of one ended session."""
-    events = safety_events(incidents)
+    """Assemble the report of one ended session (``usernames``: account id -> username of
+    the accounts named by its incidents)."""
+    events = safety_events(incidents, usernames)
     prior_session, prior_episodes = previous if previous else (None, ())
     return SessionReport(
         session_id=session.id,
@@ -228,7 +245,6 @@ def session_report(
             else None
         ),
         safety_events=events,
-        safety_source=safety_source,
         overlay=overlay,
         generated_at=now,
     )

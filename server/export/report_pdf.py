@@ -34,11 +34,11 @@ DISCLAIMER = "Research prototype, not for clinical use."
 HEADER = FontFace(emphasis="BOLD", fill_color=(228, 233, 240))
 CM = 100.0  # [cm/m]
 KEEP_TOGETHER = 60  # [mm] room a section needs below its heading, else a new page
-SAFETY_NOTE = {
-    "incidents": "Source: the session's incident record.",
-    "audit": "Source: the session's lifecycle audit log (who paused, stopped or e-stopped, "
-    "and when); block and repetition are not recorded there.",
-}
+SAFETY_NOTE = (
+    "From the session's incident record. Where: block and repetition (from 1) and the "
+    "time into that repetition. Repetitions cut short by a stop are kept as evidence and "
+    "left out of every number above."
+)
 
 
 def number(value: float | None, digits: int = 2, scale: float = 1.0) -> str:
@@ -48,6 +48,11 @@ def number(value: float | None, digits: int = 2, scale: float = 1.0) -> str:
 
 def count(value: float | None) -> str:
     return "–" if value is None else f"{value:g}"
+
+
+def cut_short(n: int) -> str:
+    """``"; 1 more cut short by a stop"`` (nothing when none was)."""
+    return f"; {n} more cut short by a stop" if n else ""
 
 
 def change(now: float | None, before: float | None, digits: int = 2, scale: float = 1.0) -> str:
@@ -62,9 +67,11 @@ def clock(moment: datetime | None) -> str:
 
 
 def span(seconds: float | None) -> str:
-    """``3 min 20 s`` (or ``45 s``)."""
+    """``3 min 20 s``, ``45 s``, or ``0.4 s`` below 10 s (a short pause or limit)."""
     if seconds is None:
         return "–"
+    if seconds < 9.95:
+        return f"{seconds:.1f} s"
     minutes, rest = divmod(round(seconds), 60)
     return f"{minutes} min {rest} s" if minutes else f"{rest} s"
 
@@ -137,7 +144,7 @@ def _facts(report: SessionReport) -> list[tuple[str, str]]:
         (
             "Repetitions done",
             f"{total.repetitions} of {report.repetitions_planned} "
-            f"({report.blocks_planned} blocks × {per_block})",
+            f"({report.blocks_planned} blocks × {per_block})" + cut_short(total.cut_short),
         ),
         ("Therapist interventions", count(total.interventions)),
     ]
@@ -178,7 +185,7 @@ def _comparison(report: SessionReport) -> list[tuple[str, str, str, str]]:
 def _block_row(block: BlockReport) -> tuple[str, ...]:
     return (
         str(block.number),
-        str(block.repetitions),
+        f"{block.repetitions}" + (f" (+{block.cut_short} cut short)" if block.cut_short else ""),
         f"{number(block.assistance)} ± {number(block.assistance_sd)}",
         number(block.previous_assistance),
         f"{number(block.corner_error, scale=CM)} ± {number(block.corner_error_sd, scale=CM)}",
@@ -200,16 +207,22 @@ BLOCK_HEAD = (
 )
 
 
+def where(event: SafetyEvent) -> str:
+    """``"block 2, rep. 1 at 3.2 s"`` (counted from 1), or an en dash."""
+    if event.block is None:
+        return "–"
+    place = f"block {event.block}" + (f", rep. {event.repetition}" if event.repetition else "")
+    return place + (f" at {event.session_time:.1f} s" if event.session_time is not None else "")
+
+
 def _event_row(event: SafetyEvent) -> tuple[str, ...]:
-    where = f"block {event.iteration}, rep. {event.episode}" if event.iteration is not None else "–"
     return (
         clock(event.at).replace(" UTC", ""),
-        number(event.session_time, 1),
         event.what,
         event.who,
-        where,
+        where(event),
         span(event.duration),
-        event.reason or "–",
+        event.reason,
     )
 
 
@@ -300,14 +313,14 @@ def _safety(pdf: FPDF, report: SessionReport) -> None:
     pdf.set_line_width(0.2)
     _heading(pdf, "Safety events")
     if report.safety_events:
-        head = ("Time (UTC)", "Session [s]", "Event", "Who", "Where", "Lasted", "Reason")
+        head = ("Time (UTC)", "Event", "Who", "Where", "Lasted", "Reason")
         rows = [head, *(_event_row(e) for e in report.safety_events)]
-        _table(pdf, rows, (34, 18, 30, 30, 24, 16, 28))
+        _table(pdf, rows, (22, 27, 27, 27, 15, 62))
     else:
-        pdf.multi_cell(0, 5, "No pause, stop or emergency stop.", new_x="LMARGIN", new_y="NEXT")
+        text = "No pause, stop, emergency stop, fault or safety limit."
+        pdf.multi_cell(0, 5, text, new_x="LMARGIN", new_y="NEXT")
     pdf.set_font(FONT, "", 8)
-    note = SAFETY_NOTE.get(report.safety_source, f"Source: {report.safety_source}.")
-    pdf.multi_cell(0, 4, note, new_x="LMARGIN", new_y="NEXT")
+    pdf.multi_cell(0, 4, SAFETY_NOTE, new_x="LMARGIN", new_y="NEXT")
 
 
 def report_pdf(report: SessionReport) -> bytes:

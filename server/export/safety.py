@@ -1,13 +1,13 @@
-"""The "Safety events" of a session report, from incident records.
+"""The "Safety events" of a session report, from the session's incident record.
 
-:func:`safety_events` takes incident records in the shape of the incidents API
-(``GET /api/sessions/{id}/incidents`` items: ``id, kind, actor, actor_role, at,
-session_time, iteration, episode, reason_code, message, ended_at, duration``). Until that
-API is part of this service, :func:`lifecycle_incidents` builds such records from the
-session's lifecycle audit entries (pause, stop, e-stop, fault, interrupt), which already
-say who and when; they carry no block/repetition or reason code (``None``), and a pause ends
-at whatever comes next (resume, stop, e-stop, ...). When the incident store arrives, pass
-its items instead: nothing else in the report changes.
+Every incident (:class:`server.db.models.Incident`: pause, resume, stop, e-stop, the
+patient's "Stop now", fault, safety limit, interruption, link loss) becomes one row: what
+happened in plain words, who (the account's username and role, ``system`` or "the control
+worker"), when (wall time, and the control worker's sample time into the repetition), where
+(block and repetition, counted from 1), why (the incident's message, written for people) and
+how long it lasted. Pauses are recorded when they begin: a pause without ``ended_at`` lasts
+until the next incident that ends it (resume, stop, e-stop, Stop now, fault, interruption),
+or stays open. Safety limits and link losses carry their own end and duration.
 """
 
 from __future__ import annotations
@@ -15,113 +15,115 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime
-from typing import Any
 
-from server.db.models import AuditEntry
+from server.db.models import Incident
+from server.vocabulary import IncidentKind
 
-LIFECYCLE_KINDS = {
-    "session.pause": "pause",
-    "session.stop": "stop",
-    "session.estop": "estop",
-    "session.fault": "fault",
-    "session.interrupt": "interrupt",
-}
-KIND_TEXT = {
+KIND_WORDS: dict[IncidentKind, str] = {
     "pause": "paused",
+    "resume": "resumed",
     "stop": "stopped",
     "estop": "EMERGENCY STOP",
+    "patient_stop": "patient's Stop now",
     "fault": "fault (stopped by the system)",
-    "interrupt": "interrupted (server restart)",
+    "safety_limit": "safety limit",
+    "interrupted": "interrupted (server restart)",
+    "link_loss": "link lost",
 }
-ENDS_PAUSE = "session.resume"
+#: safety-limit reason codes in plain words (the message adds the figures)
+LIMIT_WORDS = {
+    "human_force_clamped": "a push was held at the force limit",
+    "corrective_force_cap": "the robot's assistance reached its force cap",
+    "reference_rejected": "a new path failed its safety check and was not used",
+}
+ENDS_PAUSE: frozenset[str] = frozenset(
+    {"resume", "stop", "estop", "patient_stop", "fault", "interrupted"}
+)
+NOT_A_PERSON = {"system": "system", "worker": "the control worker"}
 
 
 @dataclass(frozen=True)
 class SafetyEvent:
-    """One row of the report's safety section (``iteration``/``episode`` as stored)."""
+    """One row of the report's safety section (``block``/``repetition`` count from 1)."""
 
     kind: str
-    what: str  # plain words for the kind
-    who: str  # "ther (therapist)", or "system"
+    what: str  # plain words for the kind (and a safety limit's reason)
+    who: str  # "ther (therapist)", "system" or "the control worker"
     at: datetime
-    session_time: float | None  # [s] since the session started
-    iteration: int | None
-    episode: int | None
-    reason: str | None
+    session_time: float | None  # [s] the worker's sample time into the repetition
+    block: int | None
+    repetition: int | None
+    reason_code: str
+    reason: str  # the incident's message, for people
     ended_at: datetime | None
-    duration: float | None  # [s] e.g. how long a pause lasted
+    duration: float | None  # [s] how long it lasted (a pause, a limit, a link loss)
 
 
-def _who(actor: str | None, role: str | None) -> str:
-    if actor is None:
-        return "system"
-    return f"{actor} ({role})" if role else actor
+def who(incident: Incident, usernames: Mapping[int, str]) -> str:
+    """``"ther (therapist)"`` for an account, else ``"system"`` / ``"the control worker"``."""
+    if incident.actor_id is None:
+        return NOT_A_PERSON.get(incident.actor_role, incident.actor_role)
+    name = usernames.get(incident.actor_id, f"account {incident.actor_id}")
+    return f"{name} ({incident.actor_role})"
 
 
-def _reason(incident: Mapping[str, Any]) -> str | None:
-    parts = [str(p) for p in (incident.get("reason_code"), incident.get("message")) if p]
-    return ": ".join(parts) or None
+def _what(incident: Incident) -> str:
+    words = KIND_WORDS.get(incident.kind, incident.kind.replace("_", " "))
+    if incident.kind == "safety_limit" and incident.reason_code in LIMIT_WORDS:
+        return f"{words}: {LIMIT_WORDS[incident.reason_code]}"
+    return words
 
 
-def safety_events(incidents: Sequence[Mapping[str, Any]]) -> list[SafetyEvent]:
-    """Report rows, oldest first, from incident records (the incidents API shape)."""
-    rows = [
-        SafetyEvent(
-            kind=str(i["kind"]),
-            what=KIND_TEXT.get(str(i["kind"]), str(i["kind"]).replace("_", " ")),
-            who=_who(i.get("actor"), i.get("actor_role")),
-            at=i["at"],
-            session_time=i.get("session_time"),
-            iteration=i.get("iteration"),
-            episode=i.get("episode"),
-            reason=_reason(i),
-            ended_at=i.get("ended_at"),
-            duration=i.get("duration"),
+def pause_ends(incidents: Sequence[Incident]) -> dict[int, datetime]:
+    """When each pause (by incident id) ended: its ``ended_at``, else the ``at`` of the next
+    incident that ends a pause; open pauses are left out."""
+    ends: dict[int, datetime] = {}
+    open_pause: Incident | None = None
+    for incident in sorted(incidents, key=lambda i: (i.at, i.id)):
+        if open_pause is not None and incident.kind in ENDS_PAUSE:
+            ends[open_pause.id] = incident.at
+            open_pause = None
+        if incident.kind == "pause":
+            if incident.ended_at is not None:
+                ends[incident.id] = incident.ended_at
+            else:
+                open_pause = incident
+    return ends
+
+
+def _lasted(
+    incident: Incident, ends: Mapping[int, datetime]
+) -> tuple[datetime | None, float | None]:
+    if incident.kind != "pause" or incident.duration is not None:
+        return incident.ended_at, incident.duration
+    end = ends.get(incident.id)
+    return end, (end - incident.at).total_seconds() if end is not None else None
+
+
+def _from_one(index: int | None) -> int | None:
+    return None if index is None else index + 1
+
+
+def safety_events(incidents: Sequence[Incident], usernames: Mapping[int, str]) -> list[SafetyEvent]:
+    """Report rows, oldest first, from a session's incidents (``usernames``: account id ->
+    username of the accounts that acted)."""
+    ends = pause_ends(incidents)
+    rows = []
+    for incident in sorted(incidents, key=lambda i: (i.at, i.id)):
+        ended_at, duration = _lasted(incident, ends)
+        rows.append(
+            SafetyEvent(
+                kind=incident.kind,
+                what=_what(incident),
+                who=who(incident, usernames),
+                at=incident.at,
+                session_time=incident.session_time,
+                block=_from_one(incident.iteration),
+                repetition=_from_one(incident.episode) if incident.iteration is not None else None,
+                reason_code=incident.reason_code,
+                reason=incident.message,
+                ended_at=ended_at,
+                duration=duration,
+            )
         )
-        for i in incidents
-    ]
-    return sorted(rows, key=lambda r: r.at)
-
-
-def _incident(
-    entry: AuditEntry, roles: Mapping[int, str], started_at: datetime | None
-) -> dict[str, Any]:
-    since = (entry.time - started_at).total_seconds() if started_at else None
-    return {
-        "id": entry.id,
-        "kind": LIFECYCLE_KINDS[entry.action],
-        "actor": entry.actor,
-        "actor_role": roles.get(entry.actor_id) if entry.actor_id is not None else None,
-        "at": entry.time,
-        "session_time": since if since is not None and since >= 0 else None,
-        "iteration": None,
-        "episode": None,
-        "reason_code": None,
-        "message": entry.details.get("reason"),
-        "ended_at": None,
-        "duration": None,
-    }
-
-
-def _close(pause: dict[str, Any] | None, at: datetime) -> None:
-    if pause is not None:
-        pause["ended_at"] = at
-        pause["duration"] = (at - pause["at"]).total_seconds()
-
-
-def lifecycle_incidents(
-    entries: Sequence[AuditEntry], roles: Mapping[int, str], started_at: datetime | None
-) -> list[dict[str, Any]]:
-    """Incident records from a session's audit entries (oldest first); a pause ends at the
-    next resume, stop, e-stop, fault or interrupt (or stays open)."""
-    incidents: list[dict[str, Any]] = []
-    open_pause: dict[str, Any] | None = None
-    for entry in sorted(entries, key=lambda e: e.id):
-        if entry.action != ENDS_PAUSE and entry.action not in LIFECYCLE_KINDS:
-            continue
-        _close(open_pause, entry.time)
-        open_pause = None
-        if entry.action in LIFECYCLE_KINDS:
-            incidents.append(_incident(entry, roles, started_at))
-            open_pause = incidents[-1] if entry.action == "session.pause" else None
-    return incidents
+    return rows

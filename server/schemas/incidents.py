@@ -1,9 +1,11 @@
 """Incident schemas: ``GET /api/sessions/{id}/incidents`` and the session's newest incident.
 
 ``actor`` is the account id of the person who acted (null for ``system`` and ``worker``),
-``actor_role`` their role or ``system`` / ``worker``. ``at`` and ``ended_at`` are wall times
-(UTC); ``session_time`` is the control worker's sample time then, in seconds into the episode
-``episode`` of iteration ``iteration`` (all three null when no worker was live).
+``actor_name`` that account's username, ``actor_role`` their role or ``system`` /
+``worker``. ``at`` and ``ended_at`` are wall times (UTC); ``session_time`` is the control
+worker's sample time then, in seconds into the episode ``episode`` of iteration
+``iteration`` (0-based indices, as everywhere in the REST API; all three null when no
+worker was live).
 ``duration`` [s] is set for events that last (a safety limit engaged, a link loss).
 """
 
@@ -21,6 +23,7 @@ class IncidentPublic(PublicModel):
     id: int
     kind: IncidentKind
     actor: int | None
+    actor_name: str | None
     actor_role: ActorRole
     at: datetime
     session_time: float | None

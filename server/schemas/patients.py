@@ -95,7 +95,7 @@ class PatientLinkPublic(PublicModel):
 
 
 class SessionProgressPublic(PublicModel):
-    """One session's means over its stored repetitions (episodes).
+    """One session's means over its complete repetitions (episodes).
 
     Units: ``assistance`` = M1, the robot's mean corrective force [N] (lower is better);
     ``smoothness`` = M2, SPARC [1] (higher, i.e. closer to 0, is smoother); ``corner_error``
@@ -107,7 +107,8 @@ class SessionProgressPublic(PublicModel):
     date: datetime = Field(description="when the session started (created, if never started)")
     status: str
     method: str
-    repetitions: int = Field(description="stored repetitions (episodes)")
+    repetitions: int = Field(description="complete repetitions (episodes), those in the means")
+    cut_short: int = Field(description="repetitions a stop or e-stop cut short (in no mean)")
     assistance: float | None
     smoothness: float | None
     corner_error: float | None

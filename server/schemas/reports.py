@@ -1,8 +1,8 @@
 """Session-report schemas (``GET /api/sessions/{id}/report``; the PDF has the same content).
 
-Blocks are iterations and repetitions are episodes; ``number`` fields count from 1 (as on
-every screen and in every export). Units: assistance (M1) [N], smoothness (SPARC) [1],
-corner error [m], interventions [1], durations and session times [s].
+Blocks are iterations and repetitions are episodes; ``number``, ``block`` and ``repetition``
+count from 1 (as on every screen and in every export). Units: assistance (M1) [N],
+smoothness (SPARC) [1], corner error [m], interventions [1], durations and times [s].
 """
 
 from __future__ import annotations
@@ -13,11 +13,13 @@ from typing import Any
 from pydantic import Field
 
 from server.schemas.common import PublicModel
+from server.vocabulary import IncidentKind
 
 
 class BlockReportPublic(PublicModel):
     number: int = Field(description="block (iteration) number, from 1")
-    repetitions: int
+    repetitions: int = Field(description="complete repetitions: the means are over these")
+    cut_short: int = Field(description="repetitions a stop or e-stop cut short (in no number)")
     assistance: float | None = Field(description="mean M1 [N], lower is better")
     assistance_sd: float | None
     smoothness: float | None = Field(description="mean SPARC [1], higher is smoother")
@@ -29,7 +31,8 @@ class BlockReportPublic(PublicModel):
 
 
 class TotalsPublic(PublicModel):
-    repetitions: int
+    repetitions: int = Field(description="complete repetitions")
+    cut_short: int = Field(description="repetitions a stop or e-stop cut short (in no number)")
     assistance: float | None
     smoothness: float | None
     corner_error: float | None
@@ -43,16 +46,21 @@ class PreviousSessionPublic(PublicModel):
 
 
 class SafetyEventPublic(PublicModel):
-    kind: str = Field(description="pause, stop, estop, fault, interrupt, ...")
-    what: str
-    who: str
+    """One incident of the session (``GET /api/sessions/{id}/incidents``) in plain words."""
+
+    kind: IncidentKind
+    what: str = Field(description="the kind in plain words, e.g. 'EMERGENCY STOP'")
+    who: str = Field(description="'username (role)', 'system' or 'the control worker'")
     at: datetime
-    session_time: float | None = Field(description="[s] since the session started")
-    iteration: int | None
-    episode: int | None
-    reason: str | None
+    session_time: float | None = Field(
+        description="[s] the control worker's sample time into the repetition"
+    )
+    block: int | None = Field(description="block (iteration) number, from 1")
+    repetition: int | None = Field(description="repetition (episode) number, from 1")
+    reason_code: str = Field(description="stable code, e.g. 'emergency_stop'")
+    reason: str = Field(description="what happened and why, for people")
     ended_at: datetime | None
-    duration: float | None = Field(description="[s]")
+    duration: float | None = Field(description="[s] how long it lasted (pause, limit, link loss)")
 
 
 class OverlayPublic(PublicModel):
@@ -85,7 +93,6 @@ class SessionReportPublic(PublicModel):
     previous: PreviousSessionPublic | None = Field(
         description="the patient's previous session of the same task, for comparison"
     )
-    safety_events: list[SafetyEventPublic]
-    safety_source: str = Field(description="'incidents' or 'audit' (lifecycle audit log)")
+    safety_events: list[SafetyEventPublic] = Field(description="the incident record, oldest first")
     overlay: OverlayPublic | None
     generated_at: datetime

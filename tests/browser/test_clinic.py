@@ -4,8 +4,9 @@ the printable session report and its server-made PDF, the session list's Task co
 filters, a patient accepting an invitation code, and /docs rendering with no other origin.
 
 Sessions are seeded straight into the database (no control worker runs here): two ended
-triangle sessions of P-1 three days apart, with 2 blocks x 2 repetitions each, a pause and a
-stop in the audit log; a rectangle and a custom-polygon session that never started.
+triangle sessions of P-1 three days apart, with 2 blocks x 2 repetitions each, a pause, a
+resume and a stop on the incident record; a rectangle and a custom-polygon session that never
+started.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ from pypdf import PdfReader
 from sqlalchemy import update
 
 from control.tasks import named_task
+from server.api.routes.lifecycle import action_incident
+from server.db.crud.incidents import add_incident
 from server.db.crud.records import add_episode, add_iteration
 from server.db.crud.sessions import apply_transition, get_session
 from server.db.crud.users import get_user_by_username
@@ -78,6 +81,7 @@ def _new_session(live: Any, patient: str, **changes: Any) -> int:
 def _end(db: Any, sid: int, k: int, days_ago: int) -> None:
     """Run session ``sid`` on paper: started, 2 x 2 repetitions, a pause, a stop."""
     therapist = get_user_by_username(db, "ther")
+    assert therapist is not None
     row = get_session(db, sid, for_update=True)
     apply_transition(db, row, Transition.START, actor=therapist)
     db.commit()
@@ -87,9 +91,15 @@ def _end(db: Any, sid: int, k: int, days_ago: int) -> None:
     vias = [{"t": 3.1, "x": [0.55, -0.05], "source": "therapist"}]
     add_iteration(db, sid, 1, reference={"t": np.zeros(3)}, via_points=vias, metrics={})
     row = get_session(db, sid, for_update=True)
-    apply_transition(db, row, Transition.PAUSE, actor=therapist, reason="patient asked for a break")
-    apply_transition(db, row, Transition.RESUME, actor=therapist)
-    apply_transition(db, row, Transition.STOP, actor=therapist, reason="end of the hour")
+    for action, reason in (
+        (Transition.PAUSE, "patient asked for a break"),
+        (Transition.RESUME, None),
+        (Transition.STOP, "end of the hour"),
+    ):
+        apply_transition(db, row, action, actor=therapist, reason=reason)
+        incident = action_incident(action, therapist, reason, None)  # as the route records it
+        assert incident is not None
+        add_incident(db, sid, incident)
     start = utcnow() - timedelta(days=days_ago, minutes=12)
     db.execute(
         update(TherapySession)

@@ -267,6 +267,29 @@ def test_progress_has_one_point_per_started_session_and_task(
     assert own.json() == progress
 
 
+def test_progress_leaves_out_repetitions_a_stop_cut_short(
+    live: LiveServer, therapist: httpx.Client
+) -> None:
+    patient_id = _record(therapist)
+    session_id = _ran_session(live, therapist, patient_id)
+    complete = [
+        {"M1": 2.0 + k, "M2": -1.5, "keypoint_error": 0.01, "interventions": 1} for k in (0, 1)
+    ]
+    cut = {"M1": 90.0, "M2": -9.0, "keypoint_error": 0.5, "interventions": 7}  # would show
+    with live.db() as db:
+        for k, values in enumerate(complete):
+            add_episode(db, session_id, 0, k, values, sample_record(50), units=RECORD_UNITS)
+        add_episode(db, session_id, 0, 2, cut, sample_record(20), units=RECORD_UNITS, partial=True)
+        set_session_status(db, session_id, "stopped")
+    (task,) = therapist.get(f"/api/patients/{patient_id}/progress").json()["tasks"]
+    (point,) = task["sessions"]
+    assert (point["repetitions"], point["cut_short"]) == (2, 1)
+    assert point["assistance"] == pytest.approx(statistics.fmean(m["M1"] for m in complete))
+    assert point["smoothness"] == pytest.approx(-1.5)
+    assert point["corner_error"] == pytest.approx(0.01)
+    assert point["interventions"] == 2
+
+
 def test_session_list_filters_by_task_status_and_patient(
     live: LiveServer, therapist: httpx.Client
 ) -> None:

@@ -11,6 +11,7 @@ import statistics
 import numpy as np
 import pytest
 
+from server.db.crud.incidents import IncidentDraft, add_incident
 from server.db.crud.records import add_episode, add_iteration
 from tests.server.server_testkit import (
     RECORD_UNITS,
@@ -167,6 +168,45 @@ def test_fhir_export_is_a_bundle_of_observations_with_ucum_units(
     }
     assert all(v is not None for o in observations for v in o.values())
     assert len({e["fullUrl"] for e in bundle["entry"]}) == len(bundle["entry"])
+
+
+def test_fhir_incidents_and_a_cut_short_repetition_count_from_1_like_the_rest(
+    live: LiveServer, stored: int
+) -> None:
+    """Before: an incident's iteration/episode components were the 0-based indices (block 1
+    said 0) and its identifier the database id; a cut-short episode with metrics must not
+    be exported as results."""
+    client = live.as_user("therapist-a")
+    client.post(f"/api/sessions/{stored}/pause")
+    with live.db() as db:
+        add_episode(
+            db,
+            stored,
+            1,
+            3,
+            sample_metrics(1, 3),
+            sample_record(50),
+            units=RECORD_UNITS,
+            partial=True,
+        )
+        clamp = IncidentDraft(
+            "safety_limit", "human_force_clamped", "clamped", iteration=1, episode=2, duration=0.2
+        )
+        add_incident(db, stored, clamp)
+        db.commit()
+    bundle = client.get(f"/api/sessions/{stored}/export").json()
+    observations = [e["resource"] for e in bundle["entry"]]
+    safety = [o for o in observations if o["category"][0]["coding"][0]["code"] == "safety"]
+    assert [o["identifier"][0]["value"] for o in safety] == [
+        f"session-{stored}-incident-1",
+        f"session-{stored}-incident-2",
+    ]
+    parts = {c["code"]["text"]: c for c in safety[1]["component"]}
+    assert (parts["iteration"]["valueInteger"], parts["episode"]["valueInteger"]) == (2, 3)
+    assert parts["duration"]["valueQuantity"]["value"] == 0.2
+    results = [o for o in observations if o not in safety]
+    assert len(results) == 2 * 3 * 7  # nothing of the cut-short 4th repetition of block 2
+    assert not any("episode-4" in o["identifier"][0]["value"] for o in results)
 
 
 def test_summary_reports_progress_and_trends(live: LiveServer, stored: int) -> None:

@@ -1,6 +1,8 @@
 """The session report: refused while a session can still run; JSON and PDF with the blocks,
 the comparison with the previous session of the same task, the therapist interventions, the
-safety events (who paused, stopped, e-stopped, when) and the last block's figure."""
+safety events of the incident record (who paused, stopped, e-stopped, when, how long; safety
+limits and link losses with their reason) and the last block's figure. Repetitions a stop
+cut short are counted but in no number."""
 
 from __future__ import annotations
 
@@ -12,16 +14,18 @@ from typing import Any
 import httpx
 import pytest
 from pypdf import PdfReader
-from sqlalchemy import select
 
+from server.db.crud.incidents import IncidentDraft, add_incident, list_incidents
 from server.db.crud.records import add_episode, add_iteration, list_episodes
 from server.db.crud.sessions import set_session_status
-from server.db.models import AuditEntry
-from server.export.report_pdf import number
-from server.export.safety import lifecycle_incidents, safety_events
+from server.db.models import Incident
+from server.execution.incidents import link_loss
+from server.export.report_pdf import clock, number
+from server.export.safety import pause_ends, safety_events
 from tests.server.server_testkit import RECORD_UNITS, LiveServer, sample_record, session_body
 
 T0 = datetime(2026, 3, 1, 10, 0, tzinfo=UTC)
+CUT = {"M1": 99.0, "M2": -9.0, "keypoint_error": 0.5, "interventions": 40}  # would show
 
 
 def _metrics(session: int, iteration: int, episode: int) -> dict[str, Any]:
@@ -34,53 +38,90 @@ def _metrics(session: int, iteration: int, episode: int) -> dict[str, Any]:
     }
 
 
+def _store(live: LiveServer, sid: int, k: int) -> None:
+    """2 blocks x 2 complete repetitions, and a third one of block 2 cut short by a stop."""
+    with live.db() as db:
+        for i in range(2):
+            for j in range(2):
+                record = sample_record(60, seed=j)
+                add_episode(db, sid, i, j, _metrics(k, i, j), record, units=RECORD_UNITS)
+        add_episode(db, sid, 1, 2, CUT, sample_record(30), units=RECORD_UNITS, partial=True)
+        add_iteration(
+            db,
+            sid,
+            1,
+            reference={"t": sample_record(60)["t"]},
+            via_points=[
+                {"t": 0.0, "x": [0.4, -0.15], "source": "start"},
+                {"t": 2.5, "x": [0.52, 0.04], "source": "therapist"},
+            ],
+            metrics={},
+        )
+
+
+def _system_incidents(live: LiveServer, sid: int) -> None:
+    """What the control worker's driver records: a clamped push, then a link loss."""
+    began = datetime.now(UTC)
+    clamp = IncidentDraft(
+        "safety_limit",
+        "human_force_clamped",
+        "The therapist's browser force reached the worker's clamp of 30 N for 0.40 s; "
+        "no more than that was applied.",
+        session_time=2.5,
+        iteration=0,
+        episode=1,
+        duration=0.4,
+        at=began,
+    )
+    lost = began + timedelta(microseconds=1)
+    with live.db() as db:
+        add_incident(db, sid, clamp)
+        add_incident(db, sid, link_loss(lost, lost + timedelta(seconds=1.5), (1, 0), 3.25))
+        db.commit()
+
+
 @pytest.fixture
 def sessions(live: LiveServer) -> dict[str, int]:
-    """Two triangle sessions of one patient: the first completed, the second paused,
-    resumed and e-stopped by the patient after 2 blocks x 2 repetitions each."""
+    """Three triangle sessions of one patient: the first completed; the second stopped with
+    only a cut-short repetition; the third paused by the therapist ("patient tired"),
+    resumed, paused by the patient and e-stopped by the therapist, with a clamped push and a
+    link loss. The first and third have 2 blocks x 2 complete repetitions and a cut-short
+    third repetition of block 2."""
     live.add_user("therapist-a", "therapist")
     live.add_user("patient-a", "patient")
     patient_id = live.add_patient("therapist-a", "p-0042", "patient-a")
-    therapist = live.as_user("therapist-a")
+    therapist, patient = live.as_user("therapist-a"), live.as_user("patient-a")
     ids = {}
-    for k, name in enumerate(("previous", "current")):
-        body = session_body(patient_id, iterations=2, episodes=2)
+    for name in ("previous", "only_cut", "current"):
+        body = session_body(patient_id, iterations=2, episodes=3)
         ids[name] = therapist.post("/api/sessions", json=body).json()["id"]
         therapist.post(f"/api/sessions/{ids[name]}/start")
-        with live.db() as db:
-            for i in range(2):
-                for j in range(2):
-                    record = sample_record(60, seed=j)
-                    add_episode(db, ids[name], i, j, _metrics(k, i, j), record, units=RECORD_UNITS)
-            add_iteration(
-                db,
-                ids[name],
-                1,
-                reference={"t": sample_record(60)["t"]},
-                via_points=[
-                    {"t": 0.0, "x": [0.4, -0.15], "source": "start"},
-                    {"t": 2.5, "x": [0.52, 0.04], "source": "therapist"},
-                ],
-                metrics={},
-            )
+    _store(live, ids["previous"], 0)
+    _store(live, ids["current"], 1)
     with live.db() as db:
+        record = sample_record(30)
+        add_episode(db, ids["only_cut"], 0, 0, CUT, record, units=RECORD_UNITS, partial=True)
         set_session_status(db, ids["previous"], "completed")
-    therapist.post(f"/api/sessions/{ids['current']}/pause", json={"reason": "patient tired"})
-    therapist.post(f"/api/sessions/{ids['current']}/resume")
-    live.as_user("patient-a").post(f"/api/sessions/{ids['current']}/estop")
+    therapist.post(f"/api/sessions/{ids['only_cut']}/stop")
+    current = ids["current"]
+    therapist.post(f"/api/sessions/{current}/pause", json={"reason": "patient tired"})
+    therapist.post(f"/api/sessions/{current}/resume")
+    patient.post(f"/api/sessions/{current}/pause")
+    _system_incidents(live, current)
+    therapist.post(f"/api/sessions/{current}/estop", json={"reason": "arm slipped"})
     ids["patient"] = patient_id
     return ids
 
 
 def _block_means(live: LiveServer, session_id: int, key: str) -> list[float]:
     with live.db() as db:
-        episodes = list_episodes(db, session_id)
+        episodes = [e for e in list_episodes(db, session_id) if not e.partial]
     return [statistics.fmean(e.metrics[key] for e in episodes if e.iteration == i) for i in (0, 1)]
 
 
 def _totals(live: LiveServer, session_id: int, key: str) -> list[float]:
     with live.db() as db:
-        return [e.metrics[key] for e in list_episodes(db, session_id)]
+        return [e.metrics[key] for e in list_episodes(db, session_id) if not e.partial]
 
 
 def test_a_session_stopped_before_any_repetition_still_has_a_report(live: LiveServer) -> None:
@@ -92,6 +133,9 @@ def test_a_session_stopped_before_any_repetition_still_has_a_report(live: LiveSe
     client.post(f"/api/sessions/{session_id}/stop")
     body = client.get(f"/api/sessions/{session_id}/report").json()
     assert (body["blocks"], body["overlay"], body["totals"]["repetitions"]) == ([], None, 0)
+    assert [(e["kind"], e["who"]) for e in body["safety_events"]] == [
+        ("stop", "therapist-a (therapist)")
+    ]
     text = _pdf_text(client.get(f"/api/sessions/{session_id}/report.pdf"))
     assert "No repetition was stored." in text
     assert "0 of 6" in text
@@ -121,7 +165,7 @@ def test_report_compares_each_block_with_the_previous_session_of_the_task(
     before = _block_means(live, sessions["previous"], "M1")
     assert [b["assistance"] for b in body["blocks"]] == pytest.approx(now)
     assert [b["previous_assistance"] for b in body["blocks"]] == pytest.approx(before)
-    assert body["previous"]["session_id"] == sessions["previous"]
+    assert body["previous"]["session_id"] == sessions["previous"]  # not the cut-short one
     assert body["totals"]["repetitions"] == 4
     assert body["totals"]["interventions"] == sum(
         _totals(live, sessions["current"], "interventions")
@@ -133,22 +177,69 @@ def test_report_compares_each_block_with_the_previous_session_of_the_task(
     ]
 
 
-def test_safety_events_name_who_paused_and_e_stopped_and_when(
+def test_repetitions_cut_short_are_counted_but_in_no_number(
+    live: LiveServer, sessions: dict[str, int]
+) -> None:
+    body = live.as_user("therapist-a").get(f"/api/sessions/{sessions['current']}/report").json()
+    assert [(b["repetitions"], b["cut_short"]) for b in body["blocks"]] == [(2, 0), (2, 1)]
+    assert (body["totals"]["repetitions"], body["totals"]["cut_short"]) == (4, 1)
+    assert body["totals"]["assistance"] == pytest.approx(
+        statistics.fmean(_totals(live, sessions["current"], "M1"))
+    )
+    assert body["previous"]["totals"]["assistance"] == pytest.approx(
+        statistics.fmean(_totals(live, sessions["previous"], "M1"))
+    )
+    assert body["previous"]["totals"]["cut_short"] == 1
+    only_cut = live.as_user("therapist-a").get(f"/api/sessions/{sessions['only_cut']}/report")
+    (block,) = only_cut.json()["blocks"]
+    assert (block["repetitions"], block["cut_short"], block["assistance"]) == (0, 1, None)
+    assert only_cut.json()["overlay"] is None  # a cut-short path is no block's top view
+
+
+def test_safety_events_are_the_incident_record_with_who_when_and_how_long(
     live: LiveServer, sessions: dict[str, int]
 ) -> None:
     body = live.as_user("patient-a").get(f"/api/sessions/{sessions['current']}/report").json()
     events = body["safety_events"]
-    assert [(e["kind"], e["who"]) for e in events] == [
+    assert [(e["kind"], e["who"]) for e in events] == [  # in the order they happened
         ("pause", "therapist-a (therapist)"),
-        ("estop", "patient-a (patient)"),
+        ("resume", "therapist-a (therapist)"),
+        ("pause", "patient-a (patient)"),
+        ("safety_limit", "system"),
+        ("link_loss", "system"),
+        ("estop", "therapist-a (therapist)"),
     ]
-    assert events[0]["reason"] == "patient tired"
-    assert events[0]["duration"] >= 0
-    assert events[0]["ended_at"] is not None
-    assert body["safety_source"] == "audit"
+    by_kind: dict[str, list[dict[str, Any]]] = {}
+    for event in events:
+        by_kind.setdefault(event["kind"], []).append(event)
     with live.db() as db:
-        estop = db.scalars(select(AuditEntry).where(AuditEntry.action == "session.estop")).one()
-    assert datetime.fromisoformat(events[1]["at"]) == estop.time
+        stored = {i.kind: i for i in list_incidents(db, sessions["current"])}
+    resume_at, estop_at = stored["resume"].at, stored["estop"].at
+    first, second = by_kind["pause"]
+    assert "patient tired" in first["reason"]
+    assert datetime.fromisoformat(first["ended_at"]) == resume_at  # ended by the resume
+    assert first["duration"] == pytest.approx(
+        (resume_at - datetime.fromisoformat(first["at"])).total_seconds()
+    )
+    assert second["who"] == "patient-a (patient)"
+    assert datetime.fromisoformat(second["ended_at"]) == estop_at  # ended by the e-stop
+    (estop,) = by_kind["estop"]
+    assert (estop["what"], estop["reason_code"]) == ("EMERGENCY STOP", "emergency_stop")
+    assert datetime.fromisoformat(estop["at"]) == estop_at
+    assert "arm slipped" in estop["reason"]
+    (limit,) = by_kind["safety_limit"]
+    assert limit["what"] == "safety limit: a push was held at the force limit"
+    assert "clamp of 30 N" in limit["reason"]
+    assert (limit["block"], limit["repetition"], limit["session_time"]) == (1, 2, 2.5)
+    (loss,) = by_kind["link_loss"]
+    assert (loss["what"], loss["duration"], loss["block"], loss["repetition"]) == (
+        "link lost",
+        pytest.approx(1.5),
+        2,
+        1,
+    )
+    assert body["paused"] == pytest.approx(first["duration"] + second["duration"])
+    assert "safety_source" not in body
 
 
 def _pdf_text(response: httpx.Response) -> str:
@@ -167,25 +258,49 @@ def test_pdf_parses_and_shows_the_stored_numbers(
     assert "p-0042" in text
     assert "triangle" in text
     assert "proposed" in text
-    assert "4 of 4" in text  # repetitions done of planned
+    assert "4 of 6" in text  # complete repetitions of planned
+    assert "1 more cut short by a stop" in text
     for session in ("current", "previous"):
         for value in _block_means(live, sessions[session], "M1"):
             assert number(value) in text, f"assistance {value} of the {session} session"
         for value in _block_means(live, sessions[session], "keypoint_error"):
             assert number(value, scale=100) in text, f"corner error {value} m, {session}"
+    assert number(CUT["M1"]) not in text  # the cut-short repetition is in no number
     mean_now = statistics.fmean(_totals(live, sessions["current"], "M1"))
     mean_before = statistics.fmean(_totals(live, sessions["previous"], "M1"))
     assert f"{mean_now - mean_before:+.2f}" in text
     interventions = sum(_totals(live, sessions["current"], "interventions"))
     assert f"Therapist interventions {interventions:g}" in text
+
+
+def test_pdf_names_who_paused_and_e_stopped_and_when(
+    live: LiveServer, sessions: dict[str, int]
+) -> None:
+    text = _pdf_text(
+        live.as_user("therapist-a").get(f"/api/sessions/{sessions['current']}/report.pdf")
+    )
+    flat = " ".join(text.split())
     assert "Safety events" in text
-    assert "EMERGENCY STOP" in text
-    assert "patient-a (patient)" in text
-    assert "therapist-a" in text
-    assert "patient tired" in text
+    assert "EMERGENCY STOP" in flat
+    assert "therapist-a (therapist)" in flat
+    assert "patient-a (patient)" in flat
+    assert "patient tired" in flat
+    assert "arm slipped" in flat
+    assert "link lost" in flat
+    assert "block 1, rep. 2 at 2.5 s" in flat  # the clamped push, counted from 1
+    with live.db() as db:
+        moments = [i.at for i in list_incidents(db, sessions["current"])]
+    for moment in moments:
+        day, time = clock(moment).replace(" UTC", "").split()
+        assert day in flat
+        assert time in flat, f"the incident at {moment} is not in the PDF"
 
 
 def test_pdf_download_is_audited(live: LiveServer, sessions: dict[str, int]) -> None:
+    from sqlalchemy import select
+
+    from server.db.models import AuditEntry
+
     live.as_user("patient-a").get(f"/api/sessions/{sessions['current']}/report.pdf")
     with live.db() as db:
         entries = db.scalars(select(AuditEntry).where(AuditEntry.action == "session.report")).all()
@@ -194,51 +309,61 @@ def test_pdf_download_is_audited(live: LiveServer, sessions: dict[str, int]) -> 
     ]
 
 
-def test_safety_section_takes_incident_records_of_the_incidents_api_shape() -> None:
-    incident = {
-        "id": 7,
-        "kind": "link_loss",
-        "actor": None,
-        "actor_role": None,
-        "at": T0,
-        "session_time": 12.5,
-        "iteration": 2,
-        "episode": 1,
-        "reason_code": "link.timeout",
-        "message": "no input for 0.25 s",
-        "ended_at": T0 + timedelta(seconds=3),
-        "duration": 3.0,
+def _incident(number: int, kind: str, seconds: float, **fields: Any) -> Incident:
+    values: dict[str, Any] = {
+        "actor_id": 1,
+        "actor_role": "therapist",
+        "reason_code": kind,
+        "message": kind,
+        "iteration": None,
+        "episode": None,
+        "session_time": None,
+        "ended_at": None,
+        "duration": None,
     }
-    (event,) = safety_events([incident])
-    assert (event.kind, event.what, event.who) == ("link_loss", "link loss", "system")
-    assert event.reason == "link.timeout: no input for 0.25 s"
-    assert (event.iteration, event.episode, event.duration) == (2, 1, 3.0)
-
-
-def _entry(entry_id: int, action: str, seconds: float, actor_id: int | None = 1) -> AuditEntry:
-    return AuditEntry(
-        id=entry_id,
-        time=T0 + timedelta(seconds=seconds),
-        actor_id=actor_id,
-        actor="ther" if actor_id else None,
-        action=action,
-        target="session:1",
-        details={},
+    values.update(fields)
+    return Incident(
+        id=number, session_id=1, kind=kind, at=T0 + timedelta(seconds=seconds), **values
     )
 
 
 def test_a_pause_lasts_until_whatever_ends_it() -> None:
-    entries = [
-        _entry(1, "session.start", 0),
-        _entry(2, "session.pause", 10),
-        _entry(3, "session.resume", 25),
-        _entry(4, "session.pause", 40),
-        _entry(5, "session.stop", 44),
+    incidents = [
+        _incident(1, "pause", 10),
+        _incident(2, "resume", 25),
+        _incident(3, "pause", 40),
+        _incident(4, "safety_limit", 41, actor_id=None, actor_role="system"),  # ends nothing
+        _incident(5, "fault", 44, actor_id=None, actor_role="worker"),
+        _incident(6, "pause", 50),  # nothing ended it
     ]
-    incidents = lifecycle_incidents(entries, {1: "therapist"}, T0)
-    assert [(i["kind"], i["session_time"], i["duration"]) for i in incidents] == [
-        ("pause", 10.0, 15.0),
-        ("pause", 40.0, 4.0),
-        ("stop", 44.0, None),
+    assert pause_ends(incidents) == {1: T0 + timedelta(seconds=25), 3: T0 + timedelta(seconds=44)}
+    events = safety_events(incidents, {1: "ther"})
+    assert [(e.kind, e.duration) for e in events] == [
+        ("pause", 15.0),
+        ("resume", None),
+        ("pause", 4.0),
+        ("safety_limit", None),
+        ("fault", None),
+        ("pause", None),
     ]
-    assert {i["actor_role"] for i in incidents} == {"therapist"}
+    assert [e.who for e in events][3:5] == ["system", "the control worker"]
+    assert events[0].who == "ther (therapist)"
+
+
+def test_a_pause_with_its_own_end_keeps_it_and_places_count_from_one() -> None:
+    end = T0 + timedelta(seconds=3)
+    incidents = [
+        _incident(1, "pause", 0, ended_at=end, iteration=0, episode=2, session_time=1.25),
+        _incident(2, "stop", 9, actor_id=7),
+    ]
+    first, stop = safety_events(incidents, {})
+    assert (first.ended_at, first.duration) == (end, 3.0)
+    assert (first.block, first.repetition, first.session_time) == (1, 3, 1.25)
+    assert stop.who == "account 7 (therapist)"  # an account no longer known keeps its id
+
+
+def test_every_incident_kind_has_plain_words() -> None:
+    from server.export.safety import KIND_WORDS
+    from server.vocabulary import INCIDENT_KINDS
+
+    assert set(KIND_WORDS) == set(INCIDENT_KINDS)

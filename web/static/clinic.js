@@ -29,8 +29,14 @@ export function dateText(iso, withTime = true) {
   return withTime ? d.toLocaleString([], { dateStyle: "medium", timeStyle: "short" }) : d.toLocaleDateString([], { dateStyle: "medium" });
 }
 
+/** Date and time to the second (when something happened). */
+export function momentText(iso) {
+  return iso ? new Date(iso).toLocaleString([], { dateStyle: "medium", timeStyle: "medium" }) : "–";
+}
+
 export function durationText(seconds) {
   if (seconds === null || seconds === undefined) return "–";
+  if (seconds < 9.95) return `${seconds.toFixed(1)} s`; // a short pause or limit
   const total = Math.round(seconds);
   const min = Math.floor(total / 60);
   return min ? `${min} min ${total % 60} s` : `${total} s`;

@@ -4,8 +4,9 @@
 
 import { api, h, mount } from "./api.js";
 import { pathChart } from "./charts.js";
-import { METRICS, changeText, dateText, durationText, metricText } from "./clinic.js";
+import { METRICS, changeText, dateText, durationText, metricText, momentText } from "./clinic.js";
 import { requireLogin, setupLinkIndicator, showAccount } from "./shell.js";
+import { cutShortText, placeText } from "./words.js";
 
 const main = document.getElementById("main");
 const LOWER_IS_BETTER = { assistance: true, corner_error: true, smoothness: false };
@@ -28,7 +29,7 @@ function factsTable(r) {
     ["Date", dateText(r.date), "fact-date"], ["Task", r.task, "fact-task"], ["Method", r.method, "fact-method"],
     ["Status", r.status + (r.status_reason ? `: ${r.status_reason}` : ""), "fact-status"],
     ["Duration", `${durationText(r.duration)} (paused ${durationText(r.paused)})`, "fact-duration"],
-    ["Repetitions done", `${r.totals.repetitions} of ${r.repetitions_planned} (${r.blocks_planned} blocks × ${perBlock})`, "fact-repetitions"],
+    ["Repetitions done", `${r.totals.repetitions} of ${r.repetitions_planned} (${r.blocks_planned} blocks × ${perBlock})${r.totals.cut_short ? `; ${cutShortText(r.totals.cut_short)}` : ""}`, "fact-repetitions"],
     ["Therapist interventions", metricText("interventions", r.totals.interventions), "fact-interventions"],
   ];
   return table(null, rows.map(([k, v, id]) => h("tr", {}, h("th", { scope: "row" }, k), h("td", { id }, v))), { class: "facts" });
@@ -63,13 +64,13 @@ function blocks(r) {
   const head = [["Block", ""], ["Repetitions", "num"], ["Robot assistance [N]", "num"], ["previous", "num"],
     ["Corner error [cm]", "num"], ["previous", "num"], ["Smoothness (SPARC)", "num"], ["Therapist interventions", "num"]];
   const rows = r.blocks.map((b) => h("tr", { "data-block": b.number },
-    h("td", {}, `Block ${b.number}`), h("td", { class: "num" }, b.repetitions),
+    h("td", {}, `Block ${b.number}`), h("td", { class: "num" }, b.repetitions, b.cut_short ? h("span", { class: "cut-short", title: cutShortText(b.cut_short) }, ` (+${b.cut_short} cut short)`) : null),
     h("td", { class: "num" }, withSd("assistance", b.assistance, b.assistance_sd)), h("td", { class: "num" }, metricText("assistance", b.previous_assistance)),
     h("td", { class: "num" }, withSd("corner_error", b.corner_error, b.corner_error_sd)), h("td", { class: "num" }, metricText("corner_error", b.previous_corner_error)),
     h("td", { class: "num" }, metricText("smoothness", b.smoothness)), h("td", { class: "num" }, metricText("interventions", b.interventions))));
   return h("section", {}, h("h3", {}, "Per block (mean ± SD over the block's repetitions)"),
     table(head, rows, { id: "report-blocks" }),
-    h("p", { class: "hint" }, "previous = the same block in the previous session of this task. Robot assistance: the robot's mean corrective force (lower is better). Corner error: distance to the task's corners (lower is better). Smoothness: SPARC (higher is smoother)."));
+    h("p", { class: "hint" }, "Repetitions: those that ran to their end; a repetition cut short by a stop is kept as evidence but is in no result. previous = the same block in the previous session of this task. Robot assistance: the robot's mean corrective force (lower is better). Corner error: distance to the task's corners (lower is better). Smoothness: SPARC (higher is smoother)."));
 }
 
 /** The exercise area: the drawn points plus a margin, inside the workspace box [m]. */
@@ -97,20 +98,16 @@ function figure(r, workspace) {
 }
 
 function safety(r) {
-  const source = r.safety_source === "audit"
-    ? "Source: the session's lifecycle audit log (who paused, stopped or e-stopped, and when); block and repetition are not recorded there."
-    : "Source: the session's incident record.";
   const rows = r.safety_events.map((e) => h("tr", { "data-kind": e.kind },
-    h("td", {}, dateText(e.at)), h("td", { class: "num" }, e.session_time === null ? "–" : `${e.session_time.toFixed(1)} s`),
-    h("td", {}, h("strong", {}, e.what)), h("td", {}, e.who),
-    h("td", {}, e.iteration === null ? "–" : `block ${e.iteration}, repetition ${e.episode}`),
+    h("td", {}, momentText(e.at)), h("td", {}, h("strong", {}, e.what)), h("td", {}, e.who),
+    h("td", {}, placeText(e.block, e.repetition, e.session_time) || "–"),
     h("td", {}, durationText(e.duration)), h("td", {}, e.reason || "–")));
   return h("section", { class: "safety", id: "report-safety", "aria-labelledby": "safety-title" },
     h("h3", { id: "safety-title" }, "Safety events"),
     rows.length
-      ? table([["When", ""], ["Session time", "num"], ["Event", ""], ["Who", ""], ["Where", ""], ["Lasted", ""], ["Reason", ""]], rows, { id: "report-events" })
-      : h("p", { id: "report-no-events" }, "No pause, stop or emergency stop in this session."),
-    h("p", { class: "hint" }, source));
+      ? table([["When", ""], ["Event", ""], ["Who", ""], ["Where", ""], ["Lasted", ""], ["Reason", ""]], rows, { id: "report-events" })
+      : h("p", { id: "report-no-events" }, "No pause, stop, emergency stop, fault or safety limit in this session."),
+    h("p", { class: "hint" }, "From the session's incident record. Where: block and repetition (from 1) and the time into that repetition. A pause lasts until the session was resumed or stopped."));
 }
 
 function toolbar(id, account) {

@@ -110,3 +110,82 @@ function humanField(loc) {
 function capital(text) {
   return text ? text.charAt(0).toUpperCase() + text.slice(1) : text;
 }
+
+// ------------------------------------------------------------------ incidents
+// An incident (GET /api/sessions/{id}/incidents) in plain words: what happened, who, when,
+// where (block and repetition from 1; the API's iteration/episode are 0-based) and why.
+
+const INCIDENT_WHAT = {
+  pause: "Paused", resume: "Resumed", stop: "Stopped", estop: "EMERGENCY STOP", patient_stop: "Patient's Stop now",
+  fault: "Fault (stopped by the system)", safety_limit: "Safety limit", interrupted: "Interrupted (server restart)", link_loss: "Link lost",
+};
+const INCIDENT_VERB = {
+  pause: "paused", resume: "resumed", stop: "stopped", estop: "e-stopped", patient_stop: "Stop now",
+  fault: "faulted", safety_limit: "safety limit", interrupted: "interrupted", link_loss: "link lost",
+};
+const LIMIT_WHAT = {
+  human_force_clamped: "a push was held at the force limit",
+  corrective_force_cap: "the robot's assistance reached its force cap",
+  reference_rejected: "a new path failed its safety check and was not used",
+};
+const ENDS_PAUSE = ["resume", "stop", "estop", "patient_stop", "fault", "interrupted"];
+export const ABNORMAL_END = ["stopped", "faulted", "interrupted"]; // a status that needs its reason shown
+
+/** "Safety limit: a push was held at the force limit", "EMERGENCY STOP", ... */
+export function incidentWhat(i) {
+  const what = INCIDENT_WHAT[i.kind] || i.kind.replace(/_/g, " ");
+  return i.kind === "safety_limit" && LIMIT_WHAT[i.reason_code] ? `${what}: ${LIMIT_WHAT[i.reason_code]}` : what;
+}
+
+/** "ther1 (therapist)", "the system" or "the control worker". */
+export function incidentWho(i) {
+  if (i.actor === null || i.actor === undefined) return i.actor_role === "worker" ? "the control worker" : "the system";
+  return `${i.actor_name || `account ${i.actor}`} (${i.actor_role})`;
+}
+
+/** "block 2, repetition 1 at 3.2 s" from 1-based numbers; "" when not known. */
+export function placeText(block, repetition, seconds) {
+  if (block === null || block === undefined) return "";
+  const rep = repetition === null || repetition === undefined ? "" : `, repetition ${repetition}`;
+  return `block ${block}${rep}${Number.isFinite(seconds) ? ` at ${seconds.toFixed(1)} s` : ""}`;
+}
+
+/** Where an incident happened, from the API's 0-based iteration and episode. */
+export function incidentWhere(i) {
+  if (i.iteration === null || i.iteration === undefined) return "";
+  return placeText(i.iteration + 1, i.episode === null || i.episode === undefined ? null : i.episode + 1, i.session_time);
+}
+
+/** "12:03" today, "3 Mar, 12:03" on another day. */
+export function clockText(iso, seconds = false) {
+  const d = new Date(iso);
+  const time = d.toLocaleTimeString([], { hour: "2-digit", minute: "2-digit", second: seconds ? "2-digit" : undefined });
+  return d.toDateString() === new Date().toDateString() ? time : `${d.toLocaleDateString([], { day: "numeric", month: "short" })}, ${time}`;
+}
+
+/** The session list's short line: "e-stopped by ther1 12:03". */
+export function incidentLine(i) {
+  const by = i.actor === null || i.actor === undefined ? (i.actor_role === "worker" ? " by the control worker" : "") : ` by ${i.actor_name || `account ${i.actor}`}`;
+  const limit = i.kind === "safety_limit" && LIMIT_WHAT[i.reason_code] ? ` (${LIMIT_WHAT[i.reason_code]})` : "";
+  return `${INCIDENT_VERB[i.kind] || i.kind}${limit}${by} ${clockText(i.at)}`;
+}
+
+/** How long each pause lasted [s] (by incident id): to its ended_at, else to the next incident
+ * that ends a pause (resume, stop, e-stop, Stop now, fault, interruption); open pauses: none. */
+export function pauseDurations(items) {
+  const out = new Map();
+  let open = null;
+  for (const i of [...items].sort((a, b) => Date.parse(a.at) - Date.parse(b.at) || a.id - b.id)) {
+    if (open && ENDS_PAUSE.includes(i.kind)) { out.set(open.id, (Date.parse(i.at) - Date.parse(open.at)) / 1000); open = null; }
+    if (i.kind === "pause") {
+      if (i.ended_at) out.set(i.id, (Date.parse(i.ended_at) - Date.parse(i.at)) / 1000);
+      else open = i;
+    }
+  }
+  return out;
+}
+
+/** "1 repetition cut short by a stop (kept as evidence, in no result)" or "". */
+export function cutShortText(n) {
+  return n ? `${n} repetition${n === 1 ? "" : "s"} cut short by a stop (kept as evidence, in no result)` : "";
+}

@@ -12,15 +12,14 @@ from server.api.deps import ClinicalUser, DbDep, VisibleSession
 from server.api.errors import ApiError
 from server.db.arrays import RecordCorruptError
 from server.db.audit import append_audit
-from server.db.crud.lifecycle_log import roles_of, session_lifecycle_entries
+from server.db.crud.incidents import list_incidents
 from server.db.crud.records import episode_record, get_episode, get_iteration, list_episodes
 from server.db.crud.sessions import previous_session
-from server.db.crud.users import get_user
+from server.db.crud.users import get_user, usernames
 from server.db.models import Episode, TherapySession
 from server.db.types import utcnow
-from server.export.report import Overlay, SessionReport, overlay, session_report
+from server.export.report import Overlay, SessionReport, complete, overlay, session_report
 from server.export.report_pdf import report_pdf
-from server.export.safety import ENDS_PAUSE, LIFECYCLE_KINDS, lifecycle_incidents
 from server.schemas.common import ERROR_RESPONSES
 from server.schemas.reports import SessionReportPublic
 
@@ -34,20 +33,14 @@ PDF_CONTENT: dict[int | str, dict[str, object]] = {
 }
 
 
-def session_incidents(db: Session, row: TherapySession) -> list[dict[str, object]]:
-    """The session's safety incidents in the incidents-API shape; from the lifecycle audit
-    entries until the incident store is part of the service (see ``server.export.safety``)."""
-    entries = session_lifecycle_entries(db, row.id, [*LIFECYCLE_KINDS, ENDS_PAUSE])
-    roles = roles_of(db, [e.actor_id for e in entries if e.actor_id is not None])
-    return lifecycle_incidents(entries, roles, row.started_at)
-
-
 def _last_block(db: Session, row: TherapySession, episodes: Sequence[Episode]) -> Overlay | None:
-    if not episodes:
+    """The top view of the last block with complete repetitions (cut-short ones are left out)."""
+    done = complete(episodes)
+    if not done:
         return None
-    last = max(e.iteration for e in episodes)
+    last = max(e.iteration for e in done)
     records = []
-    for ep in (e for e in episodes if e.iteration == last):
+    for ep in (e for e in done if e.iteration == last):
         stored = get_episode(db, row.id, ep.iteration, ep.index)
         if stored is None:
             continue
@@ -70,13 +63,14 @@ def build_report(db: Session, row: TherapySession) -> SessionReport:
     episodes = list_episodes(db, row.id)
     prior = previous_session(db, row)
     therapist = get_user(db, row.therapist_id)
+    incidents = list_incidents(db, row.id)
     return session_report(
         row,
         episodes,
         therapist=therapist.username if therapist is not None else f"user {row.therapist_id}",
         previous=(prior, list_episodes(db, prior.id)) if prior else None,
-        incidents=session_incidents(db, row),
-        safety_source="audit",
+        incidents=incidents,
+        usernames=usernames(db, [i.actor_id for i in incidents]),
         overlay=_last_block(db, row, episodes),
         now=utcnow(),
     )
@@ -84,8 +78,8 @@ def build_report(db: Session, row: TherapySession) -> SessionReport:
 
 @router.get("/api/sessions/{session_id}/report")
 def report(row: VisibleSession, db: DbDep) -> SessionReportPublic:
-    """The report's content: blocks with the previous session's values, safety events and
-    the last block's top view (for ``/app/report?session=<id>``)."""
+    """The report's content: blocks with the previous session's values, the safety events
+    of the incident record and the last block's top view (for ``/app/report?session=<id>``)."""
     return SessionReportPublic.model_validate(build_report(db, row))
 
 

@@ -132,8 +132,13 @@ def sessions_of_patient(db: Session, patient_id: int) -> Sequence[TherapySession
 
 
 def previous_session(db: Session, row: TherapySession) -> TherapySession | None:
-    """The patient's newest earlier session of the same task that stored repetitions."""
-    has_episodes = select(Episode.id).where(Episode.session_id == TherapySession.id).exists()
+    """The patient's newest earlier session of the same task that stored complete
+    repetitions (one whose every repetition was cut short has no numbers to compare)."""
+    has_episodes = (
+        select(Episode.id)
+        .where(Episode.session_id == TherapySession.id, Episode.partial.is_(False))
+        .exists()
+    )
     query = (
         select(TherapySession)
         .where(

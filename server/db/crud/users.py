@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
@@ -30,6 +30,15 @@ def create_user(db: Session, username: str, role: Role, password_hash: str) -> U
 
 def get_user(db: Session, user_id: int) -> User | None:
     return db.get(User, user_id)
+
+
+def usernames(db: Session, user_ids: Iterable[int | None]) -> dict[int, str]:
+    """The username of each account id (``None`` and unknown ids are left out)."""
+    ids = sorted({i for i in user_ids if i is not None})
+    if not ids:
+        return {}
+    rows = db.execute(select(User.id, User.username).where(User.id.in_(ids)))
+    return {row.id: row.username for row in rows}
 
 
 def get_user_by_username(db: Session, username: str) -> User | None:
