@@ -19,16 +19,16 @@ from datetime import datetime
 from server.db.models import Incident
 from server.vocabulary import IncidentKind
 
-KIND_WORDS: dict[IncidentKind, str] = {
-    "pause": "paused",
-    "resume": "resumed",
-    "stop": "stopped",
+KIND_WORDS: dict[IncidentKind, str] = {  # as the session page says them (web/static/words.js)
+    "pause": "Paused",
+    "resume": "Resumed",
+    "stop": "Stopped",
     "estop": "EMERGENCY STOP",
-    "patient_stop": "patient's Stop now",
-    "fault": "fault (stopped by the system)",
-    "safety_limit": "safety limit",
-    "interrupted": "interrupted (server restart)",
-    "link_loss": "link lost",
+    "patient_stop": "Patient's Stop now",
+    "fault": "Fault (stopped by the system)",
+    "safety_limit": "Safety limit",
+    "interrupted": "Interrupted (server restart)",
+    "link_loss": "Link lost",
 }
 #: safety-limit reason codes in plain words (the message adds the figures)
 LIMIT_WORDS = {

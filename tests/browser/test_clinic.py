@@ -14,6 +14,7 @@ from __future__ import annotations
 import io
 import re
 import statistics
+from dataclasses import replace
 from datetime import timedelta
 from typing import Any
 
@@ -91,16 +92,16 @@ def _end(db: Any, sid: int, k: int, days_ago: int) -> None:
     vias = [{"t": 3.1, "x": [0.55, -0.05], "source": "therapist"}]
     add_iteration(db, sid, 1, reference={"t": np.zeros(3)}, via_points=vias, metrics={})
     row = get_session(db, sid, for_update=True)
-    for action, reason in (
-        (Transition.PAUSE, "patient asked for a break"),
-        (Transition.RESUME, None),
-        (Transition.STOP, "end of the hour"),
+    start = utcnow() - timedelta(days=days_ago, minutes=12)
+    for action, reason, minute in (
+        (Transition.PAUSE, "patient asked for a break", 4),
+        (Transition.RESUME, None, 6),
+        (Transition.STOP, "end of the hour", 10),
     ):
         apply_transition(db, row, action, actor=therapist, reason=reason)
         incident = action_incident(action, therapist, reason, None)  # as the route records it
         assert incident is not None
-        add_incident(db, sid, incident)
-    start = utcnow() - timedelta(days=days_ago, minutes=12)
+        add_incident(db, sid, replace(incident, at=start + timedelta(minutes=minute)))
     db.execute(
         update(TherapySession)
         .where(TherapySession.id == sid)
@@ -228,9 +229,11 @@ def test_report_page_prints_and_downloads_the_server_pdf(
         assert page.inner_text("#fact-patient") == "P-1"
         assert page.locator("#report-blocks tbody tr").count() == 2
         events = page.inner_text("#report-events")
-        assert "paused" in events
-        assert "stopped" in events
+        assert "Paused" in events
+        assert "Resumed" in events
+        assert "Stopped" in events
         assert "ther (therapist)" in events
+        assert "2 min 0 s" in events  # the pause, ended by the resume
         assert page.locator("#report-figure svg .path").count() >= 4  # 2 reps, task, guidance
         keep("clinic_report.png", page.screenshot(full_page=True))
 

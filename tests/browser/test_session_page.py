@@ -7,12 +7,17 @@ one viser page at a time).
   block's corrections are then said in plain words, Esc e-stops with an immediate
   acknowledgement, and nothing live stays on screen after the stop;
 * the patient page keeps its status and progress current across pause, resume and stop,
-  acknowledges Stop now at once, and the blue target ball shows around the handle.
+  acknowledges Stop now at once and then as an incident on the record, and the blue target
+  ball shows around the handle;
+* a pause and an e-stop pressed on the session page are listed there as safety events (what,
+  who, when, where, how long), the cut-short repetition is marked, and the session list and
+  the report show the same incidents.
 """
 
 from __future__ import annotations
 
 import io
+import re
 import time
 from typing import Any
 
@@ -217,7 +222,104 @@ def test_the_patient_page_stays_current_across_pause_resume_and_stop(
         assert _until(page, lambda s: s[0] == "stopped")[0] == "stopped"
         page.wait_for_selector("#ended-text", timeout=15_000)
         assert "you can let go now" in page.inner_text("#ended-text").lower()
+        page.wait_for_selector("#stop-recorded", timeout=15_000)  # the stop is on the record
+        assert "Your Stop now is on the record" in page.inner_text("#stop-recorded")
         keep("patient_page_stopped.png", page.screenshot(full_page=True))
     finally:
         context.close()
         ther.post(f"/api/sessions/{sid}/stop")
+
+
+def _incident(live: Any, sid: int, kind: str) -> dict[str, Any]:
+    items = live.as_user("ther").get(f"/api/sessions/{sid}/incidents").json()["items"]
+    return next(i for i in items if i["kind"] == kind)
+
+
+def _until_partial_stored(live: Any, sid: int, timeout: float = 30.0) -> None:
+    """Until the driver stored the e-stopped repetition (as partial) and its incidents."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        body = live.as_user("ther").get(f"/api/sessions/{sid}/metrics").json()
+        if any(e["partial"] for r in body["iterations"] for e in r["episodes"]):
+            time.sleep(1.0)  # its safety-limit incidents, if any, follow in their own commit
+            return
+        time.sleep(0.3)
+    raise AssertionError(f"session {sid} stored no cut-short repetition")
+
+
+def _row_cells(page: Any, kind: str) -> list[str]:
+    selector = f"#safety-events-table tr[data-kind='{kind}'] td"
+    return list(page.eval_on_selector_all(selector, "tds => tds.map((td) => td.innerText)"))
+
+
+def test_a_pause_and_an_e_stop_are_listed_on_the_session_page_the_list_and_the_report(
+    browser: Any, live: Any
+) -> None:
+    sid = _start(live, "P-1", iterations=1, episodes=3)
+    context = browser.new_context(
+        viewport={"width": 1280, "height": 900}, timezone_id="UTC", locale="en-GB"
+    )
+    context.add_init_script("localStorage.setItem('telerehab.viewer', 'off')")  # no 3D view
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    try:
+        log_in(page, live.base_url, "ther")
+        page.wait_for_selector("#sessions-title")
+        page.goto(f"{live.base_url}/app/#/session/{sid}")
+        page.wait_for_selector("#safety-events-list")
+        wait_for_phase(live.runner, sid)
+        page.wait_for_selector("#safety-pause:not([disabled])", timeout=20_000)
+        assert page.inner_text("#safety-events-list").startswith("None so far")
+        page.click("#safety-pause")
+        page.wait_for_selector("#safety-ack[data-kind='done']", timeout=20_000)
+        page.wait_for_selector("#safety-events-table tr[data-kind='pause']", timeout=10_000)
+        assert _status(live, sid) == "paused"
+        time.sleep(1.2)  # the pause lasts a little over a second
+        page.click("#safety-estop")
+        page.wait_for_selector("#safety-ack:has-text('Stopped')", timeout=20_000)
+        page.wait_for_selector("#safety-events-table tr[data-kind='estop']", timeout=10_000)
+        pause, estop = _incident(live, sid, "pause"), _incident(live, sid, "estop")
+        when, what, who, where, lasted, why = _row_cells(page, "pause")
+        assert (what, who) == ("Paused", "ther (therapist)")
+        assert when == pause["at"][11:19], (when, pause["at"])  # HH:MM:SS (UTC)
+        assert where.startswith("block 1, repetition 1 at "), where
+        assert re.fullmatch(r"[1-9]\.\d s", lasted), f"the pause lasted {lasted!r}"
+        assert why == "Paused by the therapist."
+        when, what, who, where, lasted, why = _row_cells(page, "estop")
+        assert (what, who, when) == ("EMERGENCY STOP", "ther (therapist)", estop["at"][11:19])
+        assert where.startswith("block 1, repetition 1 at "), where
+        keep("session_safety_events.png", page.locator("#safety-events").screenshot())
+
+        _until_partial_stored(live, sid)
+        page.wait_for_selector("tr[data-partial='true']", timeout=15_000)
+        assert "cut short by a stop" in page.inner_text("tr[data-partial='true']")
+        keep("session_cut_short.png", page.screenshot(full_page=True))
+
+        page.goto(f"{live.base_url}/app/#/sessions")
+        row = page.wait_for_selector(f"tr[data-session='{sid}'] td.incidents")
+        session = live.as_user("ther").get(f"/api/sessions/{sid}").json()
+        cell = row.inner_text()
+        assert f"{session['incident_count']} incidents" in cell
+        last = session["last_incident"]
+        if last["kind"] == "estop":  # unless a safety limit of the stopped repetition came last
+            assert f"last: e-stopped by ther {last['at'][11:16]}" in cell, cell
+        reason = page.inner_text(f"tr[data-session='{sid}'] .status-reason")
+        assert "(emergency_stop)" in reason, reason
+        keep("dashboard_sessions_incidents.png", page.screenshot())
+
+        page.goto(f"{live.base_url}/app/report?session={sid}")
+        page.wait_for_selector("#report-events")
+        kinds = page.eval_on_selector_all(
+            "#report-events tr[data-kind]", "rs => rs.map(r => r.dataset.kind)"
+        )
+        assert kinds[:2] == ["pause", "estop"], kinds
+        events = page.inner_text("#report-events")
+        assert events.count("ther (therapist)") >= 2
+        assert "EMERGENCY STOP" in events
+        assert "(+1 cut short)" in page.inner_text("#report-blocks")
+        keep("clinic_report_incidents.png", page.screenshot(full_page=True))
+        assert errors == []
+    finally:
+        context.close()
+        live.as_user("ther").post(f"/api/sessions/{sid}/stop")

@@ -15,12 +15,12 @@ import os
 import stat
 
 import pytest
-from server_testkit import LiveServer, session_body
 from sqlalchemy import select, text
 
 from server.db.audit import ensure_head
 from server.db.models import AuditEntry
 from server.db.types import iso_z
+from tests.server.server_testkit import LiveServer, session_body
 
 
 @pytest.fixture

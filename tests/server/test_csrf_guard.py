@@ -8,7 +8,8 @@ foreign page could create records in the victim's name.
 from __future__ import annotations
 
 import pytest
-from server_testkit import PASSWORD, LiveServer
+
+from tests.server.server_testkit import PASSWORD, LiveServer
 
 FOREIGN = {"Origin": "https://evil.example"}
 

@@ -9,7 +9,8 @@ import stat
 from pathlib import Path
 
 import pytest
-from server_testkit import make_settings, run_server
+
+from tests.server.server_testkit import make_settings, run_server
 
 
 def _mode(path: Path) -> int:

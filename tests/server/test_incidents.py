@@ -24,9 +24,15 @@ from typing import Any
 import httpx
 import pytest
 import websockets
-from server_testkit import LiveServer, make_settings, run_server
-from server_testkit import session_body as plain_body
-from service_kit import (
+
+import policy
+from server.db.crud.incidents import list_incidents
+from server.db.crud.records import list_episodes
+from server.db.crud.sessions import mark_running_sessions_interrupted
+from server.therapy import algorithm
+from tests.server.server_testkit import LiveServer, make_settings, run_server
+from tests.server.server_testkit import session_body as plain_body
+from tests.server.service_kit import (
     FINAL,
     create_and_start,
     manager,
@@ -35,14 +41,6 @@ from service_kit import (
     session_body,
     wait_for,
 )
-
-import policy
-from server.db.crud.incidents import list_incidents
-from server.db.crud.patients import create_patient
-from server.db.crud.records import list_episodes
-from server.db.crud.sessions import mark_running_sessions_interrupted
-from server.db.crud.users import get_user_by_username
-from server.therapy import algorithm
 
 pytestmark = pytest.mark.timeout(300)
 REALTIME = {"pace": "realtime", "iterations": 1, "episodes": 3}
@@ -53,13 +51,8 @@ def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     tmp = tmp_path_factory.mktemp("incidents")
     with run_service(make_settings(tmp, None)) as live:
         live.add_user("ther-i", "therapist")
-        account = live.add_user("pat-i", "patient")
-        with live.db() as db:
-            therapist = get_user_by_username(db, "ther-i")
-            assert therapist is not None
-            record = create_patient(db, "INC-1", therapist, account)
-            db.commit()
-            live.tokens["patient_id"] = str(record.id)
+        live.add_user("pat-i", "patient")
+        live.tokens["patient_id"] = str(live.add_patient("ther-i", "INC-1", "pat-i"))
         yield live
 
 

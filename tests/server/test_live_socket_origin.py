@@ -17,10 +17,10 @@ from typing import Any
 import httpx
 import pytest
 import websockets
-from server_testkit import PASSWORD, LiveServer, session_body
 
 from server.db.crud.patients import create_patient
 from server.db.crud.users import get_user_by_username
+from tests.server.server_testkit import PASSWORD, LiveServer, session_body
 
 FOREIGN = "http://evil.example"
 FORCE = {"type": "force", "fx": 25.0, "fy": 0.0, "t": 0.0}

@@ -21,11 +21,11 @@ import httpx
 import pytest
 import uvicorn
 import websockets.sync.client as ws_client
-from server_testkit import make_settings
 from websockets.exceptions import InvalidStatus
 
 from server.app import create_app
 from server.logs import redact
+from tests.server.server_testkit import make_settings
 
 
 @contextmanager

@@ -21,7 +21,8 @@ from typing import Any
 
 import httpx
 import pytest
-from server_testkit import PASSWORD, LiveServer, make_settings, run_server
+
+from tests.server.server_testkit import PASSWORD, LiveServer, make_settings, run_server
 
 pytestmark = pytest.mark.timeout(300)
 PRODUCTION_ARGON2 = {"argon2_time_cost": 3, "argon2_memory_cost": 65536, "argon2_parallelism": 4}

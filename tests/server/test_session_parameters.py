@@ -14,13 +14,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from server_testkit import LiveServer, make_settings, session_body
-from service_kit import FINAL, create_and_start, new_patient, run_service, wait_for
-from service_kit import session_body as short_session
 
 from server.db.crud.records import iteration_arrays, list_episodes, list_iterations
 from server.db.crud.sessions import get_session
 from server.execution.persist import plan_for
+from tests.server.server_testkit import LiveServer, make_settings, session_body
+from tests.server.service_kit import FINAL, create_and_start, new_patient, run_service, wait_for
+from tests.server.service_kit import session_body as short_session
 
 CAP = 2.0  # [N] far below the ~15 N the short session reaches uncapped
 APPLIED = {

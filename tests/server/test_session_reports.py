@@ -228,12 +228,12 @@ def test_safety_events_are_the_incident_record_with_who_when_and_how_long(
     assert datetime.fromisoformat(estop["at"]) == estop_at
     assert "arm slipped" in estop["reason"]
     (limit,) = by_kind["safety_limit"]
-    assert limit["what"] == "safety limit: a push was held at the force limit"
+    assert limit["what"] == "Safety limit: a push was held at the force limit"
     assert "clamp of 30 N" in limit["reason"]
     assert (limit["block"], limit["repetition"], limit["session_time"]) == (1, 2, 2.5)
     (loss,) = by_kind["link_loss"]
     assert (loss["what"], loss["duration"], loss["block"], loss["repetition"]) == (
-        "link lost",
+        "Link lost",
         pytest.approx(1.5),
         2,
         1,
@@ -286,7 +286,7 @@ def test_pdf_names_who_paused_and_e_stopped_and_when(
     assert "patient-a (patient)" in flat
     assert "patient tired" in flat
     assert "arm slipped" in flat
-    assert "link lost" in flat
+    assert "Link lost" in flat
     assert "block 1, rep. 2 at 2.5 s" in flat  # the clamped push, counted from 1
     with live.db() as db:
         moments = [i.at for i in list_incidents(db, sessions["current"])]

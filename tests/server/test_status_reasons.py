@@ -14,12 +14,19 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
-from server_testkit import LiveServer, make_settings
-from service_kit import FINAL, create_and_start, new_patient, run_service, session_body, wait_for
 from sqlalchemy.exc import OperationalError
 
 from server.execution import driver as driver_module
 from server.sessions import reasons
+from tests.server.server_testkit import LiveServer, make_settings
+from tests.server.service_kit import (
+    FINAL,
+    create_and_start,
+    new_patient,
+    run_service,
+    session_body,
+    wait_for,
+)
 
 pytestmark = pytest.mark.timeout(300)
 RAW = ("INSERT", "ROLLBACK", "SAVEPOINT", "OperationalError", "sqlite3", "Traceback")

@@ -11,10 +11,10 @@ import io
 
 import httpx
 import pytest
-from server_testkit import PASSWORD, LiveServer
 
 from server.cli import main
 from server.db.crud.users import get_user_by_username
+from tests.server.server_testkit import PASSWORD, LiveServer
 
 NEW_PASSWORD = "a-brand-new-password"
 

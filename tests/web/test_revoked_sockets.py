@@ -49,7 +49,7 @@ class Scene:
 
 @pytest.fixture
 def scene(tmp_path: Path, poses: np.ndarray) -> Iterator[Scene]:
-    from server_testkit import make_settings, run_server
+    from tests.server.server_testkit import make_settings, run_server
 
     manager = FakeManager(poses)
     with run_server(make_settings(tmp_path, None), runner=manager) as live:  # type: ignore[arg-type]

@@ -1,6 +1,8 @@
 // The patient page: the safety bar (Pause, Stop now), the live patient view of a running
 // session with its status and progress kept current from the live link, a push pad for a
-// browser patient, and the patient's own sessions and progress.
+// browser patient, and the patient's own sessions and progress. After "Stop now" the ended
+// card says that the stop is on the session's record (its incident: when), as the therapist
+// sees it.
 
 import { api, fmt, h, liveState, mount, progressText, progressValue, statusBadge } from "./api.js";
 import { lineChart } from "./charts.js";
@@ -9,10 +11,12 @@ import { pushPad } from "./pushpad.js";
 import { keepAtTop, safetyBar } from "./safety.js";
 import { requireLogin, setupLinkIndicator, showAccount } from "./shell.js";
 import { paceView } from "./viewload.js";
+import { clockText } from "./words.js";
 
 const main = document.getElementById("main");
 const LIVE = ["running", "paused"];
 let shown = null; // {id, session, stop, bar, pad, pacer} of the session on screen
+let me = null; // the logged-in account
 
 function liveCard(s, send) {
   const pad = s.patient.kind === "browser" ? pushPad({ send, label: "Move your arm" }) : null;
@@ -26,13 +30,21 @@ function liveCard(s, send) {
   return { card, pad, iframe };
 }
 
-function endedCard(s) {
+/** "Your Stop now is on the record (12:03:04) ..." for the patient's own stop, or null. */
+function stopRecorded(incidents) {
+  const own = incidents.filter((i) => i.kind === "patient_stop" && me && i.actor === me.id).at(-1);
+  if (!own) return null;
+  return h("p", { class: "big stop-recorded", id: "stop-recorded", role: "status" },
+    `Your Stop now is on the record (${clockText(own.at, true)}). Your therapist sees it with the session's safety events.`);
+}
+
+function endedCard(s, incidents) {
   const words = s.status === "completed" ? "Session complete – well done. You can let go now." : `Session ${s.status}. The robot holds still: you can let go now.`;
   return h("section", { class: "card", "aria-labelledby": "live-title", id: "live-card", "data-ended": "true" },
     h("div", { class: "row" }, h("h2", { id: "live-title" }, "Your exercise"), h("span", { id: "live-badge" }, statusBadge(s.status))),
     h("p", { class: "big", id: "progress-text" }, progressText(s)),
     h("progress", { max: 1, value: progressValue(s), id: "live-progress", "aria-label": "session progress" }),
-    h("p", { class: "big", id: "ended-text" }, words));
+    h("p", { class: "big", id: "ended-text" }, words), stopRecorded(incidents));
 }
 
 /** Status, progress text and bar from a session or a live state (same field names). */
@@ -80,7 +92,7 @@ function close() {
 
 function open(live, slot) {
   close();
-  const bar = safetyBar({ sessionId: live.id, role: "patient", stopLabel: "Stop now" });
+  const bar = safetyBar({ sessionId: live.id, role: "patient", stopLabel: "Stop now", onStatus: () => tick() });
   shown = { id: live.id, session: live, bar, stop: null, pad: null, pacer: null };
   const made = liveCard(live, (m) => (shown && shown.stop ? shown.stop.send(m) : false));
   shown.pad = made.pad;
@@ -110,7 +122,8 @@ async function refresh() {
       shown.ended = true;
       if (shown.stop) { shown.stop(); shown.stop = null; }
       if (shown.pad) shown.pad.destroy();
-      mount(slot, endedCard(ended));
+      const incidents = await api(`/api/sessions/${ended.id}/incidents`).catch(() => ({ items: [] }));
+      mount(slot, endedCard(ended, incidents.items));
       showProgress(ended);
     }
   } else if (!shown) {
@@ -127,6 +140,7 @@ async function start() {
     location.replace("/app/");
     return;
   }
+  me = account;
   showAccount(account, () => location.reload());
   if (!account.patient_ids.length) {  // not linked yet: accept the therapist's invitation
     mount(main, invitationCard(() => location.reload()));
@@ -135,12 +149,14 @@ async function start() {
   mount(main, h("div", { id: "bar-slot", class: "bar-slot" }), h("div", { id: "live-slot" }), h("div", { id: "history-slot" }));
   window.scrollTo(0, 0);
   await refresh();
-  let busy = false; // a slow answer (busy computer) must not overlap the next refresh
-  setInterval(() => {
-    if (busy) return;
-    busy = true;
-    refresh().catch(() => {}).finally(() => { busy = false; });
-  }, 3000);
+  setInterval(tick, 3000);
+}
+
+let busy = false; // a slow answer (busy computer) must not overlap the next refresh
+function tick() {
+  if (busy) return;
+  busy = true;
+  refresh().catch(() => {}).finally(() => { busy = false; });
 }
 
 start();

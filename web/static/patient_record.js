@@ -158,7 +158,7 @@ function metricChart(key, sessions) {
 function progressCard(progress) {
   const card = h("section", { class: "card", "aria-labelledby": "progress-title", id: "progress" },
     h("h2", { id: "progress-title" }, "Progress across sessions"),
-    h("p", { class: "hint" }, "One point per session: the mean over its repetitions (interventions: the session's total)."));
+    h("p", { class: "hint" }, "One point per session: the mean over its complete repetitions (interventions: the session's total); repetitions a stop cut short are left out."));
   if (!progress.tasks.length) {
     card.append(h("div", { class: "empty" }, "No session has run yet: progress appears after the first one."));
     return card;
@@ -172,14 +172,15 @@ function progressCard(progress) {
 
 // ------------------------------------------------------------------ sessions
 function sessionsCard(items, progress) {
-  const reps = new Map(progress.tasks.flatMap((t) => t.sessions.map((s) => [s.session_id, s.repetitions])));
+  const points = new Map(progress.tasks.flatMap((t) => t.sessions.map((s) => [s.session_id, s])));
+  const cut = (s) => (points.get(s.id)?.cut_short ? h("span", { class: "cut-short" }, ` (+${points.get(s.id).cut_short} cut short)`) : null);
   const body = items.length
     ? h("table", { id: "record-sessions" }, h("thead", {}, h("tr", {}, ...["Session", "Date", "Task", "Method", "Status", "Repetitions done", ""].map((t) => h("th", { scope: "col" }, t)))),
         h("tbody", {}, items.map((s) => h("tr", { "data-session": s.id },
           h("td", {}, h("a", { href: `#/session/${s.id}` }, `#${s.id}`)),
           h("td", {}, dateText(s.started_at || s.created_at)), h("td", {}, taskText(s.task)), h("td", {}, s.method),
           h("td", {}, statusBadge(s.status)),
-          h("td", {}, `${reps.get(s.id) || 0} of ${s.iterations * s.episodes}`, h("div", { class: "hint" }, blocksText(s))),
+          h("td", {}, `${points.get(s.id)?.repetitions || 0} of ${s.iterations * s.episodes}`, cut(s), h("div", { class: "hint" }, blocksText(s))),
           h("td", {}, ENDED.includes(s.status) ? h("a", { href: `/app/report?session=${s.id}`, class: "report-link" }, "Report") : null)))))
     : h("div", { class: "empty" }, "No sessions yet.");
   return h("section", { class: "card", "aria-labelledby": "record-sessions-title" }, h("h2", { id: "record-sessions-title" }, `Sessions (${items.length})`), body);

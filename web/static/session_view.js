@@ -1,7 +1,9 @@
 // #/session/<id>: the safety bar (always on screen), status and progress, the embedded
 // therapist 3D view with its push pad, live values, the therapist's corrections and what
-// became of them, results per block (clinical words; research layers behind "Advanced"),
-// the block paths and the downloads. Screens count blocks and repetitions from 1.
+// became of them, the session's safety events (its incidents: who paused, stopped or
+// e-stopped, when, where, why; refreshed while it runs), results per block (clinical words;
+// research layers behind "Advanced"), the block paths and the downloads (repetitions a stop
+// cut short are marked and in no result). Screens count blocks and repetitions from 1.
 
 import { api, fmt, h, liveState, mount, progressText, progressValue, statusBadge } from "./api.js";
 import { bandPolygon, closed, lineChart, pathChart } from "./charts.js";
@@ -11,7 +13,10 @@ import { THRESHOLD, pushPad } from "./pushpad.js";
 import { keepAtTop, safetyBar } from "./safety.js";
 import { banner } from "./shell.js";
 import { paceView } from "./viewload.js";
-import { METHOD_LABELS, blockText, metricTitle, metricValue } from "./words.js";
+import { durationText } from "./clinic.js";
+import {
+  METHOD_LABELS, blockText, clockText, cutShortText, incidentWhat, incidentWhere, incidentWho, metricTitle, metricValue, pauseDurations,
+} from "./words.js";
 
 const LIVE = ["running", "paused"];
 const LIVE_TEXT = { live: "live", polling: "live link unavailable: updating every second", reconnecting: "reconnecting…", offline: "offline", expired: "your log-in expired: reload the page and log in again" };
@@ -75,10 +80,39 @@ function header(s, metrics, act, onAdvanced) {
 }
 
 function eventsCard() {
-  // the lead wires GET /api/sessions/{id}/incidents here (who paused or stopped, when)
   return h("section", { class: "card", id: "safety-events", "aria-labelledby": "events-title" },
     h("h2", { id: "events-title" }, "Safety events"),
     h("div", { id: "safety-events-list", class: "muted" }, "Pauses, stops and emergency stops of this session (who, when, why) appear here."));
+}
+
+function lasted(i, pauses, status) {
+  if (i.duration !== null && i.duration !== undefined) return durationText(i.duration);
+  if (i.kind !== "pause") return "–";
+  return pauses.has(i.id) ? durationText(pauses.get(i.id)) : status === "paused" ? "still paused" : "–";
+}
+
+/** The session's incidents, oldest first (GET /api/sessions/{id}/incidents). */
+function eventsTable(items, status) {
+  if (!items.length) return h("p", { class: "muted", id: "no-safety-events" }, "None so far: no pause, stop, emergency stop, fault or safety limit in this session.");
+  const pauses = pauseDurations(items);
+  const head = ["When", "Event", "Who", "Where", "Lasted", "Reason"];
+  return h("table", { id: "safety-events-table" }, h("thead", {}, h("tr", {}, head.map((t) => h("th", { scope: "col" }, t)))),
+    h("tbody", {}, items.map((i) => h("tr", { "data-kind": i.kind, "data-incident": i.id },
+      h("td", {}, clockText(i.at, true)), h("td", {}, h("strong", {}, incidentWhat(i))), h("td", { class: "incident-who" }, incidentWho(i)),
+      h("td", {}, incidentWhere(i) || "–"), h("td", {}, lasted(i, pauses, status)), h("td", {}, i.message)))));
+}
+
+/** Refresh the safety events when their number or the status changed (or the card is new). */
+async function showEvents(s) {
+  const list = document.getElementById("safety-events-list");
+  const key = `${s.incident_count}:${s.status}`;
+  if (!list || list.dataset.key === key) return;
+  const body = await api(`/api/sessions/${s.id}/incidents`);
+  list.className = "";
+  list.dataset.key = key;
+  list.dataset.count = String(body.count);
+  mount(list, eventsTable(body.items, s.status),
+    h("p", { class: "hint" }, "Where: block and repetition (from 1) and the time into that repetition. The session report lists the same events."));
 }
 
 function viewerCard(s, live) {
@@ -136,10 +170,10 @@ function meter(force) {
 function showLive(state, s, measured) {
   const el = document.getElementById("live-values");
   if (!el) return;
-  if (!state || !LIVE.includes(state.status) || state.time === undefined) {
+  const ended = !LIVE.includes(s.status) ? s.status : state && !LIVE.includes(state.status) ? state.status : null;
+  if (!state || ended || state.time === undefined) { // the session's own status wins over a last frame
     el.dataset.stale = "true";
-    mount(el, h("p", { class: "muted", id: "live-ended" }, state && !LIVE.includes(state.status)
-      ? `No live values: the session is ${state.status}.` : "No live values yet."));
+    mount(el, h("p", { class: "muted", id: "live-ended" }, ended ? `No live values: the session is ${ended}.` : "No live values yet."));
     return;
   }
   el.dataset.stale = "false";
@@ -155,7 +189,13 @@ function showLive(state, s, measured) {
 
 function metricSeries(rows, key, color) {
   const scale = key === "keypoint_error" ? 100 : 1;
-  return { label: metricTitle(key).split(" (")[0], color, points: rows.map((r) => ({ x: r.index + 1, y: r[`${key}_mean`] * scale, sd: (r[`${key}_sd`] || 0) * scale })) };
+  const known = rows.filter((r) => Number.isFinite(r[`${key}_mean`])); // a block of only cut-short repetitions has none
+  return { label: metricTitle(key).split(" (")[0], color, points: known.map((r) => ({ x: r.index + 1, y: r[`${key}_mean`] * scale, sd: (r[`${key}_sd`] || 0) * scale })) };
+}
+
+function cutShort(row) {
+  const n = row.episodes.filter((e) => e.partial).length;
+  return n ? h("span", { class: "cut-short", title: cutShortText(n) }, ` (+${n} cut short)`) : null;
 }
 
 function metricsCard(metrics) {
@@ -167,7 +207,7 @@ function metricsCard(metrics) {
   };
   const table = rows.length
     ? h("table", {}, h("thead", {}, h("tr", {}, ...head.map((t) => h("th", {}, t)))),
-        h("tbody", {}, rows.map((r) => h("tr", { "data-iteration": r.index }, h("td", {}, r.index + 1), h("td", {}, r.n_episodes),
+        h("tbody", {}, rows.map((r) => h("tr", { "data-iteration": r.index }, h("td", {}, r.index + 1), h("td", {}, r.n_episodes, cutShort(r)),
           h("td", {}, pm("M1", r)), h("td", {}, pm("M2", r)), h("td", {}, pm("keypoint_error", r))))))
     : h("div", { class: "empty" }, "No repetitions stored yet: results appear when the first repetition ends.");
   return h("section", { class: "card", "aria-labelledby": "metrics-title", id: "metrics" },
@@ -245,7 +285,8 @@ function downloadsCard(s, metrics) {
     h("p", {}, h("a", { class: "button", href: `${base}/export?format=fhir`, download: `session${s.id}-fhir.json`, id: "fhir-link" }, "FHIR bundle (all results)")),
     eps.length
       ? h("table", {}, h("thead", {}, h("tr", {}, h("th", {}, "Repetition"), h("th", {}, "Samples"), h("th", {}, "Record"))),
-          h("tbody", {}, eps.map((e) => h("tr", {}, h("td", {}, `block ${e.iteration + 1}, repetition ${e.index + 1}`), h("td", {}, e.n_samples),
+          h("tbody", {}, eps.map((e) => h("tr", { "data-partial": String(e.partial) },
+            h("td", {}, `block ${e.iteration + 1}, repetition ${e.index + 1}`, e.partial ? h("span", { class: "cut-short" }, " · cut short by a stop (in no result)") : null), h("td", {}, e.n_samples),
             h("td", {}, h("a", { href: `${base}/iterations/${e.iteration}/episodes/${e.index}/record?format=csv`, download: true }, "CSV"), " · ",
               h("a", { href: `${base}/iterations/${e.iteration}/episodes/${e.index}/record?format=npz`, download: true }, "NPZ"))))))
       : h("div", { class: "empty" }, "Repetition records (1 kHz, CSV or NPZ) appear here as repetitions finish."));
@@ -322,11 +363,14 @@ export async function sessionView(el, r) {
     const s = await api(`/api/sessions/${id}`);
     const metrics = await api(`/api/sessions/${id}/metrics`);
     session = s;
-    const key = JSON.stringify([s.status, s.iteration, s.episode, s.overrun_count, metrics.iterations.map((x) => x.n_episodes), s.allowed_actions, advanced()]);
+    const key = JSON.stringify([s.status, s.iteration, s.episode, s.overrun_count, metrics.iterations.map((x) => [x.n_episodes, x.episodes.length]), s.allowed_actions, advanced()]);
     const viewer = JSON.stringify([LIVE.includes(s.status), localStorage.getItem(VIEWER_KEY)]);
     bar.update({ status: s.status, text: LIVE.includes(s.status) ? progressText(s) : "" });
     ensureLive(s);
-    if (key === last && viewer === lastViewer) return;
+    if (key === last && viewer === lastViewer) {
+      await showEvents(s);
+      return;
+    }
     last = key;
     const list = await api(`/api/sessions/${id}/iterations`);
     const parts = {
@@ -342,6 +386,7 @@ export async function sessionView(el, r) {
     mount(document.getElementById("data-slot"), parts.metrics, parts.iterations, parts.downloads);
     showLive(lastState, s, 0);
     showLink();
+    await showEvents(s);
   };
   const draw = async () => {
     if (drawing) return; // a slow draw (busy CPU) must not overlap the next one

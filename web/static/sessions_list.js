@@ -1,15 +1,33 @@
-// #/sessions: every session you may see, newest first, with a Task column and filters
-// (status, patient, task) applied by the server (GET /api/sessions?status=&patient_id=&task=).
+// #/sessions: every session you may see, newest first, with a Task column, the session's
+// incidents (how many, and the newest: "e-stopped by ther1 12:03"), why a session ended
+// abnormally (its status reason and code), and filters (status, patient, task) applied by the
+// server (GET /api/sessions?status=&patient_id=&task=).
 // The filters live in the address (#/sessions?status=completed&patient=3&task=custom), so a
 // reload or a shared link shows the same list.
 
 import { api, h, mount, progressValue, statusBadge } from "./api.js";
 import { ENDED, dateText, progressWords, taskText } from "./clinic.js";
 import { banner } from "./shell.js";
+import { ABNORMAL_END, incidentLine } from "./words.js";
 
 const STATUSES = ["created", "running", "paused", "completed", "stopped", "faulted", "interrupted"];
 const TASKS = [["triangle", "triangle"], ["rectangle", "rectangle"], ["custom", "custom polygons"]];
 const PAGE = 100;
+
+function statusCell(s) {
+  const why = ABNORMAL_END.includes(s.status) && s.status_reason
+    ? h("div", { class: "hint status-reason" }, s.status_reason, s.status_reason_code ? h("span", { class: "muted" }, ` (${s.status_reason_code})`) : null)
+    : null;
+  return h("td", {}, statusBadge(s.status), why);
+}
+
+function incidentsCell(s) {
+  if (!s.incident_count) return h("td", { class: "incidents muted", "data-count": "0" }, "none");
+  const last = s.last_incident;
+  return h("td", { class: "incidents", "data-count": s.incident_count },
+    h("span", { class: "incident-count" }, `${s.incident_count} incident${s.incident_count === 1 ? "" : "s"}`),
+    last ? h("div", { class: `hint last-incident kind-${last.kind}`, "data-kind": last.kind }, `last: ${incidentLine(last)}`) : null);
+}
 
 function sessionRow(s) {
   const open = () => { location.hash = `#/session/${s.id}`; };
@@ -21,7 +39,8 @@ function sessionRow(s) {
     h("td", {}, h("a", { href: `#/patient/${s.patient_id}`, onclick: (ev) => ev.stopPropagation() }, s.patient_code)),
     h("td", { class: "task-cell" }, taskText(s.task)),
     h("td", {}, s.method, h("span", { class: "muted" }, ` · stage ${s.stage}`)),
-    h("td", {}, statusBadge(s.status)),
+    statusCell(s),
+    incidentsCell(s),
     h("td", {}, h("progress", { max: 1, value: progressValue(s), "aria-label": `progress of session ${s.id}` }), h("div", { class: "hint" }, progressWords(s))),
     h("td", { class: "muted" }, dateText(s.created_at)),
     h("td", {}, report));
@@ -61,7 +80,7 @@ function emptyRow(filtered) {
   const text = filtered
     ? ["No session matches these filters. ", h("a", { href: "#/sessions" }, "Clear filters"), "."]
     : ["No sessions yet. Add a patient under ", h("a", { href: "#/patients" }, "Patients"), ", then ", h("a", { href: "#/new" }, "create a session"), "."];
-  return h("tr", {}, h("td", { colspan: 8 }, h("div", { class: "empty" }, ...text)));
+  return h("tr", {}, h("td", { colspan: 9 }, h("div", { class: "empty" }, ...text)));
 }
 
 export async function sessionsView(el, r) {
@@ -69,7 +88,7 @@ export async function sessionsView(el, r) {
   const patients = await api("/api/patients?limit=200&include_archived=true");
   const table = h("tbody", { id: "session-rows" });
   const count = h("p", { class: "hint", id: "session-count", "aria-live": "polite" });
-  const head = ["Session", "Patient", "Task", "Method", "Status", "Progress", "Created", ""];
+  const head = ["Session", "Patient", "Task", "Method", "Status", "Incidents", "Progress", "Created", ""];
   const card = h("section", { class: "card", "aria-labelledby": "sessions-title" },
     h("div", { class: "row" }, h("h2", { id: "sessions-title" }, "Sessions"), h("span", { class: "spacer" }),
       h("a", { class: "button primary", href: "#/new" }, "New session")),

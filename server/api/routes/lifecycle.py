@@ -11,7 +11,7 @@ database disagree) before the 409.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Body
 from pydantic import Field
@@ -24,7 +24,7 @@ from server.db.crud.incidents import IncidentDraft, add_incident
 from server.db.crud.sessions import apply_transition, get_visible_session
 from server.db.models import TherapySession, User
 from server.logs import get_logger
-from server.runner import RunnerError, SessionRunner
+from server.runner import LiveState, RunnerError, SessionRunner
 from server.schemas.common import ERROR_RESPONSES, IdPath, StrictModel
 from server.schemas.sessions import SessionPublic
 from server.sessions import reasons
@@ -81,9 +81,10 @@ IN_EPISODE = ("episode", "paused")  # worker phases in which its sample time is 
 
 
 def action_incident(
-    action: Transition, user: User, reason: str | None, state: Any
+    action: Transition, user: User, reason: str | None, state: LiveState | None
 ) -> IncidentDraft | None:
-    """The incident a user's lifecycle action records, placed by the live state (if any)."""
+    """The incident a user's lifecycle action records, placed by the worker's newest sample
+    (iteration, episode, and the time into it while an episode runs), if any."""
     spec = ACTION_INCIDENTS.get(action)
     if spec is None:
         return None
@@ -92,16 +93,17 @@ def action_incident(
     kind, code, what = spec
     message = what if kind == "patient_stop" else f"{what} by the {user.role}"
     message += f": {reason}" if reason else "."
-    in_episode = isinstance(state, dict) and state.get("phase") in IN_EPISODE
-    where = state if in_episode else {}
+    frame = state.frame if state is not None else None
+    if frame is None:
+        return IncidentDraft(kind, code, message, actor=user)
     return IncidentDraft(
         kind,
         code,
         message,
         actor=user,
-        session_time=where.get("time"),
-        iteration=state.get("iteration") if isinstance(state, dict) else None,
-        episode=state.get("episode") if isinstance(state, dict) else None,
+        session_time=frame.time if frame.phase in IN_EPISODE else None,
+        iteration=frame.iteration,
+        episode=frame.episode,
     )
 
 
