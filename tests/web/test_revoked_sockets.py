@@ -22,11 +22,10 @@ import numpy as np
 import pytest
 import websockets
 
-from server.bench.wire import encode_client_message
 from server.db.crud.patients import create_patient
 from server.db.crud.users import get_user_by_username
 from tests.web.fakes import FakeManager
-from tests.web.rawclient import CAMERA, connect, drag, in_thread
+from tests.web.rawclient import CAMERA, connect, drag, encode_client_message, in_thread
 from web.views import GRAB_NODE
 
 pytestmark = pytest.mark.timeout(120)
