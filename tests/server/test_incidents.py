@@ -27,10 +27,8 @@ import websockets
 
 import policy
 from server.db.crud.incidents import list_incidents
-from server.db.crud.patients import create_patient, link_account
 from server.db.crud.records import list_episodes
 from server.db.crud.sessions import mark_running_sessions_interrupted
-from server.db.crud.users import get_user_by_username
 from server.therapy import algorithm
 from tests.server.server_testkit import LiveServer, make_settings, run_server
 from tests.server.server_testkit import session_body as plain_body
@@ -53,14 +51,8 @@ def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     tmp = tmp_path_factory.mktemp("incidents")
     with run_service(make_settings(tmp, None)) as live:
         live.add_user("ther-i", "therapist")
-        account = live.add_user("pat-i", "patient")
-        with live.db() as db:
-            therapist = get_user_by_username(db, "ther-i")
-            assert therapist is not None
-            record = create_patient(db, "INC-1", therapist)
-            link_account(db, record, account, None, how="test")
-            db.commit()
-            live.tokens["patient_id"] = str(record.id)
+        live.add_user("pat-i", "patient")
+        live.tokens["patient_id"] = str(live.add_patient("ther-i", "INC-1", "pat-i"))
         yield live
 
 

@@ -83,7 +83,8 @@ IN_EPISODE = ("episode", "paused")  # worker phases in which its sample time is 
 def action_incident(
     action: Transition, user: User, reason: str | None, state: LiveState | None
 ) -> IncidentDraft | None:
-    """The incident a user's lifecycle action records, placed by the live state (if any)."""
+    """The incident a user's lifecycle action records, placed by the worker's newest sample
+    (iteration, episode, and the time into it while an episode runs), if any."""
     spec = ACTION_INCIDENTS.get(action)
     if spec is None:
         return None
@@ -93,15 +94,16 @@ def action_incident(
     message = what if kind == "patient_stop" else f"{what} by the {user.role}"
     message += f": {reason}" if reason else "."
     frame = state.frame if state is not None else None
-    in_episode = frame is not None and frame.phase in IN_EPISODE
+    if frame is None:
+        return IncidentDraft(kind, code, message, actor=user)
     return IncidentDraft(
         kind,
         code,
         message,
         actor=user,
-        session_time=frame.time if in_episode and frame is not None else None,
-        iteration=frame.iteration if frame is not None else None,
-        episode=frame.episode if frame is not None else None,
+        session_time=frame.time if frame.phase in IN_EPISODE else None,
+        iteration=frame.iteration,
+        episode=frame.episode,
     )
 
 
