@@ -263,7 +263,9 @@ class SafetyConfig:
 
     human_force_max: float = 30.0  # clamp on any external (browser) human force [N]
     human_input_ttl: float = 0.25  # external input older than this exerts no force [s]
-    corrective_force_max: float = 30.0  # planar force cap of the patient-side controller [N]
+    # cap on each translational axis of the patient-side controller's force (MuJoCo's actuator
+    # forcerange); the planar magnitude can reach sqrt(2) times it on a diagonal [N]
+    corrective_force_max: float = 30.0
     workspace_low: tuple[float, float, float] = (0.20, -0.40, 0.20)  # base frame [m]
     workspace_high: tuple[float, float, float] = (0.80, 0.40, 0.70)  # base frame [m]
     max_reference_speed: float = 0.8  # [m/s]
