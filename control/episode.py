@@ -19,7 +19,7 @@ episode of a stage starts from the same state and differs only by its seeded noi
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import mujoco
@@ -104,33 +104,60 @@ class Testbed:
         the first real-time episode does not begin with a burst of unpaced simulation."""
         self._start(task, cfg)
 
-    def _start(self, task: DesiredMotion, cfg: EpisodeConfig) -> StartState:
-        key = (
-            task.corners.tobytes(),
-            task.duration,
-            cfg.patient,
-            cfg.band_config,
-            cfg.patient_gains,
-            cfg.therapist_gains,
-            cfg.observer,
-            cfg.approach_time,
-            cfg.hold_time,
-            cfg.controller,
-        )
-        if key not in self._starts:
-            self._starts[key] = self._approach(task, cfg)
-        return self._starts[key]
-
-    def _approach(self, task: DesiredMotion, cfg: EpisodeConfig) -> StartState:
-        """Home, then the approach plan without noise or therapist; its end is the start."""
+    def start_approach(self, task: DesiredMotion, cfg: EpisodeConfig) -> Approach | None:
+        """The approach to ``task``'s start state under ``cfg``, unstarted, for a caller that
+        advances it in batches (unpaced) and then calls :meth:`finish_approach`; None when
+        that start state is already cached. Until it is finished, nothing else may use this
+        Testbed."""
+        key = _start_key(task, cfg)
+        if key in self._starts:
+            return None
         rig = self.rig
         reset_home(rig.model, rig.data)
         approach_cfg = replace(cfg, method="proposed", seed=0, therapist=None)
         plan = approach_plan(rig, task, approach_cfg)
         at_rest = np.zeros(rig.model.nv)
-        outcome = run_loop(EpisodeStepper(rig, plan, approach_cfg, task, at_rest, record=False))
+        return Approach(key, EpisodeStepper(rig, plan, approach_cfg, task, at_rest, record=False))
+
+    def finish_approach(self, approach: Approach) -> None:
+        """Cache the start state an advanced approach ended in."""
+        outcome = approach.stepper.finish(None)
         self.status = outcome.status
-        return StartState.capture(rig, outcome.residual)
+        self._starts[approach.key] = StartState.capture(self.rig, outcome.residual)
+
+    def _start(self, task: DesiredMotion, cfg: EpisodeConfig) -> StartState:
+        """The cached start state; the first time: home, then the approach plan without
+        noise or therapist, whose end is the start."""
+        approach = self.start_approach(task, cfg)
+        if approach is not None:
+            approach.stepper.advance(approach.stepper.end)
+            self.finish_approach(approach)
+        return self._starts[_start_key(task, cfg)]
+
+
+@dataclass(frozen=True)
+class Approach:
+    """An unrecorded run from the home pose to a task's start (3 s minimum jerk, 1 s hold),
+    keyed by what its end state depends on."""
+
+    key: tuple[Any, ...]
+    stepper: EpisodeStepper
+
+
+def _start_key(task: DesiredMotion, cfg: EpisodeConfig) -> tuple[Any, ...]:
+    """What a start state depends on (the task's path, the humans, band, gains, timing)."""
+    return (
+        task.corners.tobytes(),
+        task.duration,
+        cfg.patient,
+        cfg.band_config,
+        cfg.patient_gains,
+        cfg.therapist_gains,
+        cfg.observer,
+        cfg.approach_time,
+        cfg.hold_time,
+        cfg.controller,
+    )
 
 
 def desired_reference(task: DesiredMotion, dt: float = 0.001) -> PlanarTrajectory:

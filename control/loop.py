@@ -209,6 +209,12 @@ class EpisodeStepper:
         self._loop.publish_forces(k)
         self._obey(self._callback(k, self._view), k)
 
+    def command(self, command: LiveCommand) -> None:
+        """Obey ``command`` now, between batches, as if the last step's callback had
+        answered it: ``stop`` ends the run at once, ``estop`` starts the damping-only hold
+        from the next step (a scheduler that holds a paused run, or whose parent is gone)."""
+        self._obey(command, max(self.steps - 1, 0))
+
     def _obey(self, command: LiveCommand | None, k: int) -> None:
         if command == "stop":
             self.stopped = True

@@ -8,6 +8,11 @@ overrun; its steps are counted as overrun steps. Inside a batch the steps run up
 - 1`` periods early, never late: many concurrent sessions then wake the scheduler ``batch``
 times less often, at the cost of up to ``batch`` ms of extra input latency. The clock and the
 sleep function are injectable, so tests run 10 s of "real time" instantly.
+
+A scheduler that steps several episodes in lockstep gives each its own pacer, started at the
+round's deadline (``start(at=...)``), and after each episode's batch calls :meth:`account`,
+which counts that batch's overrun without sleeping; one wait of the round's own pacer then
+serves them all.
 """
 
 from __future__ import annotations
@@ -40,13 +45,20 @@ class DeadlinePacer:
         self.overrun_batches: list[tuple[int, int]] = []
         self._due = 0.0
 
-    def start(self) -> None:
-        """Set the deadline of the next step to now (at the start and after a pause)."""
-        self._due = self.clock()
+    @property
+    def due(self) -> float:
+        """The deadline of the steps paced so far (clock time) [s]."""
+        return self._due
 
-    def wait(self, steps: int = 1) -> None:
-        """``steps`` more steps are done: block until their deadline, or count them as
-        overrun steps if that deadline passed more than one period ago."""
+    def start(self, at: float | None = None) -> None:
+        """Set the deadline of the next step to ``at`` (default now): at the start, after a
+        pause, or to join a lockstep round whose deadline is ``at``."""
+        self._due = self.clock() if at is None else at
+
+    def account(self, steps: int) -> float:
+        """``steps`` more steps are done: move the deadline on and count them as overrun
+        steps if it passed more than one period ago; never sleeps. Returns the lag behind
+        the deadline [s] (negative: early)."""
         self.steps += steps
         self._due += steps * self.dt
         now = self.clock()
@@ -58,8 +70,15 @@ class DeadlinePacer:
             self.max_lag = max(self.max_lag, lag)
             if lag > 0.1:  # far behind (paused process, debugger): re-anchor, don't sprint
                 self._due = now
+        return lag
+
+    def wait(self, steps: int = 1) -> None:
+        """``steps`` more steps are done: block until their deadline, or count them as
+        overrun steps if that deadline passed more than one period ago."""
+        lag = self.account(steps)
+        if lag > self.dt:
             return
-        remaining = self._due - now
+        remaining = -lag
         if remaining > self.spin:
             self.sleep(remaining - self.spin)
         while self.clock() < self._due:

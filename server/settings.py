@@ -115,6 +115,27 @@ class Settings(BaseSettings):
     max_request_bytes: int = Field(
         default=1024 * 1024, ge=1024, description="largest accepted request body [bytes]"
     )
+    control_workers: int = Field(
+        default=0,
+        ge=0,
+        le=256,
+        description="control worker processes for real-time sessions; 0 = one per usable "
+        "CPU core. Each steps its sessions in lockstep, one 20 ms batch per round",
+    )
+    fast_workers: int = Field(
+        default=1,
+        ge=1,
+        le=256,
+        description="control worker processes for fast-paced sessions (kept apart from the "
+        "real-time ones, at the normal priority)",
+    )
+    sessions_per_worker: int = Field(
+        default=24,
+        ge=1,
+        le=256,
+        description="sessions one control worker steps at most; a session that finds every "
+        "worker full faults with reason no_capacity",
+    )
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
     log_format: Literal["json", "text"] = "json"
 

@@ -86,7 +86,7 @@ class FlagWatch(threading.Thread):
 
     def run(self) -> None:
         while not self._halt.is_set() and self.seen is None:
-            if self.driver.block.flag("estop"):
+            if self.driver.flag("estop"):
                 self.seen = time.time()
             time.sleep(0.001)
 

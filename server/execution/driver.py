@@ -1,33 +1,45 @@
-"""One running session: a thread in the web process that drives its control worker.
+"""One running session: a thread in the web process that drives it on a control worker.
 
-The driver owns the session's :class:`TherapyLoop` (Algorithm 1) and its worker process. It
-sends one episode at a time, commits each finished episode before the next starts, runs the
-policy update between iterations in this thread (never on the event loop), and reports
-completion or a fault. An episode cut short by a stop or e-stop is stored as a *partial*
-record (no metrics, not in the policy update); each episode's safety-limit events and each
-fault become incidents (``server.execution.incidents``), faults with a stable reason code
-and message (``server.sessions.reasons``; the raw error goes to the log only). The worker
-steps physics; this thread never does.
+The driver owns the session's :class:`TherapyLoop` (Algorithm 1) and its lease of a worker
+slot (``server.execution.pool``). It sends one episode at a time, commits each finished
+episode before the next starts, runs the policy update between iterations in this thread
+(never on the event loop), and reports completion or a fault. An episode cut short by a stop
+or e-stop is stored as a *partial* record (no metrics, not in the policy update); each
+episode's safety-limit events and each fault become incidents
+(``server.execution.incidents``), faults with a stable reason code and message
+(``server.sessions.reasons``; the raw error goes to the log only). When the server shuts down
+(:meth:`SessionDriver.interrupt`) the running episode is stopped and the session becomes
+``interrupted`` with an incident; the cut episode is not stored (a resume runs it again, and
+the database keeps one record per episode). When the driver ends, it hands the slot back and
+the manager forgets it. The worker steps physics; this thread never does.
 """
 
 from __future__ import annotations
 
-import contextlib
 import logging
-import multiprocessing as mp
 import threading
+from collections.abc import Callable
 from dataclasses import replace
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 
 from control.record import EpisodeRecord
-from control.state import CorrectionNote, IterationOverlay
+from control.state import CorrectionNote, IterationOverlay, LiveFrame
+from control.types import Side
 from server.db.crud.incidents import IncidentDraft
 from server.db.crud.sessions import get_session, set_session_status, update_progress
 from server.db.models import SkillModel
 from server.execution import incidents
 from server.execution.incidents import reference_rejected, safety_incidents
+from server.execution.messages import (
+    AppliedLimits,
+    EpisodeDone,
+    EpisodeOrder,
+    Prepare,
+    Prepared,
+    RunEpisode,
+)
 from server.execution.persist import (
     BrowserSides,
     plan_for,
@@ -36,21 +48,7 @@ from server.execution.persist import (
     store_incidents,
     store_iteration,
 )
-from server.execution.shared import SharedBlock
-from server.execution.worker import (
-    AppliedLimits,
-    EpisodeDone,
-    EpisodeOrder,
-    Order,
-    Prepare,
-    Prepared,
-    Quit,
-    Ready,
-    Reply,
-    RunEpisode,
-    WorkerFailed,
-    worker_main,
-)
+from server.execution.pool import Lease, PoolFull, WorkerDied, WorkerError
 from server.runner import LiveViaPoint, RunnerContext
 from server.sessions import reasons
 from server.sessions.reasons import Reason
@@ -58,67 +56,102 @@ from server.sessions.state_machine import Status
 from server.therapy.algorithm import EpisodeRequest, IterationResult, TherapyLoop
 
 log = logging.getLogger("telerehab.driver")
-SPAWN = mp.get_context("spawn")
-POLL = 0.05  # [s] how often the driver checks the worker while it runs an episode
-R = TypeVar("R", bound=Prepared | EpisodeDone)
-
-
-class WorkerDied(Exception):
-    """The control worker process exited unexpectedly."""
-
-
-class WorkerError(Exception):
-    """The control worker reported an error (its text: exception and traceback)."""
+WORKER_START = 120.0  # [s] longest wait for a new control worker to load
+Placement = Callable[[bool], Lease]  # (real-time?) -> a slot on a worker
+Ended = Callable[["SessionDriver", "LiveFrame | None"], None]
 
 
 class SessionDriver(threading.Thread):
-    """Runs one session to its end (completed, stopped or faulted)."""
+    """Runs one session to its end (completed, stopped, faulted or interrupted)."""
 
-    def __init__(self, session_id: int, context: RunnerContext, block: SharedBlock) -> None:
+    def __init__(
+        self, session_id: int, context: RunnerContext, placement: Placement, on_end: Ended
+    ) -> None:
         super().__init__(name=f"session-{session_id}", daemon=True)
         self.session_id = session_id
         self.context = context
-        self.block = block
+        self.placement, self.on_end = placement, on_end
         self.status = Status.RUNNING.value
         self.method = ""
         self.pace = "fast"
         self.overlay: IterationOverlay | None = None
         self.via_points: tuple[LiveViaPoint, ...] = ()
-        self.worker: Any = None
+        self.lease: Lease | None = None
+        self.worker: Any = None  # the WorkerHandle of the lease (pid, is_alive())
         self.error: str | None = None
+        self._wanted = {"pause": False, "stop": False, "estop": False}
+        self._interrupting = False
         self._wake = threading.Event()
-        self.worker_ready = threading.Event()  # set once the control worker has loaded
+        self.worker_ready = threading.Event()  # set once the start snapshot is ready
         self.overruns_total = 0
         self.last_overruns = 0
 
     # ------------------------------------------------------------ commands (any thread)
     def command(self, name: str) -> None:
-        """pause | resume | stop | estop, forwarded to the worker through the flags."""
+        """pause | resume | stop | estop, forwarded to the worker through the flags (kept
+        here too, so a command given before the slot is leased is not lost)."""
         if name == "resume":
-            self.block.set_flag("pause", False)
+            self._set("pause", False)
             self.status = Status.RUNNING.value
         elif name == "pause":
-            self.block.set_flag("pause", True)
+            self._set("pause", True)
             self.status = Status.PAUSED.value
         else:
-            self.block.set_flag(name, True)
+            self._set(name, True)
             self.status = Status.STOPPED.value
         self._wake.set()
+
+    def interrupt(self) -> None:
+        """The server shuts down: stop the running episode now; the session will be
+        reported ``interrupted`` (resumable)."""
+        self._interrupting = True
+        self._set("stop", True)
+        self._wake.set()
+
+    def _set(self, name: str, value: bool) -> None:
+        self._wanted[name] = value
+        lease = self.lease
+        if lease is not None:
+            lease.set_flag(name, value)
 
     @property
     def ending(self) -> bool:
         """True once stop or e-stop was requested."""
-        return self.block.flag("stop") or self.block.flag("estop")
+        return self._wanted["stop"] or self._wanted["estop"]
+
+    def flag(self, name: str) -> bool:
+        """Whether the worker's flag ``name`` is raised in the session's shared block."""
+        lease = self.lease
+        return lease is not None and lease.flag(name)
+
+    def frame(self) -> LiveFrame | None:
+        """The worker's newest state sample (None before the slot is leased or after)."""
+        lease = self.lease
+        return lease.read(self.status) if lease is not None else None
+
+    def write_input(self, side: Side, force: tuple[float, float], stamp: float) -> bool:
+        """A browser force for the worker (stamp: time.monotonic() [s]); False if the
+        session has no slot."""
+        lease = self.lease
+        return lease is not None and lease.write_input(side, force[0], force[1], stamp)
 
     # ------------------------------------------------------------ the thread
     def run(self) -> None:
         try:
             loop, sides = self._setup()
-            self._start_worker()
+            self._place()
             self._drive(loop, sides)
+            if self._interrupting:
+                self._interrupted()
+        except PoolFull as exc:
+            log.error("session %s: %s", self.session_id, exc)
+            self._fault(reasons.NO_CAPACITY, "system")
         except WorkerDied as exc:
             log.error("session %s: control worker died (%s)", self.session_id, exc)
-            self._fault(reasons.WORKER_DIED, "worker")
+            if self._interrupting:
+                self._interrupted()
+            else:
+                self._fault(reasons.WORKER_DIED, "worker")
         except WorkerError as exc:
             log.error("session %s: control worker error: %s", self.session_id, exc)
             self._fault(reasons.classify_worker_error(str(exc)), "worker")
@@ -126,7 +159,7 @@ class SessionDriver(threading.Thread):
             log.exception("session %s failed", self.session_id)
             self._fault(reasons.classify(exc), "system")
         finally:
-            self._stop_worker()
+            self._end()
 
     def _setup(self) -> tuple[TherapyLoop, BrowserSides]:
         with self.context.session_factory() as db:
@@ -140,7 +173,28 @@ class SessionDriver(threading.Thread):
         self._set_overlay(loop, None)
         return loop, sides
 
+    def _place(self) -> None:
+        """Lease a slot on a worker of the session's pace, hand it the commands given so
+        far, and wait until that worker has loaded."""
+        lease = self.placement(self.pace == "realtime")
+        self.worker = lease.worker
+        self.lease = lease
+        for name, value in self._wanted.items():
+            lease.set_flag(name, value)
+        lease.wait_ready(WORKER_START, give_up=lambda: self.ending)
+
+    def _end(self) -> None:
+        """Forget the session in the manager, then give the slot back."""
+        frame = self.frame()
+        try:
+            self.on_end(self, frame)
+        finally:
+            if self.lease is not None:
+                self.lease.release()
+
     def _drive(self, loop: TherapyLoop, sides: BrowserSides) -> None:
+        if self.ending:
+            return
         self._prepare(loop, sides)
         while not loop.done:
             self._hold_while_paused()
@@ -151,24 +205,32 @@ class SessionDriver(threading.Thread):
                 self._update(loop)
                 continue
             self._progress(request.iteration, request.episode)
-            record, partial, limits = self._run_episode(self._order(loop, request, sides))
-            where = (request.iteration, request.episode)
-            drafts = safety_incidents(record.arrays(), record.meta, limits, where, sides)
-            # a stopped or e-stopped episode is kept as evidence, outside metrics and policy
-            metrics = {} if partial else loop.record_episode(record)
-            with self.context.session_factory() as db:
-                store_episode(
-                    db, self.session_id, *where, record, metrics, limits=limits, partial=partial
-                )
-                store_incidents(db, self.session_id, drafts)
-            if partial:
+            if not self._episode(loop, request, sides):
                 return
         self._progress(loop.iteration, 0)
         self._report(Status.COMPLETED, None)
 
+    def _episode(self, loop: TherapyLoop, request: EpisodeRequest, sides: BrowserSides) -> bool:
+        """Run, judge and store one episode; False when a stop cut it short (the session
+        ends). An episode the shutdown cut short is not stored: a resume runs it again."""
+        record, partial, limits = self._run_episode(self._order(loop, request, sides))
+        where = (request.iteration, request.episode)
+        drafts = safety_incidents(record.arrays(), record.meta, limits, where, sides)
+        keep = not (partial and self._interrupting)
+        # a stopped or e-stopped episode is kept as evidence, outside metrics and policy
+        metrics = {} if partial else loop.record_episode(record)
+        with self.context.session_factory() as db:
+            if keep:
+                store_episode(
+                    db, self.session_id, *where, record, metrics, limits=limits, partial=partial
+                )
+            store_incidents(db, self.session_id, drafts)
+        return not partial
+
     def _update(self, loop: TherapyLoop) -> None:
         """The policy update after an iteration; a rejected reference is a safety incident."""
-        self.block.write_phase("update", loop.iteration, loop.episode)
+        if self.lease is not None:  # the worker idles on this slot meanwhile
+            self.lease.write_phase("update", loop.iteration, loop.episode)
         result = loop.finish_iteration()
         drafts = [] if not result.rejected else [reference_rejected(result.index, result.rejected)]
         with self.context.session_factory() as db:
@@ -199,27 +261,11 @@ class SessionDriver(threading.Thread):
         self.worker_ready.set()
 
     def _hold_while_paused(self) -> None:
-        while self.block.flag("pause") and not self.ending:
+        while self._wanted["pause"] and not self.ending:
             self._wake.wait(0.1)
             self._wake.clear()
 
     # ------------------------------------------------------------ the worker
-    def _start_worker(self) -> None:
-        parent, child = SPAWN.Pipe()
-        worker = SPAWN.Process(
-            target=worker_main,
-            args=(child, self.block),
-            daemon=True,
-            name=f"control-worker-{self.session_id}",
-        )
-        worker.start()
-        self.worker = worker  # only a started process: _stop_worker may join it
-        child.close()
-        self.conn = parent
-        first = self._receive()
-        if not isinstance(first, Ready):
-            raise WorkerDied(f"unexpected first message {first!r}")
-
     def _run_episode(self, order: EpisodeOrder) -> tuple[EpisodeRecord, bool, AppliedLimits]:
         """The episode's record, whether a stop or e-stop cut it short (partial), and the
         limits the worker enforced in it."""
@@ -229,35 +275,9 @@ class SessionDriver(threading.Thread):
         partial = meta.estopped or meta.stopped
         return EpisodeRecord.from_arrays(done.arrays, meta), partial, done.limits
 
-    def _ask(self, order: Order, expected: type[R]) -> R:
-        """Send one order and wait for its answer (a worker-side error is raised here)."""
-        self.conn.send(order)
-        reply = self._receive()
-        if isinstance(reply, WorkerFailed):
-            raise WorkerError(reply.message)
-        if not isinstance(reply, expected):
-            raise WorkerDied(f"expected {expected.__name__}, got {reply!r}")
-        return reply
-
-    def _receive(self) -> Reply:
-        while not self.conn.poll(POLL):
-            if not self.worker.is_alive():
-                raise WorkerDied(f"exit code {self.worker.exitcode}")
-        try:
-            reply: Reply = self.conn.recv()
-            return reply
-        except (EOFError, OSError) as exc:
-            raise WorkerDied(str(exc)) from exc
-
-    def _stop_worker(self) -> None:
-        if self.worker is None:
-            return
-        with contextlib.suppress(OSError, AttributeError):
-            self.conn.send(Quit())
-        self.worker.join(2.0)
-        if self.worker.is_alive():
-            self.worker.terminate()
-            self.worker.join(2.0)
+    def _ask(self, order: Prepare | RunEpisode, expected: type[Any]) -> Any:
+        assert self.lease is not None
+        return self.lease.ask(order, expected)
 
     # ------------------------------------------------------------ reporting
     def _progress(self, iteration: int, episode: int) -> None:
@@ -293,8 +313,13 @@ class SessionDriver(threading.Thread):
 
     def _fault(self, reason: Reason, actor_role: str) -> None:
         """End the session as faulted with a stable reason and a fault incident."""
-        frame = self.block.read(self.status)
+        frame = self.frame()
         self._report(Status.FAULTED, reason, incidents.fault(reason, frame, actor_role))
+
+    def _interrupted(self) -> None:
+        """The server shut down under the live session: ``interrupted``, resumable."""
+        reason = reasons.SERVER_SHUTDOWN
+        self._report(Status.INTERRUPTED, reason, incidents.interrupted(reason, self.frame()))
 
     def _set_overlay(self, loop: TherapyLoop, result: IterationResult | None) -> None:
         spec = loop.spec

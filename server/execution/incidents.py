@@ -1,7 +1,7 @@
 """Incidents the session driver records from what the control worker reports.
 
 Safety-limit events are derived from each episode's record (complete or partial) and the
-limits the worker reports having enforced (``server.execution.worker.applied_limits``):
+limits the worker reports having enforced (``server.execution.messages.AppliedLimits``):
 
 * ``human_force_clamped``: a browser human's force reached the worker's clamp
   (``limit_human_force``); the record holds the force *applied*, so reaching the clamp
@@ -28,9 +28,10 @@ from control.record import EpisodeMeta
 from control.state import LiveFrame
 from server.db.crud.incidents import IncidentDraft
 from server.db.types import utcnow
+from server.execution.messages import AppliedLimits
 from server.execution.persist import BrowserSides
-from server.execution.worker import AppliedLimits
 from server.sessions.reasons import Reason
+from server.vocabulary import IncidentKind
 
 AT_LIMIT = 1.0 - 1e-6  # a value within 1 ppm of its limit counts as at the limit
 SIDE_WORDS = {"patient": "patient's", "therapist": "therapist's"}
@@ -148,9 +149,20 @@ def link_loss(
 
 def fault(reason: Reason, frame: LiveFrame | None, actor_role: str) -> IncidentDraft:
     """A fault incident, placed by the worker's newest sample when there is one."""
+    return _placed("fault", reason, frame, actor_role)
+
+
+def interrupted(reason: Reason, frame: LiveFrame | None) -> IncidentDraft:
+    """The server shut down under a live session (placed by the newest sample, if any)."""
+    return _placed("interrupted", reason, frame, "system")
+
+
+def _placed(
+    kind: IncidentKind, reason: Reason, frame: LiveFrame | None, actor_role: str
+) -> IncidentDraft:
     live = frame is not None and frame.phase in ("episode", "paused")
     return IncidentDraft(
-        "fault",
+        kind,
         reason.code,
         reason.message,
         actor_role=actor_role,

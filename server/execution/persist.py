@@ -16,7 +16,7 @@ from control.tasks import DesiredMotion, named_task
 from server.db.crud import records as crud
 from server.db.crud.incidents import IncidentDraft, add_incident
 from server.db.models import SkillModel, TherapySession
-from server.execution.worker import AppliedLimits
+from server.execution.messages import AppliedLimits
 from server.sessions import parameters
 from server.therapy.algorithm import IterationResult, TherapyLoop, TherapyPlan
 

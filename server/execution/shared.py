@@ -1,7 +1,7 @@
-"""Shared memory between the web process and one control worker (no pickling per sample).
+"""Shared memory between the web process and a control worker (no pickling per sample).
 
-One ``multiprocessing.RawArray`` of float64, created by the web process and handed to the
-worker at spawn:
+One ``multiprocessing.RawArray`` of float64 per worker, created by the web process and handed
+to the worker at spawn, holds one block per slot (a session the worker steps); each block:
 
 * state block (the worker writes it every 20 steps, 50 Hz; seqlock: the sequence number is
   odd while writing), latest value wins, read by the live WebSocket and the 3D views;
@@ -52,14 +52,21 @@ N_FLAGS = 4
 INPUT_SIZE = 4
 
 
-class SharedBlock:
-    """Views onto one shared array: state (+ body poses), flags and two input buffers."""
+def block_size(n_bodies: int) -> int:
+    """Float64 slots of one block (state, body poses, flags, two input buffers)."""
+    return STATE_SIZE + 7 * n_bodies + N_FLAGS + 2 * INPUT_SIZE
 
-    def __init__(self, n_bodies: int, raw: Any | None = None) -> None:
-        self.n_bodies = n_bodies
-        size = STATE_SIZE + 7 * n_bodies + N_FLAGS + 2 * INPUT_SIZE
+
+class SharedBlock:
+    """Views onto one block of a shared array: state (+ body poses), flags and two input
+    buffers; block ``index`` of ``raw`` (a new array of one block when ``raw`` is None)."""
+
+    def __init__(self, n_bodies: int, raw: Any | None = None, index: int = 0) -> None:
+        self.n_bodies, self.index = n_bodies, index
+        size = block_size(n_bodies)
         self.raw = raw if raw is not None else RawArray("d", size)
-        buf = np.frombuffer(self.raw, dtype=np.float64)
+        whole = np.frombuffer(self.raw, dtype=np.float64)
+        buf = whole[index * size : (index + 1) * size]
         self.state = buf[:STATE_SIZE]
         end_poses = STATE_SIZE + 7 * n_bodies
         self.poses = buf[STATE_SIZE:end_poses].reshape(n_bodies, 7)
@@ -70,11 +77,32 @@ class SharedBlock:
         if raw is None:
             self.patient_input[3] = self.therapist_input[3] = -np.inf
 
+    @classmethod
+    def slots(cls, n_bodies: int, count: int) -> list[SharedBlock]:
+        """``count`` blocks in one new shared array (one worker's slots)."""
+        raw = RawArray("d", count * block_size(n_bodies))
+        blocks = [cls(n_bodies, raw, i) for i in range(count)]
+        for block in blocks:
+            block.reset()
+        return blocks
+
+    def reset(self) -> None:
+        """Flags down, browser forces expired and zero, no state sample yet (``wall_time``
+        0): a slot's next session starts clean. Only while no worker writes the block."""
+        self.flags[:] = 0.0
+        for buf in (self.patient_input, self.therapist_input):
+            buf[3] = -np.inf
+            buf[0:3] = 0.0
+        state = self.begin_write()
+        state[1:] = 0.0
+        self.poses[:] = 0.0
+        self.end_write()
+
     def __getstate__(self) -> dict[str, Any]:
-        return {"n_bodies": self.n_bodies, "raw": self.raw}
+        return {"n_bodies": self.n_bodies, "raw": self.raw, "index": self.index}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["n_bodies"], state["raw"])  # type: ignore[misc]
+        self.__init__(state["n_bodies"], state["raw"], state.get("index", 0))  # type: ignore[misc]
 
     # -------------------------------------------------------------- flags (web side)
     def set_flag(self, name: str, value: bool = True) -> None:

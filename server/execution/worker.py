@@ -1,277 +1,127 @@
-"""The control worker process: owns one Testbed (MuJoCo pair) and runs episodes on command.
+"""The control worker process: steps the sessions on its slots (``server.execution.host``).
 
-It is the only place that steps physics. Safety lives here: references are validated by
-``Testbed.run_episode``; browser human forces are applied through
-:class:`control.humans.ExternalInput` (TTL 250 ms, clamp 30 N); e-stop and stop flags are
-checked every 20 ms. Messages on the pipe (frozen dataclasses, pickled):
+It is the only place that steps physics. One long-lived worker serves many sessions, one per
+slot, each with its own Testbed; the web process starts one worker per core for real-time
+sessions and separate ones for fast-paced sessions (``server.execution.pool``). The process
+has three threads: the scheduler (main thread), a receiver that reads orders off the pipe
+and a sender that writes answers, so neither a large record nor a slow web process ever
+blocks a round of the 1 kHz loops.
 
-  web -> worker: Prepare(order) | RunEpisode(order) | Quit()
-  worker -> web: Ready(n_bodies) first, then one answer per order:
-                 Prepared() | EpisodeDone(iteration, episode, arrays, meta) | WorkerFailed(message)
-  (meta: control.record.EpisodeMeta)
-
-Real-time episodes run at a raised scheduling priority (nice -10) when the process may
-raise it (root / CAP_SYS_NICE), so the 1 kHz loops win over the web process's bursts
-(record persistence, policy updates); fast episodes keep the normal priority.
+While it steps real-time episodes the worker runs at a raised scheduling priority (nice -10)
+when the OS permits (root / CAP_SYS_NICE), so its loops win over the web process's bursts
+(record persistence, policy updates); otherwise it keeps the normal priority. BLAS is pinned
+to one thread. SIGINT is ignored (a terminal's Ctrl-C reaches the whole process group; the
+web process stops the sessions itself); SIGTERM, or the loss of the parent (the web process
+died: its pid is no longer our parent, or the pipe closed), brings every arm to the e-stop
+hold at once, runs the holds out and exits.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-import time
-import traceback
-from collections.abc import Iterator
-from dataclasses import dataclass
+import queue
+import signal
+import threading
 from multiprocessing.connection import Connection
+from multiprocessing.reduction import ForkingPickler
 from typing import Any
 
-import numpy as np
+from server.execution.messages import WORKER, Ready, Reply
+from server.execution.shared import SharedBlock
 
-from control.config import EpisodeConfig
-from control.live import LiveCommand, LiveView
-from control.record import EpisodeMeta, PlanarTrajectory
-from control.tasks import DesiredMotion
-from control.types import FloatArray
-from server.execution.shared import PHASES, SharedBlock, offsets
-
-PUBLISH_EVERY = 20  # steps between state samples and flag checks (50 Hz)
+NICE = -10  # scheduling priority while real-time episodes run (when permitted)
 
 
-@dataclass(frozen=True)
-class EpisodeOrder:
-    """One episode for the worker to run."""
+def worker_main(
+    conn: Connection,
+    raw: Any,
+    n_slots: int,
+    n_bodies: int,
+    parent_pid: int,
+    log_level: str = "WARNING",
+) -> None:
+    """Process entry point: serve the slots of ``raw`` until Quit, SIGTERM or the parent's
+    loss."""
+    from threadpoolctl import threadpool_limits
 
-    iteration: int
-    episode: int
-    task: DesiredMotion
-    config: EpisodeConfig
-    reference: PlanarTrajectory
-    realtime: bool
-    patient_browser: bool
-    therapist_browser: bool
+    from server.logs import configure_logging
 
-
-@dataclass(frozen=True)
-class Prepare:
-    """Compute the start snapshot of ``order``'s task now (before the first episode)."""
-
-    order: EpisodeOrder
+    configure_logging(log_level, "json")
+    with threadpool_limits(limits=1):
+        _serve(conn, [SharedBlock(n_bodies, raw, i) for i in range(n_slots)], parent_pid)
 
 
-@dataclass(frozen=True)
-class RunEpisode:
-    """Run one episode and answer with its record."""
+def _serve(conn: Connection, blocks: list[SharedBlock], parent_pid: int) -> None:
+    from control.scene import load_scene, scene_geometry
+    from server.execution.host import Host
 
-    order: EpisodeOrder
-
-
-@dataclass(frozen=True)
-class Quit:
-    """Leave the serving loop; the process exits."""
-
-
-Order = Prepare | RunEpisode | Quit
-
-
-@dataclass(frozen=True)
-class Ready:
-    """The worker has loaded its test bed (the scene has ``n_bodies`` visual bodies)."""
-
-    n_bodies: int
+    body_ids = scene_geometry(load_scene()).body_ids
+    inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
+    outbox = Outbox(conn)
+    host = Host(inbox, outbox.send, blocks, body_ids, parent_pid, Priority().realtime)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, lambda signum, frame: setattr(host, "terminate", True))
+    threading.Thread(target=_receive, args=(conn, inbox), name="orders", daemon=True).start()
+    outbox.send(WORKER, Ready(len(body_ids)))
+    if host.serve() == "quit":
+        outbox.close()
 
 
-@dataclass(frozen=True)
-class Prepared:
-    """The start snapshot of a :class:`Prepare` order is ready."""
-
-
-@dataclass(frozen=True)
-class EpisodeDone:
-    """A finished (or stopped) episode: its 1 kHz arrays and the record's metadata."""
-
-    iteration: int
-    episode: int
-    arrays: dict[str, FloatArray]
-    meta: EpisodeMeta
-    limits: AppliedLimits
-
-
-@dataclass(frozen=True)
-class AppliedLimits:
-    """The limits and gains a worker enforced in an episode, stored with its record: the
-    evidence that a session's parameters reached the worker, and the thresholds of its
-    safety-limit incidents (``server.execution.incidents``)."""
-
-    corrective_force: float  # [N] per planar axis
-    input_ttl: float  # [s] a browser force older than this is dropped
-    human_force: float  # [N] browser-force clamp
-    patient_stiffness_xy: tuple[float, float]  # [N/m]
-    patient_damping_xy: tuple[float, float]  # [N s/m]
-
-    @classmethod
-    def of(cls, config: EpisodeConfig) -> AppliedLimits:
-        """What a worker running ``config`` enforces."""
-        k, d = config.patient_gains.stiffness, config.patient_gains.damping
-        return cls(
-            config.safety.corrective_force_max,
-            config.safety.human_input_ttl,
-            config.safety.human_force_max,
-            (float(k[0]), float(k[1])),
-            (float(d[0]), float(d[1])),
-        )
-
-    def to_json(self) -> dict[str, float | list[float]]:
-        """The keys stored in the episode's meta (``limit_*`` and the planar gains)."""
-        return {
-            "limit_corrective_force": self.corrective_force,
-            "limit_input_ttl": self.input_ttl,
-            "limit_human_force": self.human_force,
-            "patient_stiffness_xy": list(self.patient_stiffness_xy),
-            "patient_damping_xy": list(self.patient_damping_xy),
-        }
-
-
-@dataclass(frozen=True)
-class WorkerFailed:
-    """An order raised; the worker keeps serving and the driver decides."""
-
-    message: str
-
-
-Reply = Ready | Prepared | EpisodeDone | WorkerFailed
-
-
-def worker_main(conn: Connection, block: SharedBlock) -> None:
-    """Process entry point: serve orders until :class:`Quit` or the pipe closes."""
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = "1"
-    from control.episode import Testbed
-    from control.scene import scene_geometry
-
-    bed = Testbed()
-    body_ids = scene_geometry(bed.model).body_ids
-    conn.send(Ready(len(body_ids)))
+def _receive(conn: Connection, inbox: queue.SimpleQueue[Any]) -> None:
+    """Receiver thread: orders off the pipe into ``inbox``; None once the pipe closed."""
     while True:
         try:
-            order: Order = conn.recv()
+            inbox.put(conn.recv())
         except (EOFError, OSError):
+            inbox.put(None)
             return
-        if isinstance(order, Quit):
+
+
+class Outbox:
+    """Answers, pickled by the caller and written to the pipe by a sender thread."""
+
+    def __init__(self, conn: Connection) -> None:
+        self.conn = conn
+        self.queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self.thread = threading.Thread(target=self._write, name="answers", daemon=True)
+        self.thread.start()
+
+    def send(self, slot: int, reply: Reply) -> None:
+        """Queue ``reply`` for ``slot`` (pickled now, written by the sender thread)."""
+        self.queue.put(ForkingPickler.dumps((slot, reply)))
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Write what is queued, then stop the sender."""
+        self.queue.put(None)
+        self.thread.join(timeout)
+
+    def _write(self) -> None:
+        while (payload := self.queue.get()) is not None:
+            try:
+                self.conn.send_bytes(payload)
+            except OSError:  # the parent is gone; the scheduler sees it too
+                return
+
+
+class Priority:
+    """nice NICE while real-time episodes run, the normal priority otherwise (silently kept
+    when the OS does not permit raising it)."""
+
+    def __init__(self) -> None:
+        self.normal = os.getpriority(os.PRIO_PROCESS, 0)
+        self.raised = False
+        self.permitted = True
+
+    def realtime(self, wanted: bool) -> None:
+        """Raise (``wanted``) or restore the process priority."""
+        if wanted == self.raised or (wanted and not self.permitted):
             return
         try:
-            conn.send(_serve(bed, order, block, body_ids))
-        except Exception as exc:  # report, keep serving: the driver decides
-            conn.send(WorkerFailed(f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"))
-
-
-def _serve(
-    bed: Any, order: Prepare | RunEpisode, block: SharedBlock, body_ids: tuple[int, ...]
-) -> Reply:
-    if isinstance(order, Prepare):
-        bed.prepare(order.order.task, order.order.config)
-        return Prepared()
-    with _priority(order.order.realtime):
-        return _run(bed, order.order, block, body_ids)
-
-
-@contextlib.contextmanager
-def _priority(raise_it: bool, nice: int = -10) -> Iterator[None]:
-    """Run at ``nice`` while ``raise_it`` (silently keeps the priority if not permitted)."""
-    before = os.getpriority(os.PRIO_PROCESS, 0)
-    raised = False
-    if raise_it:
-        try:
-            os.setpriority(os.PRIO_PROCESS, 0, nice)
-            raised = True
+            os.setpriority(os.PRIO_PROCESS, 0, NICE if wanted else self.normal)
+            self.raised = wanted
         except OSError:
-            pass
-    try:
-        yield
-    finally:
-        if raised:
+            self.permitted = False
             with contextlib.suppress(OSError):
-                os.setpriority(os.PRIO_PROCESS, 0, before)
-
-
-def _run(
-    bed: Any, order: EpisodeOrder, block: SharedBlock, body_ids: tuple[int, ...]
-) -> EpisodeDone:
-    from control.humans import ExternalInput
-    from control.live import LiveLink
-
-    safety = order.config.safety
-
-    def source(buffer: Any, wanted: bool) -> ExternalInput | None:
-        ttl, cap = safety.human_input_ttl, safety.human_force_max
-        return ExternalInput(buffer, ttl, cap) if wanted else None
-
-    publisher = _Publisher(block, order, body_ids)
-    live = LiveLink(
-        callback=publisher,
-        every=PUBLISH_EVERY,
-        patient_input=source(block.patient_input, order.patient_browser),
-        therapist_input=source(block.therapist_input, order.therapist_browser),
-    )
-    record = bed.run_episode(
-        order.task, order.config, order.reference, realtime=order.realtime, live=live
-    )
-    block.write_phase("idle", order.iteration, order.episode)
-    limits = AppliedLimits.of(order.config)
-    return EpisodeDone(order.iteration, order.episode, record.arrays(), record.meta, limits)
-
-
-class _Publisher:
-    """LiveLink callback: writes the state sample and obeys the command flags."""
-
-    def __init__(self, block: SharedBlock, order: EpisodeOrder, body_ids: tuple[int, ...]) -> None:
-        self.block = block
-        self.order = order
-        self.ids = np.asarray(body_ids)
-        self.slots = offsets()
-        t = order.task.time_grid(0.001)
-        self.x_e = order.task.sample(t)[0]
-        self.x_r = order.reference.position
-
-    def __call__(self, k: int, view: LiveView) -> LiveCommand | None:
-        self._publish(k, view)
-        if self.block.flag("estop"):
-            return "estop"
-        if self.block.flag("stop"):
-            return "stop"
-        if self.block.flag("pause"):
-            return self._hold()
-        return None
-
-    def _hold(self) -> LiveCommand | None:
-        """Paused: freeze physics until resumed (or stopped); then re-anchor the pacer."""
-        self.block.write_phase("paused", self.order.iteration, self.order.episode)
-        while self.block.flag("pause"):
-            if self.block.flag("estop"):
-                return "estop"
-            if self.block.flag("stop"):
-                return "stop"
-            time.sleep(0.01)
-        return "resync"
-
-    def _publish(self, k: int, view: LiveView) -> None:
-        d, s, slots = view.data, self.block.begin_write(), self.slots
-        pa, ta = view.patient, view.therapist
-        n = min(k, len(self.x_e) - 1)
-        s[slots["time"]] = k * view.dt
-        s[slots["iteration"]] = self.order.iteration
-        s[slots["episode"]] = self.order.episode
-        s[slots["phase"]] = PHASES.index("episode")
-        s[slots["x_e"]] = self.x_e[n]
-        s[slots["x_r"]] = self.x_r[n]
-        s[slots["patient"]] = d.site_xpos[pa.handle_site] - pa.base
-        s[slots["therapist"]] = d.site_xpos[ta.handle_site] - ta.base
-        s[slots["corrective_force"]] = d.actuator_force[pa.impedance.start : pa.impedance.start + 2]
-        s[slots["patient_force"]] = view.forces[0:2]
-        s[slots["therapist_force"]] = view.forces[4:6]
-        s[slots["f_ext_therapist"]] = view.therapist_force_estimate(k)
-        s[slots["overruns"]] = view.status.overruns
-        s[slots["wall_time"]] = time.monotonic()
-        self.block.poses[:, :3] = d.xpos[self.ids]
-        self.block.poses[:, 3:] = d.xquat[self.ids]
-        self.block.end_write()
+                os.setpriority(os.PRIO_PROCESS, 0, self.normal)
+            self.raised = False

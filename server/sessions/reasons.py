@@ -64,6 +64,16 @@ SERVER_RESTARTED = Reason(
     "The server restarted while the session was live; resume it to continue from the last "
     "stored episode.",
 )
+SERVER_SHUTDOWN = Reason(
+    "server_shutdown",
+    "The server was shut down while the session was live; the running repetition was "
+    "stopped and will be run again. Resume the session to continue.",
+)
+NO_CAPACITY = Reason(
+    "no_capacity",
+    "Every control worker already runs as many sessions as it may, so the session could not "
+    "start; end another session first (or ask the administrator to raise the limit).",
+)
 VIEW_UNREACHABLE = Reason(
     "view_unreachable", "The live 3D view is not reachable right now; try again in a moment."
 )

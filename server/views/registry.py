@@ -1,8 +1,10 @@
 """The live 3D views of running sessions: built when the first viewer asks for them, fed at
 30 Hz by one publisher thread per session, torn down when the session ends.
 
-The registry hooks ``SessionManager.on_driver`` and remembers each live driver; a session's
-views (two viser servers plus a publisher thread) exist only once someone opens them, so
+The registry hooks ``SessionManager.on_driver`` and remembers each live driver until it ends
+(``on_driver(session_id, None)``); a session's views exist only once someone opens them, stay
+LINGER seconds after the session ended (the final status), then close and leave the registry,
+so nothing is kept per ended session. Views (two viser servers plus a publisher thread) so
 unattended sessions (e.g. simulated humans at ``fast`` pace, or many concurrent sessions)
 cost nothing in the web process. Each :class:`LiveViews` thread builds the
 session's :class:`web.SessionViews` (two viser servers on loopback), then loops: read the
@@ -69,9 +71,11 @@ class LiveViews(threading.Thread):
         geometry: SceneGeometry,
         rate: float = RATE,
         linger: float = LINGER,
+        on_exit: Any = None,
     ) -> None:
         super().__init__(name=f"views-{session_id}", daemon=True)
         self.session_id, self.driver, self.manager = session_id, driver, manager
+        self.on_exit = on_exit  # called with this LiveViews when its thread ends
         self.session_factory, self.geometry = session_factory, geometry
         self.period, self.linger = 1.0 / rate, linger
         self.views: SessionViews | None = None
@@ -84,6 +88,13 @@ class LiveViews(threading.Thread):
         self._halt.set()
 
     def run(self) -> None:
+        try:
+            self._serve()
+        finally:
+            if self.on_exit is not None:
+                self.on_exit(self)
+
+    def _serve(self) -> None:
         try:
             self.views = self._build()
         except Exception as exc:
@@ -169,9 +180,11 @@ class ViewRegistry:
         return self
 
     def on_driver(self, session_id: int, driver: Any) -> None:
-        """Manager hook: a session's driver started (None: it ended)."""
+        """Manager hook: a session's driver started (None: it ended; its open views linger,
+        then remove themselves)."""
         if driver is None:
-            self._drop(session_id)
+            with self._lock:
+                self._drivers.pop(session_id, None)
             return
         with self._lock:
             self._drivers[session_id] = driver
@@ -204,6 +217,7 @@ class ViewRegistry:
                 self.geometry,
                 self.rate,
                 self.linger,
+                self._forget,
             )
             self._live[session_id] = live
         live.start()
@@ -220,12 +234,11 @@ class ViewRegistry:
         with self._lock:
             return self._live.get(session_id)
 
-    def _drop(self, session_id: int) -> None:
+    def _forget(self, live: LiveViews) -> None:
+        """A session's views closed: drop them (unless newer views replaced them)."""
         with self._lock:
-            self._drivers.pop(session_id, None)
-            live = self._live.pop(session_id, None)
-        if live is not None:
-            live.stop()
+            if self._live.get(live.session_id) is live:
+                del self._live[live.session_id]
 
     def shutdown(self) -> None:
         """Tear every session's views down (app shut-down)."""

@@ -35,6 +35,14 @@ def manager(live: LiveServer) -> SessionManager:
     return runner
 
 
+def wait_driver_ended(runner: SessionManager, session_id: int, timeout: float = 60.0) -> None:
+    """Until the session's driver has ended and the manager forgot it (slot handed back)."""
+    deadline = time.monotonic() + timeout
+    while session_id in runner.drivers:
+        assert time.monotonic() < deadline, f"session {session_id} still has a driver"
+        time.sleep(0.05)
+
+
 def new_patient(client: httpx.Client, code: str) -> int:
     """A record of the client's therapist (link a log-in with ``LiveServer.add_patient``)."""
     response = client.post("/api/patients", json={"code": code})

@@ -24,25 +24,24 @@ from typing import Any
 import httpx
 import pytest
 import websockets
-from server_testkit import LiveServer, make_settings, run_server
-from server_testkit import session_body as plain_body
-from service_kit import (
+
+import policy
+from server.db.crud.incidents import list_incidents
+from server.db.crud.records import list_episodes
+from server.db.crud.sessions import mark_running_sessions_interrupted
+from server.therapy import algorithm
+from tests.server.server_testkit import LiveServer, make_settings, run_server
+from tests.server.server_testkit import session_body as plain_body
+from tests.server.service_kit import (
     FINAL,
     create_and_start,
     manager,
     new_patient,
     run_service,
     session_body,
+    wait_driver_ended,
     wait_for,
 )
-
-import policy
-from server.db.crud.incidents import list_incidents
-from server.db.crud.patients import create_patient
-from server.db.crud.records import list_episodes
-from server.db.crud.sessions import mark_running_sessions_interrupted
-from server.db.crud.users import get_user_by_username
-from server.therapy import algorithm
 
 pytestmark = pytest.mark.timeout(300)
 REALTIME = {"pace": "realtime", "iterations": 1, "episodes": 3}
@@ -53,13 +52,8 @@ def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     tmp = tmp_path_factory.mktemp("incidents")
     with run_service(make_settings(tmp, None)) as live:
         live.add_user("ther-i", "therapist")
-        account = live.add_user("pat-i", "patient")
-        with live.db() as db:
-            therapist = get_user_by_username(db, "ther-i")
-            assert therapist is not None
-            record = create_patient(db, "INC-1", therapist, account)
-            db.commit()
-            live.tokens["patient_id"] = str(record.id)
+        live.add_user("pat-i", "patient")
+        live.tokens["patient_id"] = str(live.add_patient("ther-i", "INC-1", "pat-i"))
         yield live
 
 
@@ -78,9 +72,7 @@ def _wait_phase(live: LiveServer, sid: int, phase: str = "episode") -> None:
 
 
 def _wait_driver(live: LiveServer, sid: int) -> None:
-    driver = manager(live).drivers[sid]
-    driver.join(60)
-    assert not driver.is_alive()
+    wait_driver_ended(manager(live), sid)
 
 
 def _incidents(client: httpx.Client, sid: int) -> list[dict[str, Any]]:

@@ -20,6 +20,7 @@ import websockets
 from tests.server.server_testkit import LiveServer, make_settings
 from tests.server.service_kit import (
     FINAL,
+    SHORT_TRIANGLE,
     create_and_start,
     manager,
     new_patient,
@@ -195,21 +196,39 @@ def test_live_socket_refuses_bad_tokens_and_foreign_sessions(service: LiveServer
     assert codes["foreign"] == codes["missing"] == 4404  # no leak whether it exists
 
 
-def test_killing_a_worker_faults_only_its_session(service: LiveServer) -> None:
+def _worker_of(runner: Any, sid: int, timeout: float = 60.0) -> Any:
+    """The worker process a session was placed on, once it runs."""
+    deadline = time.monotonic() + timeout
+    while True:
+        driver = runner.drivers.get(sid)
+        if driver is not None and driver.worker is not None and driver.worker.ready.is_set():
+            return driver.worker
+        assert time.monotonic() < deadline, f"session {sid} never got a worker"
+        time.sleep(0.05)
+
+
+def test_a_killed_worker_faults_only_its_sessions_and_later_ones_get_a_new_worker(
+    service: LiveServer,
+) -> None:
     client = service.as_user("ther-a")
     patient = new_patient(client, "E2E-KILL")
-    victim = create_and_start(client, session_body(patient, iterations=3, episodes=2))
-    other = create_and_start(client, session_body(patient, iterations=1, episodes=2))
     runner = manager(service)
-    deadline = time.monotonic() + 60
-    while runner.drivers[victim].worker is None or not runner.drivers[victim].worker.is_alive():
-        assert time.monotonic() < deadline
-        time.sleep(0.05)
-    os.kill(runner.drivers[victim].worker.pid, signal.SIGKILL)
-    faulted = wait_for(client, victim, lambda s: s["status"] in FINAL)
-    assert faulted["status"] == "faulted"
-    assert "worker" in (faulted.get("status_reason") or "")
+    slow = {**SHORT_TRIANGLE, "duration": 60.0}  # fast pace, but long enough to be killed
+    victims = [create_and_start(client, session_body(patient, task=slow)) for _ in range(2)]
+    other = create_and_start(client, session_body(patient, pace="realtime", iterations=1))
+    worker = _worker_of(runner, victims[0])
+    assert _worker_of(runner, victims[1]) is worker  # both fast sessions share the worker
+    assert _worker_of(runner, other) is not worker  # real-time sessions have their own
+    os.kill(worker.pid, signal.SIGKILL)
+    for victim in victims:
+        faulted = wait_for(client, victim, lambda s: s["status"] in FINAL)
+        assert faulted["status"] == "faulted"
+        assert faulted["status_reason_code"] == "worker_died"
     assert wait_for(client, other, lambda s: s["status"] in FINAL)["status"] == "completed"
+    later = create_and_start(client, session_body(patient, iterations=1, episodes=1))
+    replacement = _worker_of(runner, later)
+    assert replacement.pid != worker.pid
+    assert wait_for(client, later, lambda s: s["status"] in FINAL)["status"] == "completed"
     assert client.get("/api/health").status_code == 200
 
 
@@ -281,13 +300,15 @@ def test_estop_mid_episode_stops_the_session_keeps_the_episode_as_partial_and_is
     ):
         assert time.monotonic() < deadline
         time.sleep(0.05)
+    driver = runner.drivers[sid]
     response = client.post(f"/api/sessions/{sid}/estop", json={"reason": "test"})
     assert response.status_code == 200
     assert response.json()["status"] == "stopped"
-    driver = runner.drivers[sid]
     driver.join(30)
     assert not driver.is_alive()
-    assert not driver.worker.is_alive()  # the worker was told to quit
+    assert sid not in runner.drivers  # the manager forgot it ...
+    assert driver.lease is not None
+    assert not driver.lease.active  # ... and its slot went back to the worker
     metrics = client.get(f"/api/sessions/{sid}/metrics").json()
     (iteration,) = metrics["iterations"]  # the e-stopped episode is kept as evidence ...
     assert [e["partial"] for e in iteration["episodes"]] == [True]

@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from server.bench.wire import decode_window, encode_client_message
+from server.bench.wire import decode_window
 from tests.web.livekit import real_server, session_body, wait_for_phase
-from tests.web.rawclient import CAMERA, connect, drag, in_thread
+from tests.web.rawclient import CAMERA, connect, drag, encode_client_message, in_thread
 from web.views import GRAB_NODE
 
 pytestmark = pytest.mark.timeout(240)

@@ -71,11 +71,13 @@ def test_views_close_and_forces_clear_when_the_session_ends(world: World) -> Non
     views = registry.views(sid)
     assert views is not None
     port = views.port("therapist")
+    live = registry.live(sid)
     world.manager.drivers[sid].end()
     deadline = time.monotonic() + 10
-    while registry.live(sid).is_alive() and time.monotonic() < deadline:
+    while live.is_alive() and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not registry.live(sid).is_alive()
+    assert not live.is_alive()
+    assert registry.live(sid) is None  # nothing kept per ended session
     assert registry.views(sid, timeout=0.1) is None
     assert {(sid, "patient"), (sid, "therapist")} <= set(world.manager.clears)
     with socket.socket() as probe:
