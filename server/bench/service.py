@@ -5,7 +5,9 @@
   ``realtime`` episode; p50/p95 [ms] and delivered rate [Hz] per client.
 * ``sessions``: N concurrent ``realtime`` sessions with simulated humans; the fraction of
   1 kHz steps that overran their deadline (from each episode's stored counters), for
-  increasing N; the largest N with <= 1 % overruns.
+  increasing N: the mean over all episodes and the worst episode, with the machine's load
+  average (1 min) before and after each N and how the sessions were spread over the
+  control workers; the largest N with <= 1 % overruns in every episode.
 The service runs in this process on an embedded SQLite database in a temporary folder.
 """
 
@@ -13,12 +15,14 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import statistics
 import tempfile
 import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -127,19 +131,33 @@ def run_sessions_benchmark(counts: tuple[int, ...] = (4, 8, 12, 16, 20)) -> dict
 
 
 def _one_load(client: httpx.Client, app: Any, patient: int, n: int) -> dict[str, Any]:
-    """Start N sessions held paused until every worker is up, then release them together
-    (so worker start-up, ~1.5 s of CPU each, does not overlap the measured episodes)."""
-    start = time.monotonic()
+    """Start N sessions held paused until each has its start state, then release them
+    together (so start-up does not overlap the measured episodes)."""
+    start, load_before = time.monotonic(), os.getloadavg()[0]
     sids = []
     for _ in range(n):
         sid = _start_session(client, patient)
         client.post(f"/api/sessions/{sid}/pause").raise_for_status()
         sids.append(sid)
     _wait_workers(app, sids)
+    spread = [w["sessions"] for w in app.state.runner.workers().get("realtime", [])]
     for sid in sids:
         client.post(f"/api/sessions/{sid}/resume").raise_for_status()
     while any(client.get(f"/api/sessions/{s}").json()["status"] == "running" for s in sids):
         time.sleep(0.5)
+    row = _overruns(client, sids)
+    row.update(
+        sessions=n,
+        wall_s=round(time.monotonic() - start, 1),
+        load_1min_before=round(load_before, 2),
+        load_1min_after=round(os.getloadavg()[0], 2),
+        sessions_per_worker=spread,
+    )
+    return row
+
+
+def _overruns(client: httpx.Client, sids: list[int]) -> dict[str, Any]:
+    """Overrun fractions of the sessions' stored episodes (mean, worst) and their overlap."""
     fractions, spans, completed = [], [], True
     histograms: list[tuple[int, ...]] = []
     for sid in sids:
@@ -147,23 +165,27 @@ def _one_load(client: httpx.Client, app: Any, patient: int, n: int) -> dict[str,
         episodes = client.get(f"/api/sessions/{sid}/metrics").json()["iterations"]
         for it in episodes:
             for ep in it["episodes"]:
-                meta = EpisodeMeta.from_json(ep["metrics"]["meta"])
+                meta = _episode_meta(ep["metrics"]["meta"])
                 fractions.append(meta.overruns / ep["n_samples"])
                 if meta.overrun_histogram_s:
                     histograms.append(meta.overrun_histogram_s)
                 spans.append((meta.started_monotonic, meta.ended_monotonic))
     overlap = min(e for _, e in spans) - max(s for s, _ in spans) if spans else 0.0
     return {
-        "sessions": n,
         "completed": completed,
         "overrun_fraction_mean": statistics.fmean(fractions) if fractions else float("nan"),
         "overrun_fraction_max": max(fractions) if fractions else float("nan"),
-        "wall_s": round(time.monotonic() - start, 1),
         "all_running_together_s": round(max(overlap, 0.0), 2),
         "overruns_per_second_of_episode": [
             int(sum(h[i] for h in histograms if i < len(h))) for i in range(11)
         ],
     }
+
+
+def _episode_meta(stored: dict[str, Any]) -> EpisodeMeta:
+    """The loop's meta of a stored episode (without the worker's ``limit_*`` keys)."""
+    known = {f.name for f in fields(EpisodeMeta)}
+    return EpisodeMeta.from_json({k: v for k, v in stored.items() if k in known})
 
 
 def _wait_workers(app: Any, sids: list[int], timeout: float = 300.0) -> None:
@@ -181,9 +203,11 @@ def format_sessions_benchmark(r: dict[str, Any]) -> str:
         lines.append(
             f"  {row['sessions']:3d} sessions: overruns mean "
             f"{100 * row['overrun_fraction_mean']:.3f} %,"
-            f" max {100 * row['overrun_fraction_max']:.3f} %, completed {row['completed']},"
-            f" all {row['sessions']} episodes overlapped for {row['all_running_together_s']} s,"
-            f" wall {row['wall_s']} s"
+            f" worst episode {100 * row['overrun_fraction_max']:.3f} %,"
+            f" completed {row['completed']}, all {row['sessions']} episodes overlapped for"
+            f" {row['all_running_together_s']} s, wall {row['wall_s']} s, load (1 min)"
+            f" {row['load_1min_before']} -> {row['load_1min_after']}, sessions per worker"
+            f" {row['sessions_per_worker']}"
         )
     lines.append(
         "  largest count with <= 1 % overruns: every episode "

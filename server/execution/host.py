@@ -72,18 +72,27 @@ class Host:
         body_ids: tuple[int, ...],
         parent_pid: int,
         priority: Callable[[bool], None] = lambda realtime: None,
+        clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         self.inbox, self.send, self.body_ids = inbox, send, body_ids
         self.slots = [Slot(i, block) for i, block in enumerate(blocks)]
         self.parent_pid, self.priority = parent_pid, priority
-        self.clock = DeadlinePacer(DT)  # the round's deadline
+        self.now, self.sleep = clock, sleep  # injectable: tests run rounds in virtual time
+        self.clock = self.pacer()  # the round's deadline
         self.ticking = False  # rounds on the clock (a real-time episode is running)
         self.serving = True
         self.orphaned = False  # the pipe to the parent closed
         self.terminate = False  # SIGTERM
-        self.seen_alive = time.perf_counter()  # last time the parent was seen alive [s]
+        self.seen_alive = clock()  # last time the parent was seen alive [s]
         self.costs = {"begin": 0.01, "finish": 0.01}  # [s] measured, smoothed
         self.rotation = 0
+        self.rounds = 0  # rounds on the clock so far (one wake-up each)
+        self.hold_latency: float | None = None  # [s] set by the fail-safe
+
+    def pacer(self) -> DeadlinePacer:
+        """A deadline pacer on this host's clock."""
+        return DeadlinePacer(DT, clock=self.now, sleep=self.sleep)
 
     # ------------------------------------------------------------------ main loop
     def serve(self) -> str:
@@ -130,7 +139,7 @@ class Host:
             return "SIGTERM"
         if self.orphaned or os.getppid() != self.parent_pid:
             return "parent process gone"
-        self.seen_alive = time.perf_counter()
+        self.seen_alive = self.now()
         return None
 
     # ------------------------------------------------------------------ rounds
@@ -140,6 +149,7 @@ class Host:
             self.clock.start()
             self.ticking = True
             self.priority(True)
+        self.rounds += 1
         due = self.clock.due + BATCH * DT
         for slot in self._rotated([s for s in self.slots if _realtime(s.run)]):
             self._batch(slot, due)
@@ -201,7 +211,7 @@ class Host:
     # ------------------------------------------------------------------ the slack
     def _slice(self) -> bool:
         """Work for up to SLICE seconds without deadlines; False if there was nothing to do."""
-        return self._slack(time.perf_counter() + SLICE)
+        return self._slack(self.now() + SLICE)
 
     def _slack(self, until: float) -> bool:
         """Boundary work that fits before ``until``, then background stepping; whether any
@@ -211,7 +221,7 @@ class Host:
             kind = slot.job
             if kind is None:
                 continue
-            late = time.perf_counter() + self.costs[kind] > until
+            late = self.now() + self.costs[kind] > until
             if self.ticking and slot.waited < MAX_DEFER and late:
                 slot.waited += 1
                 continue
@@ -220,25 +230,25 @@ class Host:
         return self._background(until) or worked
 
     def _job(self, slot: Slot, kind: str) -> None:
-        started = time.perf_counter()
+        started = self.now()
         try:
-            reply = begin(slot, self.body_ids) if kind == "begin" else finish(slot)
+            reply = begin(slot, self.body_ids, self.pacer) if kind == "begin" else finish(slot)
         except Exception as exc:
             self._fail(slot, exc)
             return
         if reply is not None:
             self.send(slot.index, reply)
-        cost = time.perf_counter() - started
+        cost = self.now() - started
         self.costs[kind] = 0.8 * self.costs[kind] + 0.2 * cost
 
     def _background(self, until: float) -> bool:
         """Fast-paced episodes and approaches, CHUNK steps each in turn, until ``until``."""
         worked = False
-        while time.perf_counter() < until:
+        while self.now() < until:
             runs = [s for s in self.slots if _background(s.run)]
             progressed = False
             for slot in runs:
-                if time.perf_counter() >= until:
+                if self.now() >= until:
                     break
                 progressed |= self._chunk(slot)
             if not progressed:
@@ -272,7 +282,8 @@ class Host:
         runs = [s.run for s in self.slots if s.run is not None and not s.run.stepper.done]
         for run in runs:
             run.stepper.command("estop")
-        latency = time.perf_counter() - self.seen_alive
+        latency = self.now() - self.seen_alive
+        self.hold_latency = latency
         log.warning(
             "%s: %d arm pair(s) in the e-stop hold %.1f ms after the parent was last seen",
             cause,
@@ -280,7 +291,7 @@ class Host:
             1e3 * latency,
             extra={"fields": {"cause": cause, "held": len(runs), "hold_latency_s": latency}},
         )
-        _run_out(runs)
+        _run_out(runs, self.pacer(), self.now)
         return latency
 
 
@@ -292,12 +303,11 @@ def _background(run: Run | None) -> bool:
     return run is not None and not run.realtime and not run.stepper.done
 
 
-def _run_out(runs: list[Run]) -> None:
+def _run_out(runs: list[Run], pacer: DeadlinePacer, now: Callable[[], float]) -> None:
     """Step the e-stop holds to their end (at most ESTOP_HOLD), paced by deadline."""
-    pacer = DeadlinePacer(DT)
     pacer.start()
-    ends = time.perf_counter() + 2 * ESTOP_HOLD + 1.0  # a bound even if stepping fails
-    while any(not r.stepper.done for r in runs) and time.perf_counter() < ends:
+    ends = now() + 2 * ESTOP_HOLD + 1.0  # a bound even if stepping fails
+    while any(not r.stepper.done for r in runs) and now() < ends:
         for run in runs:
             if not run.stepper.done:
                 try:

@@ -9,6 +9,7 @@ run (or answers it at once), :func:`finish` turns an ended run into its answer.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -84,9 +85,12 @@ class Slot:
             self.block.write_phase("idle", 0, 0)
 
 
-def begin(slot: Slot, body_ids: tuple[int, ...]) -> Reply | None:
+def begin(
+    slot: Slot, body_ids: tuple[int, ...], pacer: Callable[[], DeadlinePacer]
+) -> Reply | None:
     """Start the slot's pending order: an approach first when its start state is not cached,
-    else its episode; a Prepare whose start state is ready is answered (the reply)."""
+    else its episode (a real-time one with a new ``pacer()``); a Prepare whose start state
+    is ready is answered (the reply)."""
     order, slot.pending, slot.waited = slot.pending, None, 0
     assert order is not None
     o = order.order
@@ -100,7 +104,7 @@ def begin(slot: Slot, body_ids: tuple[int, ...]) -> Reply | None:
         return Prepared()
     live = live_link(o, slot.block, body_ids)
     stepper = bed.start_episode(o.task, o.config, o.reference, realtime=o.realtime, live=live)
-    slot.run = Run(o, stepper, DeadlinePacer(stepper.dt) if o.realtime else None)
+    slot.run = Run(o, stepper, pacer() if o.realtime else None)
     return None
 
 
