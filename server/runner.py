@@ -98,8 +98,13 @@ class SessionRunner(Protocol):
     def latest_state(self, session_id: int) -> LiveState | None:
         """The newest live snapshot, or ``None`` when the session is not live."""
 
+    def begin_shutdown(self) -> None:
+        """Start stopping every live session now (they become ``interrupted``); returns at
+        once: ``telerehab serve`` calls it from its SIGTERM/SIGINT handler."""
+
     def shutdown(self) -> None:
-        """Stop every worker; called once when the app shuts down."""
+        """Stop every live session (``interrupted``) and the workers; called once when the
+        app shuts down."""
 
 
 @dataclass(frozen=True)
@@ -153,6 +158,9 @@ class NullRunner:
     def latest_state(self, session_id: int) -> LiveState | None:
         with self._lock:
             return self.states.get(session_id)
+
+    def begin_shutdown(self) -> None:
+        """Nothing runs, nothing to stop."""
 
     def shutdown(self) -> None:
         """Nothing to stop."""

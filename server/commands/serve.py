@@ -1,4 +1,9 @@
-"""``telerehab serve``: run the web service with uvicorn (one worker)."""
+"""``telerehab serve``: run the web service with uvicorn (one worker).
+
+SIGTERM or Ctrl-C (SIGINT) stop every live session at once, before uvicorn drains its
+connections: each running episode is stopped, and the session becomes ``interrupted``
+with an incident (resume it after the restart); then the control workers quit.
+"""
 
 from __future__ import annotations
 
@@ -48,7 +53,7 @@ def _serve(args: argparse.Namespace) -> int:
     app = create_app(settings)
     if args.demo:
         _print_demo(app, settings.host, settings.port)
-    uvicorn.run(
+    config = uvicorn.Config(
         app,
         host=settings.host,
         port=settings.port,
@@ -57,7 +62,23 @@ def _serve(args: argparse.Namespace) -> int:
         access_log=False,
         proxy_headers=True,
     )
+    _sessions_first(config, app).run()
     return 0
+
+
+def _sessions_first(config: Any, app: Any) -> Any:
+    """uvicorn's server, which stops the live sessions first when a signal asks it to exit
+    (they become ``interrupted``), then shuts down as usual."""
+    import uvicorn
+
+    class SessionsFirst(uvicorn.Server):
+        def handle_exit(self, sig: int, frame: Any) -> None:
+            runner = getattr(app.state, "runner", None)
+            if runner is not None:  # None until the lifespan has started
+                runner.begin_shutdown()
+            super().handle_exit(sig, frame)
+
+    return SessionsFirst(config)
 
 
 def _print_demo(app: Any, host: str, port: int) -> None:

@@ -127,6 +127,9 @@ class FakeManager:
         frame = self.frame(session_id)
         return None if frame is None else LiveState(session_id, frame.status, "proposed", frame)
 
+    def begin_shutdown(self) -> None:
+        self.shutdown()
+
     def shutdown(self) -> None:
         for driver in self.drivers.values():
             driver.end()
