@@ -136,6 +136,19 @@ class Settings(BaseSettings):
         description="sessions one control worker steps at most; a session that finds every "
         "worker full faults with reason no_capacity",
     )
+    storage_quota_mb: float = Field(
+        default=0.0,
+        ge=0.0,
+        description="most megabytes (1e6 B) the stored episode records may take; 0 = no "
+        "quota. A session that would exceed it is refused (507) before it starts, and a "
+        "running one is stopped before its next repetition (fault incident storage_quota)",
+    )
+    storage_reserve_mb: float = Field(
+        default=500.0,
+        ge=0.0,
+        description="free disk space [MB] kept on the data directory's file system: "
+        "sessions and repetitions are refused before the disk fills",
+    )
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
     log_format: Literal["json", "text"] = "json"
 

@@ -34,3 +34,20 @@ def describe_validation_error(exc: ValidationError, what: str) -> str:
 def fail(message: str) -> int:
     print(f"telerehab: error: {message}", file=sys.stderr)
     return 2
+
+
+def open_database(settings: Any) -> tuple[Any, Any]:
+    """(session factory with the audit signer, engine) of ``settings``, migrated (commands
+    that change records)."""
+    from server.db.audit import ensure_head
+    from server.db.audit_key import signer_for
+    from server.db.engine import make_engine, make_session_factory
+    from server.db.migrate import upgrade_to_head
+
+    engine = make_engine(settings.effective_database_url)
+    upgrade_to_head(engine)
+    key = settings.audit_key.get_secret_value() if settings.audit_key is not None else None
+    factory = make_session_factory(engine, signer_for(settings.data_dir, key))
+    with factory() as db:
+        ensure_head(db)
+    return factory, engine

@@ -10,7 +10,13 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from server.commands._common import CommandError, describe_validation_error, fail, settings_from
+from server.commands._common import (
+    CommandError,
+    describe_validation_error,
+    fail,
+    open_database,
+    settings_from,
+)
 from server.vocabulary import ROLES
 
 
@@ -45,19 +51,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _open(args: argparse.Namespace) -> Any:
-    from server.db.audit import ensure_head
-    from server.db.audit_key import signer_for
-    from server.db.engine import make_engine, make_session_factory
-    from server.db.migrate import upgrade_to_head
     from server.security import PasswordService
 
     settings = settings_from(data_dir=args.data_dir, database_url=args.database_url)
-    engine = make_engine(settings.effective_database_url)
-    upgrade_to_head(engine)
-    key = settings.audit_key.get_secret_value() if settings.audit_key is not None else None
-    factory = make_session_factory(engine, signer_for(settings.data_dir, key))
-    with factory() as db:
-        ensure_head(db)
+    factory, engine = open_database(settings)
     return factory, PasswordService.from_settings(settings), engine
 
 

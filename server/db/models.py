@@ -248,6 +248,9 @@ class Episode(Base):
     partial: Mapped[bool] = mapped_column(default=False, server_default=false())
     started_at: Mapped[datetime | None] = mapped_column()
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    #: when the retention policy removed the 1 kHz arrays (``record`` is then empty;
+    #: ``record_sha256`` still names what was stored); metrics and incidents stay
+    pruned_at: Mapped[datetime | None] = mapped_column(default=None)
 
 
 class Incident(Base):

@@ -53,12 +53,22 @@ from server.runner import LiveViaPoint, RunnerContext
 from server.sessions import reasons
 from server.sessions.reasons import Reason
 from server.sessions.state_machine import Status
+from server.storage import StorageBudget
 from server.therapy.algorithm import EpisodeRequest, IterationResult, TherapyLoop
 
 log = logging.getLogger("telerehab.driver")
 WORKER_START = 120.0  # [s] longest wait for a new control worker to load
 Placement = Callable[[bool], Lease]  # (real-time?) -> a slot on a worker
 Ended = Callable[["SessionDriver", "LiveFrame | None"], None]
+
+
+class StorageRefused(Exception):
+    """The next repetition (``where`` = (iteration, episode)) would not fit the storage
+    quota or the disk (its text: why)."""
+
+    def __init__(self, why: str, where: tuple[int, int]) -> None:
+        super().__init__(why)
+        self.where = where
 
 
 class SessionDriver(threading.Thread):
@@ -146,6 +156,10 @@ class SessionDriver(threading.Thread):
         except PoolFull as exc:
             log.error("session %s: %s", self.session_id, exc)
             self._fault(reasons.NO_CAPACITY, "system")
+        except StorageRefused as exc:
+            log.error("session %s stopped before its next repetition: %s", self.session_id, exc)
+            reason = reasons.STORAGE_QUOTA
+            self._report(Status.FAULTED, reason, incidents.storage_refused(reason, exc.where))
         except WorkerDied as exc:
             log.error("session %s: control worker died (%s)", self.session_id, exc)
             if self._interrupting:
@@ -204,11 +218,20 @@ class SessionDriver(threading.Thread):
             if request is None:
                 self._update(loop)
                 continue
+            self._room_for(loop, request)
             self._progress(request.iteration, request.episode)
             if not self._episode(loop, request, sides):
                 return
         self._progress(loop.iteration, 0)
         self._report(Status.COMPLETED, None)
+
+    def _room_for(self, loop: TherapyLoop, request: EpisodeRequest) -> None:
+        """StorageRefused when the next repetition's record would not fit."""
+        budget = StorageBudget.of(self.context.settings)
+        with self.context.session_factory() as db:
+            refusal = budget.refusal(db, loop.plan.task.duration)
+        if refusal is not None:
+            raise StorageRefused(refusal, (request.iteration, request.episode))
 
     def _episode(self, loop: TherapyLoop, request: EpisodeRequest, sides: BrowserSides) -> bool:
         """Run, judge and store one episode; False when a stop cut it short (the session

@@ -157,6 +157,12 @@ def interrupted(reason: Reason, frame: LiveFrame | None) -> IncidentDraft:
     return _placed("interrupted", reason, frame, "system")
 
 
+def storage_refused(reason: Reason, where: tuple[int, int]) -> IncidentDraft:
+    """The repetition ``where`` (iteration, episode) was not run: its record would not fit
+    the storage quota or the disk."""
+    return IncidentDraft("fault", reason.code, reason.message, iteration=where[0], episode=where[1])
+
+
 def _placed(
     kind: IncidentKind, reason: Reason, frame: LiveFrame | None, actor_role: str
 ) -> IncidentDraft:

@@ -6,7 +6,9 @@ corrective force or a therapy robot's stop events); units are UCUM (``N``, ``m``
 ``s``). The subject is the pseudonymous patient code, never a name. Observation ids are
 deterministic (UUID v5 of the identifier), so re-exporting a session yields the same
 ``fullUrl`` values. Episodes cut short by a stop (``partial``) have no metrics, so no metric
-Observation; their incidents say so. Iterations (blocks) and episodes (repetitions) count
+Observation; their incidents say so. An episode whose 1 kHz record the retention policy
+pruned keeps its metric Observations, with a ``1 kHz record`` component saying when it was
+pruned. Iterations (blocks) and episodes (repetitions) count
 from 1, as on the screens: the ``iteration`` and ``episode`` components and the identifiers
 (``session-7-iteration-1-episode-1-...``) of the first episode say 1, while the REST API
 addresses it as ``/iterations/0/episodes/0``.
@@ -82,13 +84,17 @@ def _components(session: TherapySession, episode: Episode) -> list[ObservationCo
     def text(label: str) -> CodeableConcept:
         return CodeableConcept(text=label)
 
-    return [
+    components = [
         ObservationComponent(code=text("iteration"), valueInteger=episode.iteration + 1),
         ObservationComponent(code=text("episode"), valueInteger=episode.index + 1),
         ObservationComponent(code=text("stage"), valueInteger=session.stage),
         ObservationComponent(code=text("method"), valueString=session.method),
         ObservationComponent(code=text("task"), valueString=session.task_key),
     ]
+    if episode.pruned_at is not None:  # the metric stays; its 1 kHz source is gone
+        pruned = f"pruned {iso_z(episode.pruned_at)} (retention policy)"
+        components.append(ObservationComponent(code=text("1 kHz record"), valueString=pruned))
+    return components
 
 
 def _observation(

@@ -70,6 +70,11 @@ class EpisodeMetricsPublic(PublicModel):
         description="cut short by a stop or e-stop: the samples are kept as evidence, but the "
         "episode has no metrics and is in no mean, SD or policy update",
     )
+    record_pruned_at: datetime | None = Field(
+        default=None,
+        description="when the retention policy removed the 1 kHz record (its download then "
+        "answers 410); the metrics, incidents and record_sha256 of what was stored stay",
+    )
     record_sha256: str
     started_at: datetime | None
     created_at: datetime

@@ -74,6 +74,12 @@ NO_CAPACITY = Reason(
     "Every control worker already runs as many sessions as it may, so the session could not "
     "start; end another session first (or ask the administrator to raise the limit).",
 )
+STORAGE_QUOTA = Reason(
+    "storage_quota",
+    "The storage quota (or the disk) would not hold another repetition, so the session was "
+    "stopped before it; the stored repetitions are kept. Prune old records or ask the "
+    "administrator to raise the quota, then start a new session.",
+)
 VIEW_UNREACHABLE = Reason(
     "view_unreachable", "The live 3D view is not reachable right now; try again in a moment."
 )

@@ -35,19 +35,35 @@ def session_id(live: LiveServer) -> int:
     return session
 
 
-def test_episode_record_round_trips_exactly_with_its_checksum(
+def test_episode_record_round_trips_with_its_checksum_exact_where_it_must_be(
     live: LiveServer, session_id: int
 ) -> None:
     record = sample_record(1234)
     with live.db() as db:
         row = add_episode(db, session_id, 0, 0, sample_metrics(0, 0), record, units=RECORD_UNITS)
         assert row.record_sha256 == sha256_hex(row.record)
+        assert row.record_meta["dtypes"] == {n: str(d) for n, d in loaded_dtypes(record)}
     with live.db() as db:
         loaded = load_episode_record(db, session_id, 0, 0)
     assert list(loaded) == list(record)
     for name, array in record.items():
-        np.testing.assert_array_equal(loaded[name], array)
-        assert loaded[name].dtype == array.dtype
+        narrowed = dict(loaded_dtypes(record))[name] == np.float32
+        stored = array.astype(np.float32) if narrowed else array
+        np.testing.assert_array_equal(loaded[name], stored)  # float32 rounding, nothing else
+        assert loaded[name].dtype == stored.dtype
+    np.testing.assert_array_equal(loaded["t"], record["t"])  # full precision (EXACT_FIELDS)
+    assert loaded["f_corr"].dtype == np.float32
+    assert loaded["overruns"].dtype == record["overruns"].dtype  # integers untouched
+
+
+def loaded_dtypes(record: dict[str, np.ndarray]) -> list[tuple[str, np.dtype]]:
+    """The dtype each field is stored with: float32 for float64 fields outside EXACT_FIELDS."""
+    from server.db.arrays import EXACT_FIELDS
+
+    return [
+        (n, np.dtype("f4") if a.dtype == np.float64 and n not in EXACT_FIELDS else a.dtype)
+        for n, a in record.items()
+    ]
 
 
 def test_corrupted_record_blob_is_detected(live: LiveServer, session_id: int) -> None:

@@ -107,7 +107,7 @@ def test_csv_record_has_units_in_the_header_and_one_row_per_sample(
     disposition = response.headers["content-disposition"]  # file names count from 1
     assert disposition == f'attachment; filename="session{stored}_iteration2_episode3.csv"'
     record = sample_record(N_SAMPLES, seed=2)
-    assert float(rows[5][5]) == pytest.approx(record["f_corr"][4, 0], rel=1e-8)
+    assert float(rows[5][5]) == pytest.approx(record["f_corr"][4, 0], rel=1e-7)  # float32
 
 
 def test_npz_record_is_the_stored_blob_with_its_checksum(live: LiveServer, stored: int) -> None:
@@ -117,7 +117,8 @@ def test_npz_record_is_the_stored_blob_with_its_checksum(live: LiveServer, store
     assert response.status_code == 200
     assert hashlib.sha256(response.content).hexdigest() == response.headers["x-checksum-sha256"]
     with np.load(io.BytesIO(response.content)) as archive:
-        np.testing.assert_array_equal(archive["f_corr"], sample_record(N_SAMPLES, 1)["f_corr"])
+        expected = sample_record(N_SAMPLES, 1)["f_corr"].astype(np.float32)  # stored float32
+        np.testing.assert_array_equal(archive["f_corr"], expected)
 
 
 def test_missing_episode_and_bad_format_are_4xx(live: LiveServer, stored: int) -> None:

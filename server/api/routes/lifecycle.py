@@ -17,7 +17,7 @@ from fastapi import APIRouter, Body
 from pydantic import Field
 from sqlalchemy.orm import Session
 
-from server.api.deps import ClinicalUser, DbDep, RunnerDep
+from server.api.deps import ClinicalUser, DbDep, RunnerDep, SettingsDep
 from server.api.errors import ApiError, not_found
 from server.api.public import session_public
 from server.db.crud.incidents import IncidentDraft, add_incident
@@ -25,10 +25,11 @@ from server.db.crud.sessions import apply_transition, get_visible_session
 from server.db.models import TherapySession, User
 from server.logs import get_logger
 from server.runner import RunnerError, SessionRunner
-from server.schemas.common import ERROR_RESPONSES, IdPath, StrictModel
+from server.schemas.common import ERROR_RESPONSES, ErrorPublic, IdPath, StrictModel
 from server.schemas.sessions import SessionPublic
 from server.sessions import reasons
 from server.sessions.state_machine import IllegalTransitionError, Transition, is_allowed
+from server.storage import StorageBudget, repetition_seconds
 
 router = APIRouter(tags=["session lifecycle"], responses=ERROR_RESPONSES)
 log = get_logger("lifecycle")
@@ -140,14 +141,38 @@ def perform(
     return session_public(row)
 
 
+STARTING = (Transition.START, Transition.RESUME)  # actions that lead to new repetitions
+STORAGE_FULL: dict[int | str, dict[str, Any]] = {
+    507: {
+        "model": ErrorPublic,
+        "description": "the storage quota or the disk would not hold another repetition",
+    }
+}
+
+
+def _room_for(db: Session, session_id: int, user: User, action: Transition, settings: Any) -> None:
+    """507 before a session starts or resumes when one more repetition would not fit the
+    storage quota or the disk (``server.storage``); 404/403/409 stay perform's."""
+    row = get_visible_session(db, session_id, user)
+    if row is None or user.role == "patient" or not is_allowed(row.status, action):
+        return
+    refusal = StorageBudget.of(settings).refusal(db, repetition_seconds(row.task))
+    db.rollback()  # end the read before perform locks the row
+    if refusal is not None:
+        raise ApiError(507, f"cannot {action.value} the session: {refusal}")
+
+
 def _route(action: Transition) -> Callable[..., SessionPublic]:
     def endpoint(
         session_id: IdPath,
         user: ClinicalUser,
         db: DbDep,
         runner: RunnerDep,
+        settings: SettingsDep,
         body: OptionalBody = None,
     ) -> SessionPublic:
+        if action in STARTING:
+            _room_for(db, session_id, user, action, settings)
         return perform(action, session_id, user, db, runner, body)
 
     endpoint.__name__ = f"{action.value}_session"
@@ -168,4 +193,5 @@ for _action in (
         methods=["POST"],
         response_model=SessionPublic,
         name=f"{_action.value}_session",
+        responses=STORAGE_FULL if _action in STARTING else None,
     )

@@ -10,7 +10,7 @@ from sqlalchemy.orm import Session
 
 from server.api.deps import ClinicalUser, DbDep, VisibleSession
 from server.api.errors import ApiError
-from server.db.arrays import RecordCorruptError
+from server.db.arrays import RecordUnavailableError
 from server.db.audit import append_audit
 from server.db.crud.lifecycle_log import roles_of, session_lifecycle_entries
 from server.db.crud.records import episode_record, get_episode, get_iteration, list_episodes
@@ -53,8 +53,8 @@ def _last_block(db: Session, row: TherapySession, episodes: Sequence[Episode]) -
             continue
         try:
             records.append(episode_record(stored))
-        except RecordCorruptError:
-            continue  # drawn without it; the record download reports the corruption
+        except RecordUnavailableError:
+            continue  # drawn without it (corrupt or pruned); the record download says which
     update = get_iteration(db, row.id, last)
     return overlay(row.task, last + 1, records, update.via_points if update else [])
 

@@ -21,6 +21,7 @@ from server.db.arrays import ArrayDict, RecordCorruptError, decode_arrays
 from server.db.audit import append_audit
 from server.db.crud.incidents import list_incidents
 from server.db.crud.records import (
+    RecordPrunedError,
     get_episode,
     get_iteration,
     iteration_arrays,
@@ -34,7 +35,7 @@ from server.db.types import utcnow
 from server.export.csv_record import record_to_csv
 from server.export.fhir import session_bundle
 from server.export.metrics import aggregate, numeric, trend
-from server.schemas.common import ERROR_RESPONSES, IndexPath
+from server.schemas.common import ERROR_RESPONSES, ErrorPublic, IndexPath
 from server.schemas.data import (
     METRIC_KEYS,
     EpisodeMetricsPublic,
@@ -58,6 +59,10 @@ RECORD_CONTENT: dict[int | str, dict[str, Any]] = {
             "application/octet-stream": {"schema": {"type": "string", "format": "binary"}},
         },
         "description": "the 1 kHz record as CSV (units in the header) or as npz",
+    },
+    410: {
+        "model": ErrorPublic,
+        "description": "the retention policy pruned the record (metrics and incidents stay)",
     },
 }
 
@@ -126,6 +131,7 @@ def _episode_public(ep: Episode) -> EpisodeMetricsPublic:
         keypoint_error_at_time=ep.metrics.get("keypoint_error_at_time"),
         n_samples=int(ep.record_meta.get("n_samples", 0)),
         partial=ep.partial,
+        record_pruned_at=ep.pruned_at,
         record_sha256=ep.record_sha256,
         started_at=ep.started_at,
         created_at=ep.created_at,
@@ -185,6 +191,8 @@ def record(
     ep = _stored_episode(db, row.id, index, episode)
     try:
         blob = verify_episode(ep)
+    except RecordPrunedError as exc:
+        raise ApiError(410, str(exc)) from None
     except RecordCorruptError:
         raise ApiError(500, CORRUPT) from None
     append_audit(

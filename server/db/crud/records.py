@@ -2,7 +2,10 @@
 
 The session manager calls ``add_episode`` after each finished episode; it commits at once,
 so a crash never loses a completed episode. ``add_iteration`` stores the policy update that
-follows the J episodes of an iteration.
+follows the J episodes of an iteration. Records are stored compressed, float32 where the
+precision allows (``server.db.arrays``). ``prune_records`` is the retention policy: it drops
+the 1 kHz arrays of old episodes of ended sessions and marks them pruned (``pruned_at``);
+metrics, incidents and the stored checksum stay.
 """
 
 from __future__ import annotations
@@ -13,26 +16,35 @@ from datetime import datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, defer
 
 from server.db.arrays import (
     ArrayDict,
     RecordCorruptError,
+    RecordUnavailableError,
     decode_arrays,
     encode_arrays,
     sha256_hex,
+    stored_record,
     validate_record,
 )
 from server.db.jsonsafe import json_safe
-from server.db.models import Episode, Iteration
+from server.db.models import Episode, Iteration, TherapySession
+from server.db.types import utcnow
+from server.sessions.state_machine import FINAL
 
 DEFAULT_SAMPLE_RATE = 1000.0  # [Hz]
+PRUNE_CHUNK = 500  # episodes per UPDATE statement (well below SQLite's bound parameters)
 
 
 class DuplicateRecordError(Exception):
     """An episode or iteration with this key is already stored."""
+
+
+class RecordPrunedError(RecordUnavailableError):
+    """The episode's 1 kHz arrays were removed by the retention policy (metrics are kept)."""
 
 
 @dataclass(frozen=True)
@@ -67,12 +79,13 @@ def add_episode(
     marks an episode cut short by a stop or e-stop (evidence, no metrics).
     """
     n_samples = validate_record(record)
-    blob = encode_arrays(record)
+    stored = stored_record(record)
+    blob = encode_arrays(stored)
     meta = {
         "n_samples": n_samples,
         "sample_rate": float(sample_rate),
-        "fields": {name: list(np.shape(value)) for name, value in record.items()},
-        "dtypes": {name: str(np.asarray(value).dtype) for name, value in record.items()},
+        "fields": {name: list(np.shape(value)) for name, value in stored.items()},
+        "dtypes": {name: str(value.dtype) for name, value in stored.items()},
         "units": dict(units or {}),
     }
     row = Episode(
@@ -138,12 +151,25 @@ def list_episodes_of_sessions(db: Session, session_ids: Sequence[int]) -> Sequen
 
 
 def episode_record(row: Episode) -> ArrayDict:
-    """Decode a row's record after verifying its checksum (``RecordCorruptError``)."""
+    """Decode a row's record after verifying its checksum (``RecordCorruptError``;
+    ``RecordPrunedError`` once the retention policy removed it)."""
+    _not_pruned(row)
     return decode_arrays(row.record, row.record_sha256)
 
 
+def _not_pruned(row: Episode) -> None:
+    if row.pruned_at is not None:
+        raise RecordPrunedError(
+            f"the 1 kHz record of episode {row.index + 1} of block {row.iteration + 1} "
+            f"(session {row.session_id}) was pruned on {row.pruned_at:%Y-%m-%d} by the "
+            "retention policy; its metrics and incidents are kept"
+        )
+
+
 def verify_episode(row: Episode) -> bytes:
-    """The stored npz bytes, after verifying the checksum."""
+    """The stored npz bytes, after verifying the checksum (``RecordPrunedError`` once
+    pruned)."""
+    _not_pruned(row)
     if sha256_hex(row.record) != row.record_sha256:
         raise RecordCorruptError(
             f"episode record (session {row.session_id}, iteration {row.iteration}, "
@@ -226,3 +252,90 @@ def iteration_arrays(row: Iteration) -> IterationArrays:
         gmr=load("gmr", row.gmr),
         therapist_state=load("therapist_state", row.therapist_state),
     )
+
+
+def stored_bytes(db: Session) -> int:
+    """Bytes of every stored record blob (episode records and iteration blobs)."""
+    episodes = db.scalar(select(func.coalesce(func.sum(func.length(Episode.record)), 0)))
+    parts = (Iteration.reference, Iteration.gmr, Iteration.therapist_state)
+    iterations = sum(
+        int(db.scalar(select(func.coalesce(func.sum(func.length(c)), 0))) or 0) for c in parts
+    )
+    return int(episodes or 0) + iterations
+
+
+def largest_record_rate(db: Session, newest: int = 20) -> float | None:
+    """Stored bytes per second of episode, the largest among the ``newest`` unpruned
+    episodes (None when none is stored) [B/s]."""
+    rows = db.execute(
+        select(func.length(Episode.record), Episode.record_meta)
+        .where(Episode.pruned_at.is_(None))
+        .order_by(Episode.id.desc())
+        .limit(newest)
+    ).all()
+    rates = [
+        size / max(meta.get("n_samples", 0) / float(meta.get("sample_rate", 1000.0)), 1e-3)
+        for size, meta in rows
+        if size
+    ]
+    return max(rates) if rates else None
+
+
+@dataclass(frozen=True)
+class Pruned:
+    """What a retention run removed (or, in a dry run, would remove)."""
+
+    episodes: int
+    sessions: int
+    bytes: int  # record bytes freed [B]
+    cutoff: datetime | None  # stored before it (None: any age)
+    keep: int | None  # newest records kept per patient (None: no count)
+
+
+def prune_records(
+    db: Session, cutoff: datetime | None, *, keep: int | None = None, dry_run: bool = False
+) -> Pruned:
+    """Drop the 1 kHz arrays of episodes of ended sessions (completed, stopped, faulted)
+    stored before ``cutoff`` (None: any age) that are not among their patient's ``keep``
+    newest stored records (None: keep none by count), marking them pruned; metrics,
+    incidents, the checksum of what was stored and the session's iterations stay. Flushes
+    (the caller audits and commits)."""
+    rows = _prune_candidates(db, cutoff, keep)
+    if rows and not dry_run:
+        ids, now = [r[0] for r in rows], utcnow()
+        for start in range(0, len(ids), PRUNE_CHUNK):
+            chunk = ids[start : start + PRUNE_CHUNK]
+            db.execute(
+                update(Episode).where(Episode.id.in_(chunk)).values(record=b"", pruned_at=now)
+            )
+        db.flush()
+    return Pruned(len(rows), len({r[1] for r in rows}), sum(r[2] for r in rows), cutoff, keep)
+
+
+def _prune_candidates(
+    db: Session, cutoff: datetime | None, keep: int | None
+) -> list[tuple[int, int, int]]:
+    """(episode id, session id, record bytes) of what ``prune_records`` removes."""
+    ended = {s.value for s in FINAL}
+    rows = db.execute(
+        select(
+            Episode.id,
+            Episode.session_id,
+            func.length(Episode.record),
+            Episode.created_at,
+            TherapySession.patient_id,
+            TherapySession.status,
+        )
+        .join(TherapySession, TherapySession.id == Episode.session_id)
+        .where(Episode.pruned_at.is_(None))
+        .order_by(Episode.created_at.desc(), Episode.id.desc())
+    ).all()
+    seen: dict[int, int] = {}  # patient -> newest records passed so far
+    out: list[tuple[int, int, int]] = []
+    for ep_id, session_id, size, created, patient, status in rows:
+        seen[patient] = seen.get(patient, 0) + 1
+        if keep is not None and seen[patient] <= keep:
+            continue
+        if status in ended and (cutoff is None or created < cutoff):
+            out.append((ep_id, session_id, int(size or 0)))
+    return out
