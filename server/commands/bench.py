@@ -1,5 +1,5 @@
-"""``telerehab bench sim|policy|live|sessions|viz|estop [--json]``: benchmarks printing their
-figures."""
+"""``telerehab bench sim|policy|live|sessions|viz|estop|soak [--json]``: benchmarks printing
+their figures; ``soak`` exits 1 when a series grows without bound."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import json
 from collections.abc import Callable
 from typing import Any
 
-TARGETS = ("sim", "policy", "live", "sessions", "viz", "estop")
+TARGETS = ("sim", "policy", "live", "sessions", "viz", "estop", "soak")
 
 
 def register(subparsers: Any) -> None:
@@ -17,7 +17,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("target", choices=TARGETS, help="what to measure")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--repeats", type=int, default=None, help="repetitions (sim, policy)")
-    p.add_argument("--clients", type=int, default=4, help="live: WebSocket clients")
+    p.add_argument("--clients", type=int, default=None, help="live (4), soak (32): clients")
+    p.add_argument("--minutes", type=float, default=10.0, help="soak: how long")
+    p.add_argument("--lanes", type=int, default=16, help="soak: concurrent sessions")
+    p.add_argument("--interval", type=float, default=60.0, help="soak: seconds per row")
     p.add_argument("--counts", default="4,8,12,16,20", help="sessions: comma list of N")
     p.add_argument("--runs", type=int, default=5, help="estop: presses per mode")
     p.add_argument(
@@ -33,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     measure, describe = _target(args)
     result = measure()
     print(json.dumps(result, indent=2, default=float) if args.json else describe(result))
-    return 0
+    return 1 if result.get("passed") is False else 0
 
 
 def _target(args: argparse.Namespace) -> tuple[Callable[[], dict[str, Any]], Callable[[Any], str]]:
@@ -54,11 +57,30 @@ def _target(args: argparse.Namespace) -> tuple[Callable[[], dict[str, Any]], Cal
         from server.bench.viz import format_viz_benchmark, run_viz_benchmark
 
         return run_viz_benchmark, format_viz_benchmark
+    if args.target == "soak":  # a real server under a steady load, watched for growth
+        return _soak(args)
     from server.bench import service as benchmarks
 
     if args.target == "live":
         return lambda: benchmarks.run_live_benchmark(
-            clients=args.clients
+            clients=args.clients or 4
         ), benchmarks.format_live_benchmark
     counts = tuple(int(c) for c in args.counts.split(",") if c.strip())
     return lambda: benchmarks.run_sessions_benchmark(counts), benchmarks.format_sessions_benchmark
+
+
+def _soak(args: argparse.Namespace) -> tuple[Callable[[], dict[str, Any]], Callable[[Any], str]]:
+    import sys
+
+    from server.bench.soak import format_row, format_soak, run_soak
+
+    def report(row: dict[str, Any]) -> None:  # a row as it is measured (stderr under --json)
+        print(format_row(row), file=sys.stderr if args.json else sys.stdout, flush=True)
+
+    def measure() -> dict[str, Any]:
+        clients = 32 if args.clients is None else args.clients
+        return run_soak(
+            args.minutes, lanes=args.lanes, clients=clients, interval=args.interval, report=report
+        )
+
+    return measure, format_soak
