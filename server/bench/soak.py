@@ -230,9 +230,12 @@ def _start(client: httpx.Client, patient: int) -> int | None:
 
 def _ended(client: httpx.Client, sid: int, lanes: Lanes) -> bool:
     """True once ``sid`` ended, with its episodes' overrun fractions noted."""
-    status = client.get(f"/api/sessions/{sid}").json()["status"]
-    if status not in FINAL:
+    session = client.get(f"/api/sessions/{sid}").json()
+    if session["status"] not in FINAL:
         return False
+    status = session["status"]
+    if status != "completed":  # with the reason: "faulted (worker_died)"
+        status = f"{status} ({session.get('status_reason_code')})"
     iterations = client.get(f"/api/sessions/{sid}/metrics").json()["iterations"]
     now = time.monotonic()
     with lanes.lock:
@@ -361,6 +364,7 @@ def _sample(
             "t_s": round(time.monotonic() - start, 1),
             "episodes": len(ended),
             "not_completed": sum(status != "completed" for *_, status in ended),
+            "not_completed_why": sorted({st for *_, st in ended if st != "completed"}),
             "overrun_mean_pct": round(100 * statistics.fmean(fractions), 3) if ended else 0.0,
             "overrun_worst_pct": round(100 * max(fractions), 3) if ended else 0.0,
             "fds": fds,
@@ -381,11 +385,16 @@ def _sample(
 def format_row(row: dict[str, Any]) -> str:
     return (
         f"  t {row['t_s']:7.1f} s: {row['episodes']:3d} episodes"
-        f" ({row['not_completed']} not completed), overruns mean {row['overrun_mean_pct']:.3f} %"
+        f" ({row['not_completed']} not completed{_why(row)}),"
+        f" overruns mean {row['overrun_mean_pct']:.3f} %"
         f" worst {row['overrun_worst_pct']:.3f} %, FDs {row['fds']}, RSS {row['rss_mb']:.0f} MB,"
         f" /api/health {row['health_ms']:.1f} ms, clients: {row['connects']} connects,"
         f" {row['messages']} messages, {row['client_errors']} errors; load {row['load_1min']}"
     )
+
+
+def _why(row: dict[str, Any]) -> str:
+    return f": {', '.join(row['not_completed_why'])}" if row["not_completed_why"] else ""
 
 
 def format_soak(result: dict[str, Any]) -> str:

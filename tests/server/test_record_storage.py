@@ -148,6 +148,7 @@ def test_a_running_session_stops_before_a_repetition_that_would_not_fit(tmp_path
         body = session_body(new_patient(client, "FILL"), task=SHORT_TRIANGLE, episodes=3)
         sid = create_and_start(client, {**body, "iterations": 1})
         done = wait_for(client, sid, lambda s: s["status"] in FINAL)
+        kept = client.get(f"/api/sessions/{sid}/iterations/0/episodes/0/record?format=npz")
         with live.db() as db:
             used = stored_bytes(db)
     print(f"stopped with {used / 1e6:.2f} MB stored of a 1.6 MB quota")
@@ -157,7 +158,9 @@ def test_a_running_session_stops_before_a_repetition_that_would_not_fit(tmp_path
     assert (incident["kind"], incident["reason_code"]) == ("fault", "storage_quota")
     assert (incident["iteration"], incident["episode"]) == (0, 1)  # the repetition not run
     assert used <= 1.6e6  # it stopped before the quota was exceeded ...
-    assert used > 0  # ... after storing what fitted
+    assert used > 0  # ... after storing what fitted, which stays readable
+    assert kept.status_code == 200
+    assert kept.headers["x-checksum-sha256"] == sha256_hex(kept.content)
 
 
 def _age(live: LiveServer, session_id: int, days: float) -> None:
