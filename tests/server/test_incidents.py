@@ -39,6 +39,7 @@ from tests.server.service_kit import (
     new_patient,
     run_service,
     session_body,
+    wait_driver_ended,
     wait_for,
 )
 
@@ -71,9 +72,7 @@ def _wait_phase(live: LiveServer, sid: int, phase: str = "episode") -> None:
 
 
 def _wait_driver(live: LiveServer, sid: int) -> None:
-    driver = manager(live).drivers[sid]
-    driver.join(60)
-    assert not driver.is_alive()
+    wait_driver_ended(manager(live), sid)
 
 
 def _incidents(client: httpx.Client, sid: int) -> list[dict[str, Any]]:
