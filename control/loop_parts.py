@@ -168,7 +168,7 @@ class LoopParts:
         posture = partial(_nullspace, rig.jacobians, d, q_home, k_n, 2.0 * math.sqrt(k_n), tau_ns)
         step2 = limiter.step2 if limiter.active else partial(mujoco.mj_step2, m, d)
         store = self.recorder.store if self.recorder is not None else NoRecording().store
-        refresh, observe = cfg.controller.nullspace_refresh, self.observer.update
+        refresh, observe = cfg.controller.nullspace_refresh, self.observer.step_function()
         return Machinery(m, d, observe, mujoco.mj_step1, step2, posture, refresh, store)
 
     def view(self, status: LoopStatus) -> LiveView:

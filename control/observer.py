@@ -12,15 +12,21 @@ observer sees exactly what a Panda's ``tau_ext_hat_filtered`` would. The Cartesi
 at the handle is F = pinv(J^T) r (``O_F_ext_hat_K``-like). Realism options: a mass-model
 error (M and b scaled by 1 + e) and Gaussian joint-torque noise.
 
-:meth:`MomentumObserver.update` must be called right before ``mj_step1``: then ``qM``,
+:meth:`MomentumObserver.update` must be called right before ``mj_step1``: then ``M``,
 ``qfrc_bias``, ``qfrc_passive`` and ``qfrc_actuator`` still describe step k-1 while
-``qvel`` is already q'_k.
+``qvel`` is already q'_k. Deferred, one update is five row copies (q', M and the three
+torques); M_{k-1} (q'_k - q'_{k-1}) is formed afterwards for all steps at once by
+:class:`InertiaProducts`, in ``mj_mulM``'s own order of operations, so it equals what the
+in-loop ``mj_mulM`` gives bit for bit (tested).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import mujoco
 import numpy as np
+from numpy.typing import NDArray
 
 from control.config import ObserverConfig
 from control.scene import ArmIndex
@@ -52,6 +58,9 @@ class MomentumObserver:
         self.noise = noise  # (T, nv) torque noise [Nm] or None
         self.r = np.zeros(nv)
         self.r0 = np.zeros(nv)
+        # MjData views bound once (each attribute access builds a new array)
+        self._qvel, self._inertia = data.qvel, data.M
+        self._torques = data.qfrc_actuator, data.qfrc_passive, data.qfrc_bias
         self._qvel_prev = data.qvel.copy()
         self._dq = np.zeros(nv)
         self._mdq = np.zeros(nv)
@@ -60,34 +69,47 @@ class MomentumObserver:
         self._caught_up = 0  # deferred mode: updates already folded into ``r``
         if self.deferred:
             shape = (deferred_steps, nv)
-            self.mdq_log, self.act_log = np.zeros(shape), np.zeros(shape)
-            self.passive_log, self.bias_log = np.zeros(shape), np.zeros(shape)
+            self.qvel_log, self.inertia_log = np.zeros(shape), np.zeros((deferred_steps, model.nM))
+            self.act_log, self.passive_log = np.zeros(shape), np.zeros(shape)
+            self.bias_log = np.zeros(shape)
+            self._products = InertiaProducts(model)
 
     def start(self, residual: FloatArray) -> None:
         """Begin from residual ``residual`` (e.g. the converged value of the approach)."""
         self.r[:] = residual
         self.r0[:] = residual
-        self._qvel_prev[:] = self.data.qvel
+        self._qvel_prev[:] = self._qvel
 
     def update(self, k: int = 0) -> None:
         """Advance the residual by one step (call before ``mj_step1``)."""
-        d = self.data
-        np.subtract(d.qvel, self._qvel_prev, out=self._dq)
-        mujoco.mj_mulM(self.model, d, self._mdq, self._dq)
-        self._qvel_prev[:] = d.qvel
-        if self.deferred:
-            self.mdq_log[k] = self._mdq
-            self.act_log[k] = d.qfrc_actuator
-            self.passive_log[k] = d.qfrc_passive
-            self.bias_log[k] = d.qfrc_bias
-            return
-        w = self._w
-        np.add(d.qfrc_actuator, d.qfrc_passive, out=w)
+        self.step_function()(k)
+
+    def step_function(self) -> Callable[[int], None]:
+        """What the loop calls each step (bound once): :meth:`log` when deferred, else
+        :meth:`advance`."""
+        return self.log if self.deferred else self.advance
+
+    def log(self, k: int) -> None:
+        """Deferred mode: store update ``k``'s inputs (q'_k, M_{k-1} and the torques of k-1)."""
+        act, passive, bias = self._torques
+        self.qvel_log[k] = self._qvel
+        self.inertia_log[k] = self._inertia
+        self.act_log[k] = act
+        self.passive_log[k] = passive
+        self.bias_log[k] = bias
+
+    def advance(self, k: int) -> None:
+        """Live mode: run the recursion for update ``k``."""
+        qvel, (act, passive, bias), w = self._qvel, self._torques, self._w
+        np.subtract(qvel, self._qvel_prev, self._dq)
+        mujoco.mj_mulM(self.model, self.data, self._mdq, self._dq)
+        self._qvel_prev[:] = qvel
+        np.add(act, passive, w)
         if self.scale != 1.0:
-            w -= self.scale * d.qfrc_bias
+            w -= self.scale * bias
             self._mdq *= self.scale
         else:
-            w -= d.qfrc_bias
+            w -= bias
         if self.noise is not None:
             w += self.noise[min(k, len(self.noise) - 1)]
         w *= -self.h
@@ -100,31 +122,69 @@ class MomentumObserver:
         """Deferred mode: fold updates up to ``k`` into ``r`` (for live views); returns r."""
         if not self.deferred or k < self._caught_up:
             return self.r
-        from scipy.signal import lfilter
-
         lo, hi = self._caught_up, k + 1
-        torque = self.act_log[lo:hi] + self.passive_log[lo:hi] - self.scale * self.bias_log[lo:hi]
-        if self.noise is not None:
-            torque = torque + self.noise[lo:hi]
-        drive = self.gain * (self.scale * self.mdq_log[lo:hi] - self.h * torque)
-        out, _ = lfilter(
-            [1.0], [1.0, -self.decay], drive, axis=0, zi=(self.decay * self.r)[None, :]
-        )
-        self.r[:] = out[-1]
+        self.r[:] = self._filter(lo, hi, self.decay * self.r)[-1]
         self._caught_up = hi
         return self.r
 
     def residuals(self, n: int) -> FloatArray:
         """r after each of the first ``n`` updates, shape (n, nv) (deferred mode)."""
+        return self._filter(0, n, self.decay * self.r0)
+
+    def _filter(self, lo: int, hi: int, zi: FloatArray) -> FloatArray:
+        """The recursion over updates lo..hi-1 from the logs, started from state ``zi``."""
         from scipy.signal import lfilter
 
-        torque = self.act_log[:n] + self.passive_log[:n] - self.scale * self.bias_log[:n]
+        torque = self.act_log[lo:hi] + self.passive_log[lo:hi] - self.scale * self.bias_log[lo:hi]
         if self.noise is not None:
-            torque = torque + self.noise[:n]
-        drive = self.gain * (self.scale * self.mdq_log[:n] - self.h * torque)
-        zi = (self.decay * self.r0)[None, :]
-        out, _ = lfilter([1.0], [1.0, -self.decay], drive, axis=0, zi=zi)
+            torque = torque + self.noise[lo:hi]
+        drive = self.gain * (self.scale * self.inertia_products(lo, hi) - self.h * torque)
+        out, _ = lfilter([1.0], [1.0, -self.decay], drive, axis=0, zi=zi[None, :])
         return np.asarray(out)
+
+    def inertia_products(self, lo: int, hi: int) -> FloatArray:
+        """M_{k-1} (q'_k - q'_{k-1}) of the logged updates lo..hi-1, shape (hi - lo, nv)."""
+        qvel = self.qvel_log
+        before = qvel[lo - 1 : hi - 1] if lo > 0 else np.vstack([self._qvel_prev, qvel[: hi - 1]])
+        return self._products(self.inertia_log[lo:hi], qvel[lo:hi] - before)
+
+
+class InertiaProducts:
+    """M_t v_t for many rows t at once, equal to ``mj_mulM`` row by row, bit for bit.
+
+    ``mj_mulM`` (``mju_mulSymVecSparse``) builds each element res[j] as a sum of products
+    M[j, c] v[c] in a fixed order: the diagonal, then row j's stored lower triangle from the
+    diagonal outward, then column j of every later row. Each element's products are added in
+    that order here too: term s of every element that has one, for all rows t at a time.
+    """
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        terms: list[list[tuple[int, int]]] = [[] for _ in range(model.nv)]  # (M entry, dof)
+        for i in range(model.nv):
+            adr, diag = int(model.M_rowadr[i]), int(model.M_rownnz[i]) - 1
+            terms[i].append((adr + diag, i))
+            for entry in range(adr + diag - 1, adr - 1, -1):
+                j = int(model.M_colind[entry])
+                terms[i].append((entry, j))  # strict lower, into res[i]
+                terms[j].append((entry, i))  # strict upper, into res[j]
+        self.nv = model.nv
+        self.terms: list[tuple[NDArray[np.intp], ...]] = []  # (elements, entries, dofs) per term
+        for s in range(max(len(t) for t in terms)):
+            rows = [(j, *t[s]) for j, t in enumerate(terms) if len(t) > s]
+            self.terms.append(tuple(np.array(column) for column in zip(*rows, strict=True)))
+
+    def __call__(self, inertia: FloatArray, vectors: FloatArray) -> FloatArray:
+        """``inertia`` (T, nM) rows of MjData.M, ``vectors`` (T, nv); returns (T, nv)."""
+        out = np.empty_like(vectors)
+        _, entries, dofs = self.terms[0]  # the diagonal: every element
+        np.multiply(inertia[:, entries], vectors[:, dofs], out=out)
+        for elements, entries, dofs in self.terms[1:]:
+            product = inertia[:, entries] * vectors[:, dofs]
+            if len(elements) == self.nv:
+                out += product
+            else:
+                out[:, elements] += product
+        return out
 
 
 class JacobianCache:
