@@ -79,7 +79,7 @@ def pace(stepper: EpisodeStepper, pacer: DeadlinePacer, batch: int) -> None:
 
 def step_bodies(loop: LoopParts) -> Generator[int, int, None]:
     """The per-step body, inline: ``send(stop)`` runs the steps up to ``stop``, yields it."""
-    done, stiffness_xy = 0, loop.stiffness_xy
+    done, stiffness_xy, add, multiply = 0, loop.stiffness_xy, np.add, np.multiply
     while True:
         stop = yield done
         m, d, observe, step1, step2, posture, refresh, store = loop.machinery
@@ -91,20 +91,21 @@ def step_bodies(loop: LoopParts) -> Generator[int, int, None]:
         b1, b2, patient_input, therapist_input = loop.sources
         for k in range(done, stop):
             observe(k)
-            mocap_p[:] = target[k]
+            mocap_p[0], mocap_p[1] = target[k]  # the height is constant, written once
             step1(m, d)
-            np.add(handle_p, offset, out=mocap_t)  # therapist arm: the patient pose and twist
+            add(handle_p, offset, mocap_t)  # therapist arm: the patient pose and twist
             quat_t[:] = quat_p
-            np.multiply(damp_t, vel_p, out=ctrl_t)
+            multiply(damp_t, vel_p, ctrl_t)
             if k % refresh == 0:
                 posture()
-            np.add(bias, tau_ns, out=motors)  # gravity/Coriolis and the null-space posture
-            ctrl_p[:] = feedforward[k]
+            add(bias, tau_ns, motors)  # gravity/Coriolis and the null-space posture
+            ctrl_p[0], ctrl_p[1] = feedforward[k]  # planar; the rest is constant
             x, y, _ = handle_p.tolist()
-            x, y, vx, vy = x - bx, y - by, float(vel_p[0]), float(vel_p[1])
+            x, y, (vx, vy) = x - bx, y - by, vel_p.tolist()[:2]
             if b1 is not None:  # baseline 1: K and D from the filtered error norm
-                stiffness_xy, damping = b1.step(math.hypot(float(err_p[0]), float(err_p[1])))
-                b1_bias[:, 1], b1_bias[:, 2] = -stiffness_xy, -damping
+                stiffness_xy, damping = b1.step(math.hypot(*err_p.tolist()[:2]))
+                b1_bias[0, 1] = b1_bias[1, 1] = -stiffness_xy
+                b1_bias[0, 2] = b1_bias[1, 2] = -damping
                 ctrl_p[0], ctrl_p[1] = damping * xd_e[k][0], damping * xd_e[k][1]
             if patient_input is not None:
                 fx, fy, _ = patient_input.read()
@@ -124,14 +125,13 @@ def step_bodies(loop: LoopParts) -> Generator[int, int, None]:
             if elong > 0.0:
                 mag = f100 * elong if elong <= 1.0 else f100 + (f200 - f100) * (elong - 1.0)
                 gx, gy = mag * dx / length, mag * dy / length
-            wrench_p[0], wrench_p[1] = fx + gx, fy + gy
             tx = ty = 0.0
             if busy is not None and busy[k]:
                 hx, hy, _ = handle_t.tolist()
                 tx, ty = therapist_force(k, hx - tbx, hy - tby)
             if therapist_input is not None:
                 tx, ty = therapist_input.add_to(tx, ty)
-            wrench_t[0], wrench_t[1] = tx, ty
+            wrench_p[0], wrench_p[1], wrench_t[0], wrench_t[1] = fx + gx, fy + gy, tx, ty
             if b2 is not None:  # baseline 2: the therapist's estimated force, transmitted
                 ctrl_p[0], ctrl_p[1] = b2.step(*(pinv_t @ r_t).tolist())
             store(k, fx, fy, gx, gy, tx, ty, stiffness_xy)

@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from control.config import EpisodeConfig, PatientConfig
+from control.errors import ConfigError
 from control.humans import ExternalInput
 from control.live import LiveLink, LiveView, LoopStatus
 from control.observer import JacobianCache, MomentumObserver
@@ -51,8 +52,8 @@ class Machinery(NamedTuple):
 class PlanRows(NamedTuple):
     """The plan's per-step rows the body indexes with k."""
 
-    target: FloatArray  # (n, 3) patient set-point, world [m]
-    feedforward: FloatArray  # (n, 6) patient impedance ctrl [N]
+    target: list[list[float]]  # (n, 2) patient set-point x, y, world [m]
+    feedforward: list[list[float]]  # (n, 2) patient impedance ctrl x, y [N]
     drive: list[list[float]]  # (n, 2) patient K_h x_pref + D_h v_pref [N]
     noise: list[list[float]]  # (n, 2) patient noise [N]
     xd_e: list[list[float]]  # (n, 2) desired velocity for baseline 1, else empty [m/s]
@@ -146,7 +147,7 @@ class LoopParts:
         self.observer.start(start_residual)
         self.limiter = _limiter(rig, cfg, realtime)
         self.recorder = _recorder(rig, plan, cfg, self.observer, self.limiter) if record else None
-        self.stiffness_xy = gains.stiffness[0]  # planar K in use (baseline 1 varies it) [N/m]
+        self.stiffness_xy = float(gains.stiffness[0])  # planar K in use (b1 varies it) [N/m]
         b1 = VariableStiffness(cfg.baseline1, rig.dt) if cfg.method == "baseline1" else None
         b2 = ForceTransmission(cfg.baseline2, rig.dt) if cfg.method == "baseline2" else None
         self.transmission = b2
@@ -155,6 +156,7 @@ class LoopParts:
         self.machinery = self._machinery(tau_ns)
         self.rows = _rows(plan, b1 is not None)
         self.patient = _patient_side(rig)
+        _write_constant_columns(plan, self.patient)
         self.therapist = _therapist_side(rig, cfg)
         self.joints = _joints(rig, self.observer, tau_ns)
         self.humans = _humans(cfg)
@@ -188,7 +190,7 @@ class LoopParts:
     def publish_forces(self, k: int) -> None:
         """Copy step ``k``'s human forces for the live view."""
         if self.recorder is not None:
-            self.forces[:] = self.recorder.humans[k]
+            self.forces[:] = self.recorder.human_forces(k)
 
     def estop(self, k: int) -> None:
         """From step k + 1 on: damping-only gains on both arms, the set-point frozen, no
@@ -196,9 +198,10 @@ class LoopParts:
         rig, rows = self.rig, self.rows
         for arm in (rig.patient, rig.therapist):
             set_impedance_gains(rig.model, arm, ESTOP_GAINS, self.cfg.safety.corrective_force_max)
-        held = np.broadcast_to(rows.target[k], rows.target.shape)
-        still = np.broadcast_to(np.zeros(6), rows.feedforward.shape)
+        n = len(rows.target)
+        held, still = [rows.target[k]] * n, [[0.0, 0.0]] * n
         self.rows = rows._replace(target=held, feedforward=still, busy=None)
+        self.patient.ctrl[2:] = 0.0  # no feed-forward (the loop writes only x, y)
         released = ExternalInput()  # never set: reads zero force
         self.sources = Sources(None, None, released, self.sources.therapist_input)
 
@@ -262,7 +265,18 @@ def _rows(plan: EpisodePlan, baseline1: bool) -> PlanRows:
     busy = therapist.busy if therapist is not None else None
     force = therapist.force if therapist is not None else _no_therapist
     xd_e = plan.xd_e.tolist() if baseline1 else []
-    return PlanRows(plan.target, plan.feedforward, plan.drive, plan.noise, xd_e, busy, force)
+    target, feedforward = plan.target[:, :2].tolist(), plan.feedforward[:, :2].tolist()
+    return PlanRows(target, feedforward, plan.drive, plan.noise, xd_e, busy, force)
+
+
+def _write_constant_columns(plan: EpisodePlan, patient: PatientSide) -> None:
+    """Write the plan's set-point height and non-planar feed-forward once: the loop writes
+    only x, y per step. ConfigError if a plan varies them."""
+    height, rest = plan.target[:, 2], plan.feedforward[:, 2:]
+    if np.any(height != height[0]) or np.any(rest != rest[0]):
+        raise ConfigError("a plan's set-point height and z/rotation feed-forward must be constant")
+    patient.mocap[2] = height[0]
+    patient.ctrl[2:] = rest[0]
 
 
 def _no_therapist(k: int, x: float, y: float) -> tuple[float, float]:
@@ -293,7 +307,7 @@ def _therapist_side(rig: Rig, cfg: EpisodeConfig) -> TherapistSide:
         d.mocap_pos[arm.mocap],
         d.mocap_quat[arm.mocap],
         d.ctrl[arm.impedance],
-        np.asarray(cfg.therapist_gains.damping),
+        np.asarray(cfg.therapist_gains.damping, dtype=np.float64),  # float: no cast per step
         arm.base - patient.base,
         d.site_xpos[arm.handle_site],
         d.xfrc_applied[arm.handle_body],

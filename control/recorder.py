@@ -45,8 +45,9 @@ class Recorder:
         self.corrective = np.zeros((n, 2))
         self.q = np.zeros((n, 14))
         self.residual = np.zeros((n, 14))
-        self.humans = np.zeros((n, 6))
-        self.stiffness = np.zeros(n)
+        # the step's scalars as one tuple per step: fx, fy, gx, gy, tx, ty [N], K [N/m] (a list
+        # store is cheaper than filling an array row from Python floats)
+        self._scalars: list[tuple[float, ...]] = [()] * n
         self.pinv = np.zeros((n // self.refresh + 1, 2, 6, 7))
         self._torque = np.zeros_like(self.residual) if track_torque else None
 
@@ -68,13 +69,16 @@ class Recorder:
         self.q[k] = self._q
         if not self._deferred:
             self.residual[k] = self.observer.r
-        self.humans[k] = (fx, fy, gx, gy, tx, ty)
-        self.stiffness[k] = stiffness
+        self._scalars[k] = (fx, fy, gx, gy, tx, ty, stiffness)
         if k % self.refresh == 0:
             self.pinv[k // self.refresh] = self.rig.jacobians.pinv_jt
         self.corrective[k - 1] = self._applied
         if self._torque is not None:
             self._torque[k - 1] = self._qfrc_actuator
+
+    def human_forces(self, k: int) -> tuple[float, ...]:
+        """Step ``k``'s human forces: patient, band, therapist (x, y each) [N]."""
+        return self._scalars[k][:6]
 
     def close(self, n: int) -> None:
         """Copy what the last of ``n`` steps applied (call once, right after the run)."""
@@ -102,7 +106,8 @@ class Recorder:
         idx = np.arange(n) // self.refresh
         est_p = np.einsum("kij,kj->ki", self.pinv[idx, 0], self.residual[:n, :7])
         est_t = np.einsum("kij,kj->ki", self.pinv[idx, 1], self.residual[:n, 7:])
-        h, zeros = self.humans[:n], np.zeros((n, 1))
+        scalars = np.array(self._scalars[:n], dtype=np.float64).reshape(n, 7)
+        h, zeros = scalars[:, :6], np.zeros((n, 1))
         return EpisodeRecord(
             t=np.arange(n, dtype=np.float64) * self.rig.dt,
             x_e=plan.x_e[:n].copy(),
@@ -120,7 +125,7 @@ class Recorder:
             f_ext_therapist_true=np.hstack([h[:, 4:6], zeros]),
             f_ext_patient=est_p[:, :3],
             f_ext_patient_true=np.hstack([h[:, 0:2] + h[:, 2:4], zeros]),
-            stiffness=self.stiffness[:n].copy(),
+            stiffness=scalars[:, 6].copy(),
             q_patient=self.q[:n, :7].copy(),
             q_therapist=self.q[:n, 7:].copy(),
             meta=meta,
