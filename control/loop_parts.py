@@ -34,6 +34,7 @@ from control.types import HOME_Q, FloatArray
 
 Store = Callable[[int, float, float, float, float, float, float, float], None]
 TherapistForce = Callable[[int, float, float], tuple[float, float]]
+Pair = tuple[float, float]
 
 
 class Machinery(NamedTuple):
@@ -50,13 +51,13 @@ class Machinery(NamedTuple):
 
 
 class PlanRows(NamedTuple):
-    """The plan's per-step rows the body indexes with k."""
+    """The plan's per-step (x, y) rows the body indexes with k, as Python floats."""
 
-    target: list[list[float]]  # (n, 2) patient set-point x, y, world [m]
-    feedforward: list[list[float]]  # (n, 2) patient impedance ctrl x, y [N]
-    drive: list[list[float]]  # (n, 2) patient K_h x_pref + D_h v_pref [N]
-    noise: list[list[float]]  # (n, 2) patient noise [N]
-    xd_e: list[list[float]]  # (n, 2) desired velocity for baseline 1, else empty [m/s]
+    target: list[Pair]  # patient set-point, world [m]
+    feedforward: list[Pair]  # patient impedance ctrl [N]
+    drive: list[Pair]  # patient K_h x_pref + D_h v_pref [N]
+    noise: list[Pair]  # patient noise [N]
+    xd_e: list[Pair]  # desired velocity for baseline 1, else empty [m/s]
     busy: list[bool] | None  # steps in which the simulated therapist may act
     therapist_force: TherapistForce  # SimulatedTherapist.force
 
@@ -199,7 +200,7 @@ class LoopParts:
         for arm in (rig.patient, rig.therapist):
             set_impedance_gains(rig.model, arm, ESTOP_GAINS, self.cfg.safety.corrective_force_max)
         n = len(rows.target)
-        held, still = [rows.target[k]] * n, [[0.0, 0.0]] * n
+        held, still = [rows.target[k]] * n, [(0.0, 0.0)] * n
         self.rows = rows._replace(target=held, feedforward=still, busy=None)
         self.patient.ctrl[2:] = 0.0  # no feed-forward (the loop writes only x, y)
         released = ExternalInput()  # never set: reads zero force
@@ -264,9 +265,16 @@ def _rows(plan: EpisodePlan, baseline1: bool) -> PlanRows:
     therapist = plan.therapist
     busy = therapist.busy if therapist is not None else None
     force = therapist.force if therapist is not None else _no_therapist
-    xd_e = plan.xd_e.tolist() if baseline1 else []
-    target, feedforward = plan.target[:, :2].tolist(), plan.feedforward[:, :2].tolist()
-    return PlanRows(target, feedforward, plan.drive, plan.noise, xd_e, busy, force)
+    xd_e = _pairs(plan.xd_e) if baseline1 else []
+    target, feedforward = _pairs(plan.target), _pairs(plan.feedforward)
+    return PlanRows(target, feedforward, _pairs(plan.drive), _pairs(plan.noise), xd_e, busy, force)
+
+
+def _pairs(rows: FloatArray) -> list[Pair]:
+    """Columns 0 and 1 of ``rows`` as (x, y) tuples: cheaper to index per step than array rows,
+    and tuples of floats leave the garbage collector's lists (a list per row would be walked
+    by every full collection)."""
+    return list(zip(rows[:, 0].tolist(), rows[:, 1].tolist(), strict=True))
 
 
 def _write_constant_columns(plan: EpisodePlan, patient: PatientSide) -> None:

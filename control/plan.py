@@ -32,8 +32,8 @@ class EpisodePlan:
     feedforward: FloatArray  # (n, 6) patient impedance ctrl D * xdot_d [N]
     track_pos: FloatArray  # (n, 2) what the patient arm tracks [m]
     track_vel: FloatArray  # (n, 2) its velocity [m/s]
-    drive: list[list[float]]  # (n, 2) patient K_h x_pref + D_h v_pref [N]
-    noise: list[list[float]]  # (n, 2) patient noise force [N]
+    drive: FloatArray  # (n, 2) patient K_h x_pref + D_h v_pref [N]
+    noise: FloatArray  # (n, 2) patient noise force [N]
     x_e: FloatArray  # (n, 2) desired motion [m]
     xd_e: FloatArray  # (n, 2) its velocity [m/s]
     therapist: SimulatedTherapist | None = None  # acts in THERAPIST_METHODS only
@@ -107,4 +107,4 @@ def _plan(
     target[:, 2] = base[2] + TASK_HEIGHT
     feedforward = np.zeros((len(pos), 6))
     feedforward[:, :2] = np.asarray(gains.damping[:2]) * vel
-    return EpisodePlan(target, feedforward, pos, vel, drive.tolist(), noise.tolist(), x_e, xd_e)
+    return EpisodePlan(target, feedforward, pos, vel, drive, noise, x_e, xd_e)
