@@ -65,6 +65,9 @@ class MomentumObserver:
         self._dq = np.zeros(nv)
         self._mdq = np.zeros(nv)
         self._w = np.zeros(nv)
+        # the recursion's factors as vectors: an array times a same-shape array skips the
+        # scalar conversion of array * float (about half the cost per call), same products
+        self._factors = np.full(nv, -self.h), np.full(nv, self.gain), np.full(nv, self.decay)
         self.deferred = deferred_steps > 0
         self._caught_up = 0  # deferred mode: updates already folded into ``r``
         if self.deferred:
@@ -101,6 +104,7 @@ class MomentumObserver:
     def advance(self, k: int) -> None:
         """Live mode: run the recursion for update ``k``."""
         qvel, (act, passive, bias), w = self._qvel, self._torques, self._w
+        neg_h, gain, decay = self._factors
         np.subtract(qvel, self._qvel_prev, self._dq)
         mujoco.mj_mulM(self.model, self.data, self._mdq, self._dq)
         self._qvel_prev[:] = qvel
@@ -112,10 +116,10 @@ class MomentumObserver:
             w -= bias
         if self.noise is not None:
             w += self.noise[min(k, len(self.noise) - 1)]
-        w *= -self.h
+        w *= neg_h
         w += self._mdq
-        w *= self.gain
-        self.r *= self.decay
+        w *= gain
+        self.r *= decay
         self.r += w
 
     def catch_up(self, k: int) -> FloatArray:
