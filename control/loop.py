@@ -85,7 +85,7 @@ def step_bodies(loop: LoopParts) -> Generator[int, int, None]:
         m, d, observe, step1, step2, posture, refresh, store = loop.machinery
         target, feedforward, drive, noise, xd_e, busy, therapist_force = loop.rows
         mocap_p, ctrl_p, handle_p, quat_p, vel_p, err_p, wrench_p, b1_bias, bx, by = loop.patient
-        mocap_t, quat_t, ctrl_t, damp_t, offset, handle_t, wrench_t, tbx, tby = loop.therapist
+        mocap_t, quat_t, ctrl_t, damp_t, (ox, oy, oz), handle_t, wrench_t, tbx, tby = loop.therapist
         motors, bias, tau_ns, pinv_t, r_t = loop.joints
         K_h, D_h, F_h, spastic, patient, ax, ay, l0, f100, f200 = loop.humans
         b1, b2, patient_input, therapist_input = loop.sources
@@ -93,15 +93,15 @@ def step_bodies(loop: LoopParts) -> Generator[int, int, None]:
             observe(k)
             mocap_p[0], mocap_p[1] = target[k]  # the height is constant, written once
             step1(m, d)
-            add(handle_p, offset, mocap_t)  # therapist arm: the patient pose and twist
+            hx, hy, hz = handle_p.tolist()  # therapist arm: the patient pose and twist
+            mocap_t[0], mocap_t[1], mocap_t[2] = hx + ox, hy + oy, hz + oz
             quat_t[:] = quat_p
             multiply(damp_t, vel_p, ctrl_t)
             if k % refresh == 0:
                 posture()
             add(bias, tau_ns, motors)  # gravity/Coriolis and the null-space posture
             ctrl_p[0], ctrl_p[1] = feedforward[k]  # planar; the rest is constant
-            x, y, _ = handle_p.tolist()
-            x, y, (vx, vy) = x - bx, y - by, vel_p.tolist()[:2]
+            x, y, (vx, vy) = hx - bx, hy - by, vel_p.tolist()[:2]
             if b1 is not None:  # baseline 1: K and D from the filtered error norm
                 stiffness_xy, damping = b1.step(math.hypot(*err_p.tolist()[:2]))
                 b1_bias[0, 1] = b1_bias[1, 1] = -stiffness_xy

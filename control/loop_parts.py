@@ -84,7 +84,7 @@ class TherapistSide(NamedTuple):
     mocap_quat: FloatArray  # (4,) = the patient handle's orientation
     ctrl: FloatArray  # (6,) impedance ctrl = D_Th * patient twist [N, Nm]
     damping: FloatArray  # (6,) D_Th
-    offset: FloatArray  # (3,) therapist base - patient base [m]
+    offset: tuple[float, float, float]  # therapist base - patient base [m]
     handle: FloatArray  # (3,) handle position, world [m]
     wrench: FloatArray  # (6,) xfrc_applied of the handle body [N, Nm]
     base_x: float  # [m], world
@@ -316,7 +316,7 @@ def _therapist_side(rig: Rig, cfg: EpisodeConfig) -> TherapistSide:
         d.mocap_quat[arm.mocap],
         d.ctrl[arm.impedance],
         np.asarray(cfg.therapist_gains.damping, dtype=np.float64),  # float: no cast per step
-        arm.base - patient.base,
+        tuple((arm.base - patient.base).tolist()),
         d.site_xpos[arm.handle_site],
         d.xfrc_applied[arm.handle_body],
         float(arm.base[0]),
