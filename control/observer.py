@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from control.config import ObserverConfig
+from control.rowcopy import byte_view, row_bytes
 from control.scene import ArmIndex
 from control.types import FloatArray
 
@@ -76,6 +77,11 @@ class MomentumObserver:
             self.act_log, self.passive_log = np.zeros(shape), np.zeros(shape)
             self.bias_log = np.zeros(shape)
             self._products = InertiaProducts(model)
+            logs = self.qvel_log, self.act_log, self.passive_log, self.bias_log
+            sources = (self._qvel, *self._torques)
+            self._row_bytes = row_bytes(self.qvel_log), row_bytes(self.inertia_log)
+            self._byte_logs = tuple(byte_view(a) for a in (*logs, self.inertia_log))
+            self._byte_sources = tuple(byte_view(a) for a in (*sources, self._inertia))
 
     def start(self, residual: FloatArray) -> None:
         """Begin from residual ``residual`` (e.g. the converged value of the approach)."""
@@ -94,12 +100,15 @@ class MomentumObserver:
 
     def log(self, k: int) -> None:
         """Deferred mode: store update ``k``'s inputs (q'_k, M_{k-1} and the torques of k-1)."""
-        act, passive, bias = self._torques
-        self.qvel_log[k] = self._qvel
-        self.inertia_log[k] = self._inertia
-        self.act_log[k] = act
-        self.passive_log[k] = passive
-        self.bias_log[k] = bias
+        qvel, act, passive, bias, inertia = self._byte_logs  # byte copies: control.rowcopy
+        qvel_s, act_s, passive_s, bias_s, inertia_s = self._byte_sources
+        w, w_m = self._row_bytes
+        lo, hi = k * w, k * w + w
+        qvel[lo:hi] = qvel_s
+        act[lo:hi] = act_s
+        passive[lo:hi] = passive_s
+        bias[lo:hi] = bias_s
+        inertia[k * w_m : k * w_m + w_m] = inertia_s
 
     def advance(self, k: int) -> None:
         """Live mode: run the recursion for update ``k``."""

@@ -9,12 +9,15 @@ step's. One call per step instead of two.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from control.observer import MomentumObserver
 from control.plan import EpisodePlan
 from control.record import EpisodeMeta, EpisodeRecord
 from control.rig import Rig
+from control.rowcopy import byte_view, row_bytes
 from control.types import FloatArray
 
 
@@ -34,22 +37,36 @@ class Recorder:
         n, d, pa, ta = plan.n_steps, rig.data, rig.patient, rig.therapist
         self.rig, self.plan, self.observer = rig, plan, observer
         self.refresh = nullspace_refresh
-        self._sites = (pa.handle_site, ta.handle_site)
+        self._sites, self._first = (pa.handle_site, ta.handle_site), pa.impedance.start
         self._deferred = observer.deferred
-        self._site_xpos, self._qfrc_actuator = d.site_xpos, d.qfrc_actuator
-        self._velocity = d.actuator_velocity[pa.impedance.start : ta.impedance.stop]
-        self._applied = d.actuator_force[pa.impedance.start : pa.impedance.start + 2]
-        self._q = d.qpos[: 2 * 7]
         self.sites = np.zeros((n, *d.site_xpos.shape))  # every site, one copy per step
         self.vel = np.zeros((n, 12))
-        self.corrective = np.zeros((n, 2))
+        # what step k-1 applied is stored in row k; close(n) writes row n (what step n-1 did)
+        self.applied = np.zeros((n + 1, 2))
         self.q = np.zeros((n, 14))
         self.residual = np.zeros((n, 14))
         # the step's scalars as one tuple per step: fx, fy, gx, gy, tx, ty [N], K [N/m] (a list
         # store is cheaper than filling an array row from Python floats)
         self._scalars: list[tuple[float, ...]] = [()] * n
         self.pinv = np.zeros((n // self.refresh + 1, 2, 6, 7))
-        self._torque = np.zeros_like(self.residual) if track_torque else None
+        self._torque = np.zeros((n + 1, 14)) if track_torque else None  # row k: step k-1's
+        self._rows = self._byte_rows(d, self._first, ta.impedance.stop)
+
+    def _byte_rows(self, d: Any, first: int, stop: int) -> tuple[tuple[Any, Any, int], ...]:
+        """(log, source, row bytes) per array copied each step, as byte views (memcpy rows:
+        control.rowcopy): sites, twists, joints, applied forces, then residual and torques
+        when they are tracked."""
+        pairs = [
+            (self.sites, d.site_xpos),
+            (self.vel, d.actuator_velocity[first:stop]),
+            (self.q, d.qpos[: 2 * 7]),
+            (self.applied, d.actuator_force[first : first + 2]),
+        ]
+        if not self._deferred:
+            pairs.append((self.residual, self.observer.r))
+        if self._torque is not None:
+            pairs.append((self._torque, d.qfrc_actuator))
+        return tuple((byte_view(log), byte_view(src), row_bytes(log)) for log, src in pairs)
 
     def store(
         self,
@@ -63,18 +80,12 @@ class Recorder:
         stiffness: float,
     ) -> None:
         """Record step ``k`` (human forces patient f, band g, therapist t [N]; stiffness
-        [N/m]) and what step k-1 applied (at k = 0 into the last row, overwritten later)."""
-        self.sites[k] = self._site_xpos
-        self.vel[k] = self._velocity
-        self.q[k] = self._q
-        if not self._deferred:
-            self.residual[k] = self.observer.r
+        [N/m]) and what step k-1 applied (in row k of the applied logs)."""
+        for log, source, w in self._rows:
+            log[k * w : k * w + w] = source
         self._scalars[k] = (fx, fy, gx, gy, tx, ty, stiffness)
         if k % self.refresh == 0:
             self.pinv[k // self.refresh] = self.rig.jacobians.pinv_jt
-        self.corrective[k - 1] = self._applied
-        if self._torque is not None:
-            self._torque[k - 1] = self._qfrc_actuator
 
     def human_forces(self, k: int) -> tuple[float, ...]:
         """Step ``k``'s human forces: patient, band, therapist (x, y each) [N]."""
@@ -82,15 +93,15 @@ class Recorder:
 
     def close(self, n: int) -> None:
         """Copy what the last of ``n`` steps applied (call once, right after the run)."""
-        self.corrective[n - 1] = self._applied
+        self.applied[n] = self.rig.data.actuator_force[self._first : self._first + 2]
         if self._torque is not None:
-            self._torque[n - 1] = self._qfrc_actuator
+            self._torque[n] = self.rig.data.qfrc_actuator
 
     def applied_torques(self, n: int) -> FloatArray:
-        """Joint torques applied in steps 0..n-2 (or fewer), for the rate-limit check
-        (call after :meth:`close`)."""
+        """Joint torques applied in steps 0..n-1, for the rate-limit check (call after
+        :meth:`close`)."""
         if self._torque is not None:
-            return self._torque[:n]
+            return self._torque[1 : n + 1]
         return self.observer.act_log[1:n]
 
     def final_residual(self, n: int) -> FloatArray:
@@ -117,7 +128,7 @@ class Recorder:
             patient_vel=self.vel[:n, 0:3].copy(),
             therapist_pos=self.sites[:n, self._sites[1]] - ta.base,
             therapist_vel=self.vel[:n, 6:9].copy(),
-            corrective_force=self.corrective[:n].copy(),
+            corrective_force=self.applied[1 : n + 1].copy(),
             patient_force=h[:, 0:2].copy(),
             band_force=h[:, 2:4].copy(),
             therapist_force=h[:, 4:6].copy(),
