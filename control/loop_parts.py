@@ -239,7 +239,9 @@ def _observer(
         noise = rng.standard_normal((n, nv)) * cfg.observer.torque_noise
     live_estimate = cfg.method == "baseline2" or live.live_observer
     deferred = n if (record and not live_estimate) else 0
-    return MomentumObserver(rig.model, rig.data, cfg.observer, noise, deferred_steps=deferred)
+    return MomentumObserver(
+        rig.model, rig.data, cfg.observer, noise, deferred_steps=deferred, buffers=rig.logs
+    )
 
 
 def _limiter(rig: Rig, cfg: EpisodeConfig, realtime: bool) -> TorqueRateLimiter:

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from control.config import ObserverConfig
-from control.rowcopy import byte_view, row_bytes
+from control.rowcopy import LogBuffers, byte_view, row_bytes
 from control.scene import ArmIndex
 from control.types import FloatArray
 
@@ -49,7 +49,10 @@ class MomentumObserver:
         cfg: ObserverConfig,
         noise: FloatArray | None = None,
         deferred_steps: int = 0,
+        buffers: LogBuffers | None = None,
     ) -> None:
+        """``buffers``: where a deferred observer keeps its logs (the rig's, reused between
+        runs; default fresh arrays)."""
         self.model, self.data = model, data
         nv = model.nv
         self.h = float(model.opt.timestep)
@@ -72,16 +75,26 @@ class MomentumObserver:
         self.deferred = deferred_steps > 0
         self._caught_up = 0  # deferred mode: updates already folded into ``r``
         if self.deferred:
-            shape = (deferred_steps, nv)
-            self.qvel_log, self.inertia_log = np.zeros(shape), np.zeros((deferred_steps, model.nM))
-            self.act_log, self.passive_log = np.zeros(shape), np.zeros(shape)
-            self.bias_log = np.zeros(shape)
-            self._products = InertiaProducts(model)
-            logs = self.qvel_log, self.act_log, self.passive_log, self.bias_log
-            sources = (self._qvel, *self._torques)
-            self._row_bytes = row_bytes(self.qvel_log), row_bytes(self.inertia_log)
-            self._byte_logs = tuple(byte_view(a) for a in (*logs, self.inertia_log))
-            self._byte_sources = tuple(byte_view(a) for a in (*sources, self._inertia))
+            self._log_into(buffers or LogBuffers(), deferred_steps)
+
+    def _log_into(self, buffers: LogBuffers, n: int) -> None:
+        """Deferred mode: the logs of ``n`` updates (from ``buffers``) and their byte views."""
+        nv, model = self.model.nv, self.model
+        self.qvel_log, self.inertia_log = (
+            buffers.get("qvel", (n, nv)),
+            buffers.get("M", (n, model.nM)),
+        )
+        self.act_log, self.passive_log = (
+            buffers.get("act", (n, nv)),
+            buffers.get("passive", (n, nv)),
+        )
+        self.bias_log = buffers.get("bias", (n, nv))
+        self._products = buffers.helper("inertia products", lambda: InertiaProducts(model))
+        logs = self.qvel_log, self.act_log, self.passive_log, self.bias_log
+        sources = (self._qvel, *self._torques)
+        self._row_bytes = row_bytes(self.qvel_log), row_bytes(self.inertia_log)
+        self._byte_logs = tuple(byte_view(a) for a in (*logs, self.inertia_log))
+        self._byte_sources = tuple(byte_view(a) for a in (*sources, self._inertia))
 
     def start(self, residual: FloatArray) -> None:
         """Begin from residual ``residual`` (e.g. the converged value of the approach)."""

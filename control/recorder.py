@@ -39,17 +39,18 @@ class Recorder:
         self.refresh = nullspace_refresh
         self._sites, self._first = (pa.handle_site, ta.handle_site), pa.impedance.start
         self._deferred = observer.deferred
-        self.sites = np.zeros((n, *d.site_xpos.shape))  # every site, one copy per step
-        self.vel = np.zeros((n, 12))
+        logs = rig.logs  # reused between runs: every row read below is written first
+        self.sites = logs.get("sites", (n, *d.site_xpos.shape))  # every site, one copy per step
+        self.vel = logs.get("twists", (n, 12))
         # what step k-1 applied is stored in row k; close(n) writes row n (what step n-1 did)
-        self.applied = np.zeros((n + 1, 2))
-        self.q = np.zeros((n, 14))
-        self.residual = np.zeros((n, 14))
+        self.applied = logs.get("applied", (n + 1, 2))
+        self.q = logs.get("q", (n, 14))
+        self.residual = logs.get("residual", (n, 14))
         # the step's scalars as one tuple per step: fx, fy, gx, gy, tx, ty [N], K [N/m] (a list
         # store is cheaper than filling an array row from Python floats)
         self._scalars: list[tuple[float, ...]] = [()] * n
-        self.pinv = np.zeros((n // self.refresh + 1, 2, 6, 7))
-        self._torque = np.zeros((n + 1, 14)) if track_torque else None  # row k: step k-1's
+        self.pinv = logs.get("pinv", (n // self.refresh + 1, 2, 6, 7))
+        self._torque = logs.get("torque", (n + 1, 14)) if track_torque else None  # row k: k-1's
         self._rows = self._byte_rows(d, self._first, ta.impedance.stop)
 
     def _byte_rows(self, d: Any, first: int, stop: int) -> tuple[tuple[Any, Any, int], ...]:

@@ -9,13 +9,14 @@ state plus the momentum-observer residual that belongs to it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
 from control.config import PlantConfig
 from control.observer import JacobianCache
+from control.rowcopy import LogBuffers
 from control.scene import ArmIndex, load_scene
 from control.types import FloatArray
 
@@ -30,6 +31,7 @@ class Rig:
     therapist: ArmIndex
     jacobians: JacobianCache  # handle J, pinv(J^T) and null-space projector of both arms
     dt: float  # control and integration step [s] (models/scene.xml: 0.001)
+    logs: LogBuffers = field(default_factory=LogBuffers, compare=False)  # runs' per-step logs
 
     @classmethod
     def load(cls, plant: PlantConfig) -> Rig:

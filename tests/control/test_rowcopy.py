@@ -1,11 +1,16 @@
-"""The loop's byte-view row copies write exactly what numpy's row assignment writes."""
+"""The loop's byte-view row copies write exactly what numpy's row assignment writes, and log
+buffers reused between runs give the records fresh ones give."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from control.rowcopy import byte_view, row_bytes
+from control.config import EpisodeConfig
+from control.episode import Testbed
+from control.record import array_fields
+from control.rowcopy import LogBuffers, byte_view, row_bytes
+from control.tasks import DesiredMotion, named_task
 
 
 def test_a_byte_row_copy_writes_the_same_bits_as_a_numpy_row_assignment() -> None:
@@ -21,3 +26,28 @@ def test_a_byte_row_copy_writes_the_same_bits_as_a_numpy_row_assignment() -> Non
 def test_a_byte_view_of_a_strided_array_is_refused_with_what_would_work() -> None:
     with pytest.raises(ValueError, match="C-contiguous"):
         byte_view(np.zeros((4, 6))[:, ::2])
+
+
+def test_log_buffers_hand_out_a_kept_buffer_again_and_grow_when_a_run_is_longer() -> None:
+    logs = LogBuffers()
+    first = logs.get("q", (10, 14))
+    shorter = logs.get("q", (4, 14))
+    assert shorter.shape == (4, 14)
+    assert np.shares_memory(first, shorter)
+    assert shorter.flags.c_contiguous  # byte views of it work
+    longer = logs.get("q", (12, 14))
+    assert longer.shape == (12, 14)
+    assert not np.shares_memory(first, longer)
+    assert logs.get("q", (3, 7)).shape == (3, 7)  # another row shape: its own buffer
+
+
+def test_episodes_on_a_reused_rig_equal_episodes_on_fresh_rigs() -> None:
+    short = DesiredMotion(named_task("triangle").corners, duration=4.0, name="triangle")
+    long = DesiredMotion(named_task("triangle").corners, duration=5.0, name="triangle")
+    cfg = EpisodeConfig(method="proposed", seed=3)
+    reused = Testbed(cfg)
+    on_reused = [reused.run_episode(task, cfg) for task in (long, short, long)]
+    on_fresh = [Testbed(cfg).run_episode(task, cfg) for task in (long, short, long)]
+    for a, b in zip(on_reused, on_fresh, strict=True):
+        for name in array_fields():
+            assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
