@@ -95,7 +95,7 @@ def step_bodies(loop: LoopParts) -> Generator[int, int, None]:
             step1(m, d)
             hx, hy, hz = handle_p.tolist()  # therapist arm: the patient pose and twist
             mocap_t[0], mocap_t[1], mocap_t[2] = hx + ox, hy + oy, hz + oz
-            quat_t[:] = quat_p
+            quat_t[:] = quat_p  # a byte copy (control.rowcopy)
             multiply(damp_t, vel_p, ctrl_t)
             if k % refresh == 0:
                 posture()

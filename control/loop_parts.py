@@ -27,6 +27,7 @@ from control.observer import JacobianCache, MomentumObserver
 from control.plan import ESTOP_GAINS, EpisodePlan, patient_gains
 from control.recorder import NoRecording, Recorder
 from control.rig import Rig
+from control.rowcopy import byte_view
 from control.scene import set_impedance_gains
 from control.schedules import ForceTransmission, VariableStiffness
 from control.stepping import TorqueRateLimiter, count_rate_violations
@@ -68,7 +69,7 @@ class PatientSide(NamedTuple):
     mocap: FloatArray  # (3,) set-point x_d, world [m]
     ctrl: FloatArray  # (6,) impedance ctrl [N, Nm]
     handle: FloatArray  # (3,) handle position, world [m]
-    handle_quat: FloatArray  # (4,) handle orientation, world
+    handle_quat: memoryview  # (4,) handle orientation, world, as bytes (control.rowcopy)
     velocity: FloatArray  # (6,) handle twist relative to the set-point [m/s, rad/s]
     error: FloatArray  # (6,) handle pose relative to the set-point [m, rad]
     wrench: FloatArray  # (6,) xfrc_applied of the handle body [N, Nm]
@@ -81,7 +82,7 @@ class TherapistSide(NamedTuple):
     """Views of the therapist arm, which follows the patient handle."""
 
     mocap: FloatArray  # (3,) set-point = patient handle + base offset, world [m]
-    mocap_quat: FloatArray  # (4,) = the patient handle's orientation
+    mocap_quat: memoryview  # (4,) = the patient handle's orientation, as bytes
     ctrl: FloatArray  # (6,) impedance ctrl = D_Th * patient twist [N, Nm]
     damping: FloatArray  # (6,) D_Th
     offset: tuple[float, float, float]  # therapist base - patient base [m]
@@ -301,7 +302,7 @@ def _patient_side(rig: Rig) -> PatientSide:
         d.mocap_pos[arm.mocap],
         d.ctrl[arm.impedance],
         d.site_xpos[arm.handle_site],
-        d.xquat[arm.handle_body],
+        byte_view(d.xquat[arm.handle_body]),
         d.actuator_velocity[arm.impedance],
         d.actuator_length[arm.impedance],
         d.xfrc_applied[arm.handle_body],
@@ -315,7 +316,7 @@ def _therapist_side(rig: Rig, cfg: EpisodeConfig) -> TherapistSide:
     d, arm, patient = rig.data, rig.therapist, rig.patient
     return TherapistSide(
         d.mocap_pos[arm.mocap],
-        d.mocap_quat[arm.mocap],
+        byte_view(d.mocap_quat[arm.mocap]),
         d.ctrl[arm.impedance],
         np.asarray(cfg.therapist_gains.damping, dtype=np.float64),  # float: no cast per step
         tuple((arm.base - patient.base).tolist()),
