@@ -79,32 +79,33 @@ def pace(stepper: EpisodeStepper, pacer: DeadlinePacer, batch: int) -> None:
 
 def step_bodies(loop: LoopParts) -> Generator[int, int, None]:
     """The per-step body, inline: ``send(stop)`` runs the steps up to ``stop``, yields it."""
-    done, stiffness_xy = 0, loop.stiffness_xy
+    done, stiffness_xy, add, multiply = 0, loop.stiffness_xy, np.add, np.multiply
     while True:
         stop = yield done
         m, d, observe, step1, step2, posture, refresh, store = loop.machinery
         target, feedforward, drive, noise, xd_e, busy, therapist_force = loop.rows
         mocap_p, ctrl_p, handle_p, quat_p, vel_p, err_p, wrench_p, b1_bias, bx, by = loop.patient
-        mocap_t, quat_t, ctrl_t, damp_t, offset, handle_t, wrench_t, tbx, tby = loop.therapist
+        mocap_t, quat_t, ctrl_t, damp_t, (ox, oy, oz), handle_t, wrench_t, tbx, tby = loop.therapist
         motors, bias, tau_ns, pinv_t, r_t = loop.joints
         K_h, D_h, F_h, spastic, patient, ax, ay, l0, f100, f200 = loop.humans
         b1, b2, patient_input, therapist_input = loop.sources
         for k in range(done, stop):
             observe(k)
-            mocap_p[:] = target[k]
+            mocap_p[0], mocap_p[1] = target[k]  # the height is constant, written once
             step1(m, d)
-            np.add(handle_p, offset, out=mocap_t)  # therapist arm: the patient pose and twist
-            quat_t[:] = quat_p
-            np.multiply(damp_t, vel_p, out=ctrl_t)
+            hx, hy, hz = handle_p.tolist()  # therapist arm: the patient pose and twist
+            mocap_t[0], mocap_t[1], mocap_t[2] = hx + ox, hy + oy, hz + oz
+            quat_t[:] = quat_p  # a byte copy (control.rowcopy)
+            multiply(damp_t, vel_p, ctrl_t)
             if k % refresh == 0:
                 posture()
-            np.add(bias, tau_ns, out=motors)  # gravity/Coriolis and the null-space posture
-            ctrl_p[:] = feedforward[k]
-            x, y, _ = handle_p.tolist()
-            x, y, vx, vy = x - bx, y - by, float(vel_p[0]), float(vel_p[1])
+            add(bias, tau_ns, motors)  # gravity/Coriolis and the null-space posture
+            ctrl_p[0], ctrl_p[1] = feedforward[k]  # planar; the rest is constant
+            x, y, (vx, vy) = hx - bx, hy - by, vel_p.tolist()[:2]
             if b1 is not None:  # baseline 1: K and D from the filtered error norm
-                stiffness_xy, damping = b1.step(math.hypot(float(err_p[0]), float(err_p[1])))
-                b1_bias[:, 1], b1_bias[:, 2] = -stiffness_xy, -damping
+                stiffness_xy, damping = b1.step(math.hypot(*err_p.tolist()[:2]))
+                b1_bias[0, 1] = b1_bias[1, 1] = -stiffness_xy
+                b1_bias[0, 2] = b1_bias[1, 2] = -damping
                 ctrl_p[0], ctrl_p[1] = damping * xd_e[k][0], damping * xd_e[k][1]
             if patient_input is not None:
                 fx, fy, _ = patient_input.read()
@@ -124,14 +125,13 @@ def step_bodies(loop: LoopParts) -> Generator[int, int, None]:
             if elong > 0.0:
                 mag = f100 * elong if elong <= 1.0 else f100 + (f200 - f100) * (elong - 1.0)
                 gx, gy = mag * dx / length, mag * dy / length
-            wrench_p[0], wrench_p[1] = fx + gx, fy + gy
             tx = ty = 0.0
             if busy is not None and busy[k]:
                 hx, hy, _ = handle_t.tolist()
                 tx, ty = therapist_force(k, hx - tbx, hy - tby)
             if therapist_input is not None:
                 tx, ty = therapist_input.add_to(tx, ty)
-            wrench_t[0], wrench_t[1] = tx, ty
+            wrench_p[0], wrench_p[1], wrench_t[0], wrench_t[1] = fx + gx, fy + gy, tx, ty
             if b2 is not None:  # baseline 2: the therapist's estimated force, transmitted
                 ctrl_p[0], ctrl_p[1] = b2.step(*(pinv_t @ r_t).tolist())
             store(k, fx, fy, gx, gy, tx, ty, stiffness_xy)

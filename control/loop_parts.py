@@ -20,12 +20,14 @@ import mujoco
 import numpy as np
 
 from control.config import EpisodeConfig, PatientConfig
+from control.errors import ConfigError
 from control.humans import ExternalInput
 from control.live import LiveLink, LiveView, LoopStatus
 from control.observer import JacobianCache, MomentumObserver
 from control.plan import ESTOP_GAINS, EpisodePlan, patient_gains
 from control.recorder import NoRecording, Recorder
 from control.rig import Rig
+from control.rowcopy import byte_view
 from control.scene import set_impedance_gains
 from control.schedules import ForceTransmission, VariableStiffness
 from control.stepping import TorqueRateLimiter, count_rate_violations
@@ -33,6 +35,7 @@ from control.types import HOME_Q, FloatArray
 
 Store = Callable[[int, float, float, float, float, float, float, float], None]
 TherapistForce = Callable[[int, float, float], tuple[float, float]]
+Pair = tuple[float, float]
 
 
 class Machinery(NamedTuple):
@@ -49,13 +52,13 @@ class Machinery(NamedTuple):
 
 
 class PlanRows(NamedTuple):
-    """The plan's per-step rows the body indexes with k."""
+    """The plan's per-step (x, y) rows the body indexes with k, as Python floats."""
 
-    target: FloatArray  # (n, 3) patient set-point, world [m]
-    feedforward: FloatArray  # (n, 6) patient impedance ctrl [N]
-    drive: list[list[float]]  # (n, 2) patient K_h x_pref + D_h v_pref [N]
-    noise: list[list[float]]  # (n, 2) patient noise [N]
-    xd_e: list[list[float]]  # (n, 2) desired velocity for baseline 1, else empty [m/s]
+    target: list[Pair]  # patient set-point, world [m]
+    feedforward: list[Pair]  # patient impedance ctrl [N]
+    drive: list[Pair]  # patient K_h x_pref + D_h v_pref [N]
+    noise: list[Pair]  # patient noise [N]
+    xd_e: list[Pair]  # desired velocity for baseline 1, else empty [m/s]
     busy: list[bool] | None  # steps in which the simulated therapist may act
     therapist_force: TherapistForce  # SimulatedTherapist.force
 
@@ -66,7 +69,7 @@ class PatientSide(NamedTuple):
     mocap: FloatArray  # (3,) set-point x_d, world [m]
     ctrl: FloatArray  # (6,) impedance ctrl [N, Nm]
     handle: FloatArray  # (3,) handle position, world [m]
-    handle_quat: FloatArray  # (4,) handle orientation, world
+    handle_quat: memoryview  # (4,) handle orientation, world, as bytes (control.rowcopy)
     velocity: FloatArray  # (6,) handle twist relative to the set-point [m/s, rad/s]
     error: FloatArray  # (6,) handle pose relative to the set-point [m, rad]
     wrench: FloatArray  # (6,) xfrc_applied of the handle body [N, Nm]
@@ -79,10 +82,10 @@ class TherapistSide(NamedTuple):
     """Views of the therapist arm, which follows the patient handle."""
 
     mocap: FloatArray  # (3,) set-point = patient handle + base offset, world [m]
-    mocap_quat: FloatArray  # (4,) = the patient handle's orientation
+    mocap_quat: memoryview  # (4,) = the patient handle's orientation, as bytes
     ctrl: FloatArray  # (6,) impedance ctrl = D_Th * patient twist [N, Nm]
     damping: FloatArray  # (6,) D_Th
-    offset: FloatArray  # (3,) therapist base - patient base [m]
+    offset: tuple[float, float, float]  # therapist base - patient base [m]
     handle: FloatArray  # (3,) handle position, world [m]
     wrench: FloatArray  # (6,) xfrc_applied of the handle body [N, Nm]
     base_x: float  # [m], world
@@ -146,7 +149,7 @@ class LoopParts:
         self.observer.start(start_residual)
         self.limiter = _limiter(rig, cfg, realtime)
         self.recorder = _recorder(rig, plan, cfg, self.observer, self.limiter) if record else None
-        self.stiffness_xy = gains.stiffness[0]  # planar K in use (baseline 1 varies it) [N/m]
+        self.stiffness_xy = float(gains.stiffness[0])  # planar K in use (b1 varies it) [N/m]
         b1 = VariableStiffness(cfg.baseline1, rig.dt) if cfg.method == "baseline1" else None
         b2 = ForceTransmission(cfg.baseline2, rig.dt) if cfg.method == "baseline2" else None
         self.transmission = b2
@@ -155,6 +158,7 @@ class LoopParts:
         self.machinery = self._machinery(tau_ns)
         self.rows = _rows(plan, b1 is not None)
         self.patient = _patient_side(rig)
+        _write_constant_columns(plan, self.patient)
         self.therapist = _therapist_side(rig, cfg)
         self.joints = _joints(rig, self.observer, tau_ns)
         self.humans = _humans(cfg)
@@ -168,7 +172,7 @@ class LoopParts:
         posture = partial(_nullspace, rig.jacobians, d, q_home, k_n, 2.0 * math.sqrt(k_n), tau_ns)
         step2 = limiter.step2 if limiter.active else partial(mujoco.mj_step2, m, d)
         store = self.recorder.store if self.recorder is not None else NoRecording().store
-        refresh, observe = cfg.controller.nullspace_refresh, self.observer.update
+        refresh, observe = cfg.controller.nullspace_refresh, self.observer.step_function()
         return Machinery(m, d, observe, mujoco.mj_step1, step2, posture, refresh, store)
 
     def view(self, status: LoopStatus) -> LiveView:
@@ -188,7 +192,7 @@ class LoopParts:
     def publish_forces(self, k: int) -> None:
         """Copy step ``k``'s human forces for the live view."""
         if self.recorder is not None:
-            self.forces[:] = self.recorder.humans[k]
+            self.forces[:] = self.recorder.human_forces(k)
 
     def estop(self, k: int) -> None:
         """From step k + 1 on: damping-only gains on both arms, the set-point frozen, no
@@ -196,9 +200,10 @@ class LoopParts:
         rig, rows = self.rig, self.rows
         for arm in (rig.patient, rig.therapist):
             set_impedance_gains(rig.model, arm, ESTOP_GAINS, self.cfg.safety.corrective_force_max)
-        held = np.broadcast_to(rows.target[k], rows.target.shape)
-        still = np.broadcast_to(np.zeros(6), rows.feedforward.shape)
+        n = len(rows.target)
+        held, still = [rows.target[k]] * n, [(0.0, 0.0)] * n
         self.rows = rows._replace(target=held, feedforward=still, busy=None)
+        self.patient.ctrl[2:] = 0.0  # no feed-forward (the loop writes only x, y)
         released = ExternalInput()  # never set: reads zero force
         self.sources = Sources(None, None, released, self.sources.therapist_input)
 
@@ -235,7 +240,9 @@ def _observer(
         noise = rng.standard_normal((n, nv)) * cfg.observer.torque_noise
     live_estimate = cfg.method == "baseline2" or live.live_observer
     deferred = n if (record and not live_estimate) else 0
-    return MomentumObserver(rig.model, rig.data, cfg.observer, noise, deferred_steps=deferred)
+    return MomentumObserver(
+        rig.model, rig.data, cfg.observer, noise, deferred_steps=deferred, buffers=rig.logs
+    )
 
 
 def _limiter(rig: Rig, cfg: EpisodeConfig, realtime: bool) -> TorqueRateLimiter:
@@ -261,8 +268,26 @@ def _rows(plan: EpisodePlan, baseline1: bool) -> PlanRows:
     therapist = plan.therapist
     busy = therapist.busy if therapist is not None else None
     force = therapist.force if therapist is not None else _no_therapist
-    xd_e = plan.xd_e.tolist() if baseline1 else []
-    return PlanRows(plan.target, plan.feedforward, plan.drive, plan.noise, xd_e, busy, force)
+    xd_e = _pairs(plan.xd_e) if baseline1 else []
+    target, feedforward = _pairs(plan.target), _pairs(plan.feedforward)
+    return PlanRows(target, feedforward, _pairs(plan.drive), _pairs(plan.noise), xd_e, busy, force)
+
+
+def _pairs(rows: FloatArray) -> list[Pair]:
+    """Columns 0 and 1 of ``rows`` as (x, y) tuples: cheaper to index per step than array rows,
+    and tuples of floats leave the garbage collector's lists (a list per row would be walked
+    by every full collection)."""
+    return list(zip(rows[:, 0].tolist(), rows[:, 1].tolist(), strict=True))
+
+
+def _write_constant_columns(plan: EpisodePlan, patient: PatientSide) -> None:
+    """Write the plan's set-point height and non-planar feed-forward once: the loop writes
+    only x, y per step. ConfigError if a plan varies them."""
+    height, rest = plan.target[:, 2], plan.feedforward[:, 2:]
+    if np.any(height != height[0]) or np.any(rest != rest[0]):
+        raise ConfigError("a plan's set-point height and z/rotation feed-forward must be constant")
+    patient.mocap[2] = height[0]
+    patient.ctrl[2:] = rest[0]
 
 
 def _no_therapist(k: int, x: float, y: float) -> tuple[float, float]:
@@ -277,7 +302,7 @@ def _patient_side(rig: Rig) -> PatientSide:
         d.mocap_pos[arm.mocap],
         d.ctrl[arm.impedance],
         d.site_xpos[arm.handle_site],
-        d.xquat[arm.handle_body],
+        byte_view(d.xquat[arm.handle_body]),
         d.actuator_velocity[arm.impedance],
         d.actuator_length[arm.impedance],
         d.xfrc_applied[arm.handle_body],
@@ -291,10 +316,10 @@ def _therapist_side(rig: Rig, cfg: EpisodeConfig) -> TherapistSide:
     d, arm, patient = rig.data, rig.therapist, rig.patient
     return TherapistSide(
         d.mocap_pos[arm.mocap],
-        d.mocap_quat[arm.mocap],
+        byte_view(d.mocap_quat[arm.mocap]),
         d.ctrl[arm.impedance],
-        np.asarray(cfg.therapist_gains.damping),
-        arm.base - patient.base,
+        np.asarray(cfg.therapist_gains.damping, dtype=np.float64),  # float: no cast per step
+        tuple((arm.base - patient.base).tolist()),
         d.site_xpos[arm.handle_site],
         d.xfrc_applied[arm.handle_body],
         float(arm.base[0]),
