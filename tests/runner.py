@@ -3,9 +3,9 @@
 1. Provision what the tests need when this machine allows it (root with apt-get; skip with
    TELEREHAB_NO_PROVISION=1): Debian ``chromium`` for the browser tests and a PostgreSQL
    server for the database tests (``tests/provision_postgres.sh``, which prints its URL).
-2. Lint and type-check: ``ruff check``, ``ruff format --check``, ``mypy`` on the packages, and
-   ``vulture`` for dead code (settings in ``pyproject.toml``, false positives named in
-   ``tests/vulture_whitelist.py``).
+2. Lint and type-check: ``ruff check``, ``ruff format --check``, ``mypy`` on the packages and
+   the tests, and ``vulture`` for dead code (settings in ``pyproject.toml``, false positives
+   named in ``tests/vulture_whitelist.py``).
 3. ``pytest`` (default selection ``-m "not slow"``; pass ``-m slow`` or any pytest argument to
    change it). pytest's exit code 5 (no tests collected) is a failure, never a silent pass.
 """
@@ -59,7 +59,7 @@ def provision() -> None:
 
 
 def lint() -> int:
-    """ruff, mypy and vulture on the packages (ruff also on the tests); returns the first
+    """ruff, mypy and vulture on the packages (ruff and mypy also on the tests); returns the first
     failing exit code or 0."""
     for cmd in (
         ["ruff", "check", *PACKAGES, "tests"],

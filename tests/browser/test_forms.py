@@ -22,7 +22,7 @@ pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 def page(browser: Any, live: Any) -> Iterator[Any]:
     """A logged-in therapist page collecting console messages and page errors."""
     page = browser.new_page(viewport={"width": 1280, "height": 900})
-    page.console = []  # type: ignore[attr-defined]
+    page.console = []
     page.on("console", lambda m: page.console.append(f"{m.type}: {m.text}"))
     page.on("pageerror", lambda exc: page.console.append(f"pageerror: {exc}"))
     log_in(page, live.base_url, "ther")
@@ -172,6 +172,7 @@ def test_skill_models_default_to_the_task_with_data_warn_and_can_be_renamed_and_
         for sid in sessions:
             db.get(TherapySession, sid).status = "completed"
         owner = get_user_by_username(db, "ther")
+        assert owner is not None
         skill = create_skill(
             db, owner, task="triangle", task_key="triangle", source_session_ids=[], model={}
         )

@@ -65,7 +65,7 @@ def _status(live: Any, sid: int) -> str:
 
 def _therapist_page(browser: Any, live: Any) -> Any:
     page = browser.new_page(viewport={"width": 1280, "height": 860})
-    page.errors = []  # type: ignore[attr-defined]
+    page.errors = []
     page.on("pageerror", lambda exc: page.errors.append(str(exc)))
     log_in(page, live.base_url, "ther")
     page.wait_for_selector("#sessions-title")

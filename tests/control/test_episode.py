@@ -41,7 +41,9 @@ def no_human() -> EpisodeConfig:
     return EpisodeConfig(therapist=None, patient=PASSIVE_PATIENT, band=NO_BAND)
 
 
-def test_patient_arm_tracks_the_triangle_and_therapist_arm_follows(bed, triangle, no_human) -> None:  # type: ignore[no-untyped-def]
+def test_patient_arm_tracks_the_triangle_and_therapist_arm_follows(
+    bed: Testbed, triangle: DesiredMotion, no_human: EpisodeConfig
+) -> None:
     rec = bed.run_episode(triangle, no_human)
     tracking = _rms(rec.patient_pos[:, :2] - rec.x_e)
     following = _rms(rec.therapist_pos[:, :2] - rec.patient_pos[:, :2])
@@ -50,7 +52,7 @@ def test_patient_arm_tracks_the_triangle_and_therapist_arm_follows(bed, triangle
     assert np.abs(rec.patient_pos[:, 2] - 0.40).max() < 0.002  # z held by K_z = 1000 N/m
 
 
-def test_same_seed_gives_a_bit_identical_record(bed, triangle) -> None:  # type: ignore[no-untyped-def]
+def test_same_seed_gives_a_bit_identical_record(bed: Testbed, triangle: DesiredMotion) -> None:
     cfg = EpisodeConfig(method="proposed", stage=1, seed=42)
     a = bed.run_episode(triangle, cfg)
     b = Testbed(cfg).run_episode(triangle, cfg)
@@ -60,7 +62,9 @@ def test_same_seed_gives_a_bit_identical_record(bed, triangle) -> None:  # type:
     assert not np.array_equal(a.patient_pos, c.patient_pos)
 
 
-def test_stage_two_band_makes_the_patient_deviate_more(bed, triangle) -> None:  # type: ignore[no-untyped-def]
+def test_stage_two_band_makes_the_patient_deviate_more(
+    bed: Testbed, triangle: DesiredMotion
+) -> None:
     s1 = bed.run_episode(triangle, EpisodeConfig(stage=1, seed=0, therapist=None))
     s2 = bed.run_episode(triangle, EpisodeConfig(stage=2, seed=0, therapist=None))
     miss1, miss2 = max(_corner_miss(s1, triangle)), max(_corner_miss(s2, triangle))
@@ -69,7 +73,9 @@ def test_stage_two_band_makes_the_patient_deviate_more(bed, triangle) -> None:  
     assert _rms(s2.patient_pos[:, :2] - s2.x_e) > _rms(s1.patient_pos[:, :2] - s1.x_e)
 
 
-def test_observer_estimates_the_therapist_push_within_one_newton(bed, triangle) -> None:  # type: ignore[no-untyped-def]
+def test_observer_estimates_the_therapist_push_within_one_newton(
+    bed: Testbed, triangle: DesiredMotion
+) -> None:
     rec = bed.run_episode(triangle, EpisodeConfig(method="proposed", stage=1, seed=1))
     assert rec.meta.interventions >= 1
     pushing = np.linalg.norm(rec.f_ext_therapist_true[:, :2], axis=1) > 0.5
@@ -82,7 +88,9 @@ def test_observer_estimates_the_therapist_push_within_one_newton(bed, triangle) 
     assert np.abs(np.array(t_est) - np.array(t_true)).max() <= 0.020
 
 
-def test_observer_with_model_mismatch_and_noise_stays_within_one_newton(triangle) -> None:  # type: ignore[no-untyped-def]
+def test_observer_with_model_mismatch_and_noise_stays_within_one_newton(
+    triangle: DesiredMotion,
+) -> None:
     from control.config import ObserverConfig
 
     cfg = EpisodeConfig(seed=2, observer=ObserverConfig(mass_error=0.05, torque_noise=0.05))
@@ -95,7 +103,7 @@ def _rising_edges(t: np.ndarray, signal: np.ndarray, level: float = 10.0) -> lis
     return [float(t[i]) for i in np.flatnonzero(above[1:] & ~above[:-1]) + 1]
 
 
-def test_record_arrays_are_equally_long_and_finite(bed, rectangle) -> None:  # type: ignore[no-untyped-def]
+def test_record_arrays_are_equally_long_and_finite(bed: Testbed, rectangle: DesiredMotion) -> None:
     rec = bed.run_episode(rectangle, EpisodeConfig(method="baseline2", seed=3))
     assert rec.n_samples == 10001
     for name, arr in rec.arrays().items():
@@ -106,8 +114,8 @@ def test_record_arrays_are_equally_long_and_finite(bed, rectangle) -> None:  # t
 
 
 def test_baseline1_stiffens_with_the_error_and_needs_more_force_than_proposed(
-    bed, triangle
-) -> None:  # type: ignore[no-untyped-def]
+    bed: Testbed, triangle: DesiredMotion
+) -> None:
     prop = bed.run_episode(triangle, EpisodeConfig(method="proposed", seed=0))
     b1 = bed.run_episode(triangle, EpisodeConfig(method="baseline1", seed=0))
     assert b1.stiffness.min() >= 200.0 - 1e-9
@@ -119,7 +127,9 @@ def test_baseline1_stiffens_with_the_error_and_needs_more_force_than_proposed(
     assert b1.meta.interventions == 0  # the robot does all the assisting in baseline 1
 
 
-def test_baseline2_transmits_only_the_gated_therapist_force(bed, triangle) -> None:  # type: ignore[no-untyped-def]
+def test_baseline2_transmits_only_the_gated_therapist_force(
+    bed: Testbed, triangle: DesiredMotion
+) -> None:
     rec = bed.run_episode(triangle, EpisodeConfig(method="baseline2", seed=0))
     force = np.linalg.norm(rec.corrective_force, axis=1)
     assert rec.meta.transmissions >= 1
@@ -129,7 +139,9 @@ def test_baseline2_transmits_only_the_gated_therapist_force(bed, triangle) -> No
     assert force[delayed].max() < 1.0  # no push in the last 0.3 s: nothing transmitted
 
 
-def test_reference_outside_the_workspace_is_rejected_with_the_bound(bed, triangle) -> None:  # type: ignore[no-untyped-def]
+def test_reference_outside_the_workspace_is_rejected_with_the_bound(
+    bed: Testbed, triangle: DesiredMotion
+) -> None:
     ref = desired_reference(triangle)
     bad = PlanarTrajectory(ref.t, ref.position + np.array([1.0, 0.0]), ref.velocity)
     with pytest.raises(ConfigError, match="workspace"):
@@ -160,7 +172,9 @@ def test_external_input_older_than_the_ttl_exerts_no_force() -> None:
     assert source.read() == (0.0, 0.0, 0.0)
 
 
-def test_stale_browser_input_does_not_reach_the_arm_in_the_loop(bed, triangle) -> None:  # type: ignore[no-untyped-def]
+def test_stale_browser_input_does_not_reach_the_arm_in_the_loop(
+    bed: Testbed, triangle: DesiredMotion
+) -> None:
     stale = ExternalInput(ttl=0.25)
     stale.set(20.0, 0.0, stamp=time.monotonic() - 1.0)
     fresh = ExternalInput(ttl=60.0)
@@ -172,7 +186,7 @@ def test_stale_browser_input_does_not_reach_the_arm_in_the_loop(bed, triangle) -
     assert np.abs(b.therapist_force[:, 0] - 8.0).max() < 1e-12
 
 
-def test_estop_zeroes_stiffness_and_ends_the_episode(bed, triangle) -> None:  # type: ignore[no-untyped-def]
+def test_estop_zeroes_stiffness_and_ends_the_episode(bed: Testbed, triangle: DesiredMotion) -> None:
     calls = []
 
     def callback(k: int, _view: LiveView) -> Literal["estop"] | None:
@@ -194,7 +208,7 @@ def test_estop_zeroes_stiffness_and_ends_the_episode(bed, triangle) -> None:  # 
     assert np.abs(rec.patient_force[after]).max() == 0.0  # simulated patient released
 
 
-def test_realtime_pacing_keeps_the_wall_clock(bed, triangle) -> None:  # type: ignore[no-untyped-def]
+def test_realtime_pacing_keeps_the_wall_clock(bed: Testbed, triangle: DesiredMotion) -> None:
     short = DesiredMotion(triangle.corners, duration=4.0, name="short")
     t0 = time.perf_counter()
     rec = bed.run_episode(short, EpisodeConfig(seed=0), realtime=True)
@@ -203,7 +217,7 @@ def test_realtime_pacing_keeps_the_wall_clock(bed, triangle) -> None:  # type: i
     assert rec.meta.overruns <= 0.05 * rec.n_samples
 
 
-def test_deferred_observer_equals_the_live_recursion(triangle) -> None:  # type: ignore[no-untyped-def]
+def test_deferred_observer_equals_the_live_recursion(triangle: DesiredMotion) -> None:
     cfg = EpisodeConfig(method="proposed", seed=5)
     batch = Testbed(cfg).run_episode(triangle, cfg)  # fast: observer evaluated afterwards
     live = Testbed(cfg).run_episode(triangle, cfg, live=LiveLink(live_observer=True))
@@ -211,7 +225,9 @@ def test_deferred_observer_equals_the_live_recursion(triangle) -> None:  # type:
     np.testing.assert_array_equal(batch.patient_pos, live.patient_pos)
 
 
-def test_therapist_force_seen_by_live_views_equals_the_recorded_estimate(triangle) -> None:  # type: ignore[no-untyped-def]
+def test_therapist_force_seen_by_live_views_equals_the_recorded_estimate(
+    triangle: DesiredMotion,
+) -> None:
     seen: dict[int, np.ndarray] = {}
 
     def callback(k: int, view: LiveView) -> None:
@@ -224,7 +240,9 @@ def test_therapist_force_seen_by_live_views_equals_the_recorded_estimate(triangl
         np.testing.assert_allclose(seen[k], rec.f_ext_therapist[k, :2], atol=1e-9)
 
 
-def test_monitored_rate_limit_never_acts_so_batch_runs_equal_limited_runs(triangle) -> None:  # type: ignore[no-untyped-def]
+def test_monitored_rate_limit_never_acts_so_batch_runs_equal_limited_runs(
+    triangle: DesiredMotion,
+) -> None:
     from dataclasses import replace
 
     from control.config import ControllerConfig

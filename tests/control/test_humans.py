@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -24,7 +25,7 @@ from control.humans import (
     preferred_path,
     saturate,
 )
-from control.tasks import named_task
+from control.tasks import DesiredMotion, named_task
 
 
 def test_band_is_slack_below_rest_length_and_piecewise_linear_above() -> None:
@@ -104,9 +105,13 @@ def test_therapist_stays_passive_when_the_motion_hits_the_key_points(style: str)
 
 
 DT = 0.001
+#: A hand path: the time [s] -> (x, y) [m].
+Path2D = Callable[[float], tuple[float, float]]
 
 
-def _pass_by_b(task, miss: float, speed: float = 0.1, late: float = 0.2):  # type: ignore[no-untyped-def]
+def _pass_by_b(
+    task: DesiredMotion, miss: float, speed: float = 0.1, late: float = 0.2
+) -> tuple[Path2D, float]:
     """A straight pass by corner B at ``miss`` [m] (closest at B's time + ``late`` [s]), then
     corner C exactly; returns the path function of the time [s]."""
     b, c = task.key_points[0], task.key_points[1]
@@ -120,7 +125,7 @@ def _pass_by_b(task, miss: float, speed: float = 0.1, late: float = 0.2):  # typ
     return path, t_closest
 
 
-def _drive(th: SimulatedTherapist, path, n: int = 10001) -> np.ndarray:  # type: ignore[no-untyped-def]
+def _drive(th: SimulatedTherapist, path: Path2D, n: int = 10001) -> np.ndarray:
     """Feed the therapist the path on every step the loop would (its busy steps)."""
     forces = np.zeros((n, 2))
     for k in range(n):
@@ -175,7 +180,9 @@ def test_closest_approach_waits_while_the_approach_goes_on_beyond_the_horizon() 
     # heading straight at the key point 0.1 m away at 0.1 m/s: closest in 1 s > 0.2 s horizon
     assert closest_approach(0.0, 0.0, 0.1, 0.0, 0.1, 0.0, 0.2, 0.01) is None
     # passing 2 cm beside it, 0.1 s before the closest approach
-    dist, cx, cy = closest_approach(0.0, 0.0, 0.1, 0.0, 0.01, 0.02, 0.2, 0.01)  # type: ignore[misc]
+    approach = closest_approach(0.0, 0.0, 0.1, 0.0, 0.01, 0.02, 0.2, 0.01)
+    assert approach is not None
+    dist, cx, cy = approach
     assert (dist, cx, cy) == pytest.approx((0.02, 0.01, 0.0))
     # moving away or stalled: the closest approach is now
     assert closest_approach(0.0, 0.0, -0.1, 0.0, 0.05, 0.0, 0.2, 0.01) == (0.05, 0.0, 0.0)

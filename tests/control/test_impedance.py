@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from control.config import PATIENT_GAINS, THERAPIST_GAINS
+from control.config import PATIENT_GAINS, THERAPIST_GAINS, ImpedanceGains
 from control.impedance import (
     ImpedanceController,
     cartesian_wrench,
@@ -17,10 +17,10 @@ from control.impedance import (
     orientation_error,
 )
 from control.scene import ArmIndex, load_scene, reset_home, set_impedance_gains
-from control.types import HOME_Q
+from control.types import HOME_Q, Side
 
 
-def _random_state(model, data, rng):  # type: ignore[no-untyped-def]
+def _random_state(model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
     reset_home(model, data)
     data.qpos[:14] += rng.normal(0.0, 0.01, 14)
     data.qvel[:14] = rng.normal(0.0, 0.05, 14)
@@ -35,7 +35,9 @@ def _random_state(model, data, rng):  # type: ignore[no-untyped-def]
     ("side", "gains", "rotated_target"),
     [("patient", PATIENT_GAINS, False), ("therapist", THERAPIST_GAINS, True)],
 )
-def test_site_actuators_apply_exactly_the_jt_impedance_law(side, gains, rotated_target) -> None:  # type: ignore[no-untyped-def]
+def test_site_actuators_apply_exactly_the_jt_impedance_law(
+    side: Side, gains: ImpedanceGains, rotated_target: bool
+) -> None:
     """Patient targets keep the world orientation (K_z differs from K_xy); the therapist's
     target turns with the patient handle, which is exact because its gains are isotropic."""
     model = load_scene()

@@ -78,7 +78,7 @@ def test_short_episodes_are_bit_identical_to_the_code_before_the_untangling(
 ) -> None:
     bed = Testbed()
     scripted = TherapistConfig(style="scripted")  # the therapist of the base commit
-    runs = {
+    runs: dict[str, EpisodeRecord] = {
         m: bed.run_episode(short, EpisodeConfig(method=m, seed=7, therapist=scripted))
         for m in GOLDEN_METHODS
     }
@@ -94,7 +94,9 @@ def test_short_episodes_are_bit_identical_to_the_code_before_the_untangling(
     assert {name: _counters(r) for name, r in runs.items()} == GOLDEN_COUNTERS
 
 
-def test_the_stepper_returns_after_every_batch_and_equals_an_unbroken_run(short) -> None:  # type: ignore[no-untyped-def]
+def test_the_stepper_returns_after_every_batch_and_equals_an_unbroken_run(
+    short: DesiredMotion,
+) -> None:
     calls: list[int] = []
 
     def callback(k: int, _view: LiveView) -> None:
@@ -119,7 +121,7 @@ def test_the_stepper_returns_after_every_batch_and_equals_an_unbroken_run(short)
     assert calls == whole_calls == list(range(0, n, 15))
 
 
-def test_a_stop_between_batches_ends_the_run_after_the_callback_step(short) -> None:  # type: ignore[no-untyped-def]
+def test_a_stop_between_batches_ends_the_run_after_the_callback_step(short: DesiredMotion) -> None:
     def stop_at_300(k: int, _view: LiveView) -> Literal["stop"] | None:
         return "stop" if k == 300 else None
 
@@ -156,15 +158,20 @@ def test_the_loop_returns_its_outcome_instead_of_writing_into_the_testbed(
     assert outcome.residual.shape == (bed.rig.model.nv,)
 
 
-def test_the_rig_is_frozen_and_start_states_are_read_only(short) -> None:  # type: ignore[no-untyped-def]
+def _assign(obj: object, name: str, value: object) -> None:
+    """Assign an attribute the type says is read-only (the test checks it refuses)."""
+    setattr(obj, name, value)
+
+
+def test_the_rig_is_frozen_and_start_states_are_read_only(short: DesiredMotion) -> None:
     bed = Testbed()
     with pytest.raises(dataclasses.FrozenInstanceError):
-        bed.rig.dt = 0.002  # type: ignore[misc]
+        _assign(bed.rig, "dt", 0.002)
     bed.prepare(short, EpisodeConfig())
     (start,) = bed._starts.values()
     assert isinstance(start, StartState)
     with pytest.raises(dataclasses.FrozenInstanceError):
-        start.qpos = start.qvel  # type: ignore[misc]
+        _assign(start, "qpos", start.qvel)
     with pytest.raises(ValueError, match="read-only"):
         start.qpos[0] = 1.0
     bed.run_episode(short, EpisodeConfig(seed=1))
@@ -188,7 +195,9 @@ class _FakeClock:
         self.now += seconds
 
 
-def test_real_time_runs_are_paced_once_per_batch_and_a_resync_re_anchors(short) -> None:  # type: ignore[no-untyped-def]
+def test_real_time_runs_are_paced_once_per_batch_and_a_resync_re_anchors(
+    short: DesiredMotion,
+) -> None:
     clock = _FakeClock()
 
     def pause_at_1000(k: int, _view: LiveView) -> Literal["resync"] | None:
@@ -210,7 +219,7 @@ def test_real_time_runs_are_paced_once_per_batch_and_a_resync_re_anchors(short) 
     assert outcome.meta.torque_rate_limit_active
 
 
-def test_the_inline_band_equals_the_reference_band_force(short) -> None:  # type: ignore[no-untyped-def]
+def test_the_inline_band_equals_the_reference_band_force(short: DesiredMotion) -> None:
     from control.config import band_for_stage
     from control.humans import band_force
 

@@ -61,7 +61,7 @@ def _meta() -> EpisodeMeta:
 def _record(meta: EpisodeMeta, n: int = 5) -> EpisodeRecord:
     rng = np.random.default_rng(0)
     width = {"t": 0, "stiffness": 0, "q_patient": 7, "q_therapist": 7}
-    arrays = {}
+    arrays: dict[str, np.ndarray] = {}
     for name in array_fields():
         cols = width.get(name, 2 if name in ("x_e", "x_r", "xd_r") or "force" in name else 3)
         arrays[name] = rng.standard_normal((n, cols) if cols else n)

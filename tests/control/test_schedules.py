@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -14,6 +16,9 @@ from control.pacing import DeadlinePacer
 from control.scene import load_scene, reset_home
 from control.schedules import ForceTransmission, VariableStiffness
 from control.stepping import TorqueRateLimiter
+
+#: A method name the type forbids, passed on purpose: the config must refuse it at run time.
+UNKNOWN_METHOD: Any = "magic"
 
 
 def test_variable_stiffness_spans_kmin_to_kmax_at_a_bounded_rate() -> None:
@@ -100,11 +105,11 @@ def test_deadline_pacer_counts_overruns_without_drift() -> None:
         (lambda: PatientConfig(shrink=5.0), "patient shrink"),
         (lambda: Baseline1Config(k_min=500.0, k_max=100.0), "baseline1 k_max"),
         (lambda: Baseline2Config(gate_on=5.0, gate_off=7.0), "baseline2 gate_off"),
-        (lambda: EpisodeConfig(method="magic"), "known: proposed, baseline1"),
+        (lambda: EpisodeConfig(method=UNKNOWN_METHOD), "known: proposed, baseline1"),
         (lambda: EpisodeConfig(stage=3), "known: 1, 2"),
         (lambda: PatientConfig(noise_std=float("nan")), "patient noise_std"),
     ],
 )
-def test_bad_parameters_name_the_field_and_range(factory, field) -> None:  # type: ignore[no-untyped-def]
+def test_bad_parameters_name_the_field_and_range(factory: Callable[[], object], field: str) -> None:
     with pytest.raises(ConfigError, match=field):
         factory()

@@ -54,7 +54,9 @@ def test_velocity_is_the_derivative_of_position() -> None:
         ([[0.4, 0.0], [0.405, 0.0], [0.5, 0.1]], 10.0, "at least 0.02 m"),
     ],
 )
-def test_invalid_polygons_are_rejected_with_the_reason(corners, duration, message) -> None:  # type: ignore[no-untyped-def]
+def test_invalid_polygons_are_rejected_with_the_reason(
+    corners: list[list[float]], duration: float, message: str
+) -> None:
     with pytest.raises(ConfigError, match=message):
         DesiredMotion(np.array(corners), duration=duration)
 

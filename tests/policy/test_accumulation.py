@@ -46,12 +46,12 @@ def _closed_loop(config: PolicyConfig) -> dict[str, np.ndarray]:
     for _ in range(ITERATIONS):
         demos = toy_demonstrations(task, reference, rng, 3, patient=patient, therapist=therapist)
         history["corner"].append(
-            np.mean([keypoint_errors(d.t, d.x, task)[0].mean() for d in demos])
+            float(np.mean([keypoint_errors(d.t, d.x, task)[0].mean() for d in demos]))
         )
         update = update_policy(demos, task, reference, config, previous_gmm=previous)
         vias = [v for v in update.via_points if v.source == "therapist"]
         offsets = [np.linalg.norm(v.x - task.desired_at(np.array([v.t]))[0]) for v in vias]
-        history["offset"].append(max(offsets))
+        history["offset"].append(float(max(offsets)))
         history["speed"].append(peak_speed(update.reference.velocity))
         reference, previous = update.reference, update.gmm
     history_arrays = {k: np.array(v) for k, v in history.items()}

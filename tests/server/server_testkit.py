@@ -28,6 +28,7 @@ from server.db.models import TherapySession, User
 from server.runner import NullRunner, SessionRunner
 from server.settings import Settings
 from server.skill_fit import SkillFitError, SkillFitter
+from server.vocabulary import Role
 
 POSTGRES_ENV = "TELEREHAB_TEST_POSTGRES_URL"
 PASSWORD = "correct-horse-battery"
@@ -98,7 +99,7 @@ class LiveServer:
         session: Session = self.app.state.session_factory()
         return session
 
-    def add_user(self, username: str, role: str, password: str = PASSWORD) -> User:
+    def add_user(self, username: str, role: Role, password: str = PASSWORD) -> User:
         with self.db() as db:
             user = create_user(db, username, role, self.app.state.passwords.hash(password))
             db.commit()

@@ -16,6 +16,7 @@ import stat
 
 import pytest
 from sqlalchemy import select, text
+from sqlalchemy.orm import Session
 
 from server.db.audit import ensure_head
 from server.db.models import AuditEntry, Base
@@ -35,13 +36,13 @@ def audited(live: LiveServer) -> LiveServer:
     return live
 
 
-def _unprotect(db: object) -> None:
+def _unprotect(db: Session) -> None:
     """Drop the append-only triggers (the attacker has full database access)."""
-    if db.get_bind().dialect.name == "sqlite":  # type: ignore[attr-defined]
-        db.execute(text("DROP TRIGGER IF EXISTS audit_log_no_update"))  # type: ignore[attr-defined]
-        db.execute(text("DROP TRIGGER IF EXISTS audit_log_no_delete"))  # type: ignore[attr-defined]
+    if db.get_bind().dialect.name == "sqlite":
+        db.execute(text("DROP TRIGGER IF EXISTS audit_log_no_update"))
+        db.execute(text("DROP TRIGGER IF EXISTS audit_log_no_delete"))
     else:
-        db.execute(text("ALTER TABLE audit_log DISABLE TRIGGER USER"))  # type: ignore[attr-defined]
+        db.execute(text("ALTER TABLE audit_log DISABLE TRIGGER USER"))
 
 
 def _sha256_chain(prev: str, entry: AuditEntry, details: dict[str, object]) -> str:
@@ -63,7 +64,9 @@ def _verify(live: LiveServer) -> dict[str, object]:
 def test_an_untouched_signed_chain_verifies(audited: LiveServer) -> None:
     report = _verify(audited)
     assert report["intact"] is True, report
-    assert int(report["entries"]) >= 6  # type: ignore[call-overload]
+    entries = report["entries"]
+    assert isinstance(entries, int)
+    assert entries >= 6
 
 
 def test_rewriting_an_entry_and_recomputing_the_chain_is_detected(audited: LiveServer) -> None:
@@ -73,7 +76,7 @@ def test_rewriting_an_entry_and_recomputing_the_chain_is_detected(audited: LiveS
         victim = rows[2]
         prev = victim.prev_hash
         for row in rows[2:]:  # rewrite the victim, then re-link everything after it
-            details = {"rewritten": True} if row.id == victim.id else row.details
+            details: dict[str, object] = {"rewritten": True} if row.id == victim.id else row.details
             new_hash = _sha256_chain(prev, row, details)
             db.execute(
                 text("UPDATE audit_log SET details = :d, prev_hash = :p, hash = :h WHERE id = :i"),

@@ -20,6 +20,7 @@ import pytest
 from server.db.crud.records import add_episode, add_iteration
 from server.db.crud.skills import create_skill
 from server.db.crud.users import get_user_by_username
+from server.vocabulary import Role
 from tests.server.server_testkit import (
     PASSWORD,
     RECORD_UNITS,
@@ -85,13 +86,14 @@ class World:
 
 
 def _seed(live: LiveServer) -> dict[str, int]:
-    for name, role in (
+    accounts: tuple[tuple[str, Role], ...] = (
         ("admin", "admin"),
         ("therapist-a", "therapist"),
         ("therapist-b", "therapist"),
         ("patient-a", "patient"),
         ("patient-b", "patient"),
-    ):
+    )
+    for name, role in accounts:
         live.add_user(name, role)
     ids: dict[str, int] = {}
     for side in ("a", "b"):
@@ -158,39 +160,47 @@ def public(actor: str) -> str | int:
     return OK
 
 
+def _by_actor(table: dict[str, str | int], actor: str, default: str | int) -> str | int:
+    return table.get(actor, default)
+
+
 def authenticated(actor: str) -> str | int:
     return 401 if actor == "anonymous" else OK
 
 
 def admin_only(actor: str) -> str | int:
-    return {"anonymous": 401, "admin": OK}.get(actor, 403)
+    return _by_actor({"anonymous": 401, "admin": OK}, actor, 403)
 
 
 def therapist_only(actor: str) -> str | int:
-    return {"anonymous": 401, "therapist-a": OK, "therapist-b": OK}.get(actor, 403)
+    return _by_actor({"anonymous": 401, "therapist-a": OK, "therapist-b": OK}, actor, 403)
 
 
 def therapists_own(actor: str) -> str | int:
     """Therapist-only on A's resource: B sees nothing, patients are refused by role."""
-    return {"anonymous": 401, "therapist-a": OK, "therapist-b": 404}.get(actor, 403)
+    return _by_actor({"anonymous": 401, "therapist-a": OK, "therapist-b": 404}, actor, 403)
 
 
 def clinical_list(actor: str) -> str | int:
-    return {"anonymous": 401, "admin": 403}.get(actor, OK)
+    return _by_actor({"anonymous": 401, "admin": 403}, actor, OK)
 
 
 def clinical_read(actor: str) -> str | int:
     """A's session data: therapist A and patient A; others get 404 (admin: 403 by role)."""
-    return {"anonymous": 401, "admin": 403, "therapist-a": OK, "patient-a": OK}.get(actor, 404)
+    return _by_actor(
+        {"anonymous": 401, "admin": 403, "therapist-a": OK, "patient-a": OK}, actor, 404
+    )
 
 
 def therapist_action(actor: str) -> str | int:
     """Therapist-only action on A's session: patient A is refused by role after lookup."""
-    return {"anonymous": 401, "admin": 403, "therapist-a": OK, "patient-a": 403}.get(actor, 404)
+    return _by_actor(
+        {"anonymous": 401, "admin": 403, "therapist-a": OK, "patient-a": 403}, actor, 404
+    )
 
 
 def patient_only(actor: str) -> str | int:
-    return {"anonymous": 401, "patient-a": OK, "patient-b": OK}.get(actor, 403)
+    return _by_actor({"anonymous": 401, "patient-a": OK, "patient-b": OK}, actor, 403)
 
 
 def patient_may(actor: str) -> str | int:

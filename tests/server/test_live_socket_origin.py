@@ -20,6 +20,7 @@ import websockets
 
 from server.db.crud.patients import create_patient, link_account
 from server.db.crud.users import get_user_by_username
+from server.runner import NullRunner
 from tests.server.server_testkit import PASSWORD, LiveServer, session_body
 
 FOREIGN = "http://evil.example"
@@ -43,6 +44,12 @@ def _browser_patient_session(live: LiveServer) -> int:
     response = live.as_user("ther-o").post("/api/sessions", json=body)
     assert response.status_code == 201, response.text
     return int(response.json()["id"])
+
+
+def _runner(live: LiveServer) -> NullRunner:
+    """The recording runner of the test server (nothing else reaches the control worker)."""
+    assert isinstance(live.runner, NullRunner)
+    return live.runner
 
 
 def _cookie(live: LiveServer) -> str:
@@ -87,15 +94,16 @@ def test_a_foreign_origin_is_refused_on_every_credential_path_and_no_force_appli
     base = f"{live.base_url.replace('http', 'ws')}/api/sessions/{sid}/live"
     cookie = {"Cookie": f"telerehab_session={_cookie(live)}"}
     token = live.login("pat-o")
-    url, headers, first = {
+    attempts: dict[str, tuple[str, dict[str, str], list[dict[str, Any]]]] = {
         "empty token + cookie": (f"{base}?token=", cookie, [FORCE]),
         "cookie": (base, cookie, [FORCE]),
         "query token": (f"{base}?token={token}", {}, [FORCE]),
         "in-band auth": (base, {}, [{"type": "auth", "token": token}, FORCE]),
-    }[path]
+    }
+    url, headers, first = attempts[path]
     answer = _attempt(url, {"Origin": FOREIGN, **headers}, first)
     assert answer == "refused 403", answer
-    assert live.runner.inputs == []  # type: ignore[attr-defined]
+    assert _runner(live).inputs == []
 
 
 def test_an_empty_token_is_a_missing_token_not_a_cookie_fallback(live: LiveServer) -> None:
@@ -104,7 +112,7 @@ def test_an_empty_token_is_a_missing_token_not_a_cookie_fallback(live: LiveServe
     # same origin, no cookie: nothing to authenticate with, so the socket closes with 4401
     answer = _attempt(url, {"Origin": live.base_url}, [FORCE])
     assert answer == "closed 4401", answer
-    assert live.runner.inputs == []  # type: ignore[attr-defined]
+    assert _runner(live).inputs == []
 
 
 def test_own_origin_with_the_cookie_still_drives_the_patient_side(live: LiveServer) -> None:
@@ -112,5 +120,5 @@ def test_own_origin_with_the_cookie_still_drives_the_patient_side(live: LiveServ
     url = f"{live.base_url.replace('http', 'ws')}/api/sessions/{sid}/live"
     headers = {"Origin": live.base_url, "Cookie": f"telerehab_session={_cookie(live)}"}
     assert _attempt(url, headers, [FORCE]) == "accepted"
-    sides = {side for _, side, _, _ in live.runner.inputs}  # type: ignore[attr-defined]
+    sides = {side for _, side, _, _ in _runner(live).inputs}
     assert sides == {"patient"}

@@ -21,6 +21,7 @@ import httpx
 import pytest
 import uvicorn
 import websockets.sync.client as ws_client
+from fastapi import FastAPI
 from websockets.exceptions import InvalidStatus
 
 from server.app import create_app
@@ -29,9 +30,9 @@ from tests.server.server_testkit import make_settings
 
 
 @contextmanager
-def _uvicorn_with_access_log(app: object) -> Iterator[str]:
+def _uvicorn_with_access_log(app: FastAPI) -> Iterator[str]:
     config = uvicorn.Config(
-        app,  # type: ignore[arg-type]
+        app,
         host="127.0.0.1",
         port=0,
         log_config=None,

@@ -16,6 +16,7 @@ import schemathesis
 from hypothesis import HealthCheck, given, settings
 from hypothesis.errors import Unsatisfiable
 from schemathesis import GenerationMode
+from schemathesis.core.result import Ok
 
 from server.db.crud.records import add_episode, add_iteration
 from tests.server.server_testkit import LiveServer, sample_metrics, sample_record, session_body
@@ -80,6 +81,7 @@ def test_no_operation_answers_5xx_to_generated_requests(live: LiveServer) -> Non
     failures: list[str] = []
     operations = 0
     for result in schema.get_all_operations():
+        assert isinstance(result, Ok), result.err()
         operation = result.ok()
         operations += 1
         names = re.findall(r"{(\w+)}", operation.path)

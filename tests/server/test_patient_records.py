@@ -298,7 +298,7 @@ def test_session_list_filters_by_task_status_and_patient(
     rectangle = therapist.post("/api/sessions", json=session_body(one, task="rectangle")).json()
     custom = therapist.post("/api/sessions", json=session_body(two, task=CUSTOM)).json()
 
-    def ids(**query: object) -> list[int]:
+    def ids(**query: str | int) -> list[int]:
         return [s["id"] for s in therapist.get("/api/sessions", params=query).json()["items"]]
 
     assert ids(task="triangle") == [triangle]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from typing import Any
 
 import httpx
@@ -14,7 +13,7 @@ from tests.server.server_testkit import LiveServer, session_body
 
 
 @pytest.fixture(scope="module")
-def therapist(module_live: LiveServer) -> Iterator[tuple[httpx.Client, int]]:
+def therapist(module_live: LiveServer) -> tuple[httpx.Client, int]:
     """Shared by the module: tests compare session counts before and after, never absolute."""
     module_live.add_user("therapist-a", "therapist")
     client = module_live.as_user("therapist-a")

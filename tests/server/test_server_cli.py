@@ -30,7 +30,9 @@ def _cheap_hashing(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
 def _users(tmp_path: Path) -> list[tuple[str, str]]:
     engine = make_engine(f"sqlite:///{tmp_path / 'telerehab.db'}")
     with make_session_factory(engine)() as db:
-        rows = [(u.username, u.role) for u in db.scalars(select(User).order_by(User.id))]
+        rows: list[tuple[str, str]] = [
+            (u.username, u.role) for u in db.scalars(select(User).order_by(User.id))
+        ]
     engine.dispose()
     return rows
 

@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from pydantic import ValidationError
+from pydantic import SecretStr, ValidationError
 
 from server.security import SECRET_KEY_FILE, load_or_create_secret_key
 from server.settings import Settings
@@ -32,7 +32,7 @@ def test_weak_or_short_secret_key_is_refused_on_any_host(key: str, tmp_path: Pat
 
 
 def test_strong_secret_key_allows_non_loopback_host(tmp_path: Path) -> None:
-    settings = Settings(host="0.0.0.0", secret_key=STRONG_KEY, data_dir=tmp_path)
+    settings = Settings(host="0.0.0.0", secret_key=SecretStr(STRONG_KEY), data_dir=tmp_path)
     assert not settings.loopback
     assert settings.effective_cookie_secure
 

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import websockets
 
+from server.execution.manager import SessionManager
 from tests.server.server_testkit import LiveServer, make_settings
 from tests.server.service_kit import (
     FINAL,
@@ -27,6 +28,12 @@ from tests.server.service_kit import (
     session_body,
     wait_for,
 )
+
+
+def _episode_time(runner: SessionManager, sid: int) -> float | None:
+    """The live frame's time [s] while an episode runs, else None."""
+    frame = runner.frame(sid)
+    return frame.time if frame is not None and frame.phase == "episode" else None
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +116,7 @@ def test_live_stream_delivers_at_least_30hz_during_a_realtime_episode(service: L
     sid = create_and_start(client, session_body(patient, pace="realtime", iterations=1, episodes=1))
     wait_for(client, sid, lambda s: s["status"] == "running")
     deadline = time.monotonic() + 60
-    while manager(service).frame(sid) is None or manager(service).frame(sid).phase != "episode":
+    while _episode_time(manager(service), sid) is None:
         assert time.monotonic() < deadline
         time.sleep(0.05)
     frames = _collect_frames(_ws_url(service, sid, service.tokens["ther-a"]), 2.0)
@@ -146,7 +153,7 @@ def test_browser_input_reaches_the_worker_and_expires_after_the_ttl(service: Liv
     sid = create_and_start(client, body)
     runner = manager(service)
     deadline = time.monotonic() + 60
-    while runner.frame(sid) is None or runner.frame(sid).phase != "episode":
+    while _episode_time(runner, sid) is None:
         assert time.monotonic() < deadline
         time.sleep(0.05)
     pushes = [{"type": "force", "fx": 8.0, "fy": -3.0, "t": time.time()} for _ in range(10)]
@@ -274,11 +281,7 @@ def test_estop_mid_episode_stops_the_session_keeps_the_episode_as_partial_and_is
     sid = create_and_start(client, session_body(patient, pace="realtime", iterations=1, episodes=2))
     runner = manager(service)
     deadline = time.monotonic() + 60
-    while (
-        runner.frame(sid) is None
-        or runner.frame(sid).phase != "episode"
-        or runner.frame(sid).time < 1.0
-    ):
+    while (seconds := _episode_time(runner, sid)) is None or seconds < 1.0:
         assert time.monotonic() < deadline
         time.sleep(0.05)
     response = client.post(f"/api/sessions/{sid}/estop", json={"reason": "test"})

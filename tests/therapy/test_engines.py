@@ -28,7 +28,7 @@ TINY = {
 
 
 def _study(out: Path, **overrides: Any) -> dict[str, Any]:
-    config = StudyConfig(**{**TINY, **overrides})  # type: ignore[arg-type]
+    config = StudyConfig(**{**TINY, **overrides})
     results = build_results(config, StudyScheduler(config).run())
     write_outputs(results, out)
     return results

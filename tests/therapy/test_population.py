@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import heapq
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -86,7 +87,7 @@ def test_a_population_runs_the_protocol_per_patient_with_its_therapist_style() -
     assert config.patients()[1].patient == draw_patient(1, TUNING_POPULATION_SEED).patient
 
 
-def test_bad_population_settings_say_what_would_have_worked(tmp_path) -> None:  # type: ignore[no-untyped-def]
+def test_bad_population_settings_say_what_would_have_worked(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="population = -1"):
         StudyConfig(population=-1)
     with pytest.raises(ValueError, match="known: reactive, scripted"):
@@ -113,10 +114,15 @@ def test_paired_statistics_match_scipy_and_are_reproducible() -> None:
     assert (same["wilcoxon_p"], same["rank_biserial"]) == (1.0, 0.0)
 
 
+def _assign(obj: object, name: str, value: object) -> None:
+    """Assign an attribute the type says is read-only (the test checks it refuses)."""
+    setattr(obj, name, value)
+
+
 def test_virtual_patients_are_frozen_and_serialisable() -> None:
     patient = draw_patient(0, TUNING_POPULATION_SEED)
     with pytest.raises(dataclasses.FrozenInstanceError):
-        patient.index = 3  # type: ignore[misc]
+        _assign(patient, "index", 3)
     data = patient.to_dict()
     assert data["band_stiffness"] == pytest.approx(patient.band_stiffness, rel=1e-6)
     assert set(data["drawn"]) == {r.name for r in PARAMETER_RANGES}

@@ -10,6 +10,7 @@ from typing import Any, NamedTuple
 
 import pytest
 
+from control.types import Method
 from server.therapy.study.claims import CLAIMS, SANITY_WHY, check_claims
 from server.therapy.study.protocol import RunSpec, StudyConfig, study_runs
 from server.therapy.study.render import render_all
@@ -41,13 +42,14 @@ def test_quick_protocol_runs_every_method_and_stage(quick: QuickStudy) -> None:
     results, _ = quick
     keys = {run["key"] for run in results["runs"]}
     for task in ("triangle", "rectangle"):
-        for method, stage in (
+        runs: tuple[tuple[Method, int], ...] = (
             ("proposed", 1),
             ("baseline1", 1),
             ("baseline2", 1),
             ("reproduced", 2),
             ("baseline1", 2),
-        ):
+        )
+        for method, stage in runs:
             assert RunSpec(task, method, stage).key in keys
         assert RunSpec(task, "proposed", 1, "paper_literal").key in keys
     assert all(len(run["iterations"]) == 3 for run in results["runs"])

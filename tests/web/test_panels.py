@@ -18,6 +18,7 @@ import pytest
 
 from control.geometry import SceneGeometry
 from control.state import CorrectionNote, IterationOverlay, LiveFrame
+from control.types import Side
 from web import SessionInfo, SessionViews, ViewCallbacks, Viewer
 from web.panels import PatientPanel, PushLog, TherapistPanel, push_text
 from web.views import CAMERAS
@@ -52,8 +53,9 @@ def views(geometry: SceneGeometry) -> Iterator[tuple[SessionViews, list[str]]]:
     callbacks = ViewCallbacks(lambda *a: None, lambda side: None, lifecycle)
     with contextlib.redirect_stdout(io.StringIO()):
         made = SessionViews(geometry, info, callbacks)
-    for role, viewer, client_id in (("therapist", THER, 40), ("patient", PAT, 41)):
-        made.views[role].admissions.bind_client(client_id, made.admit(role, viewer))  # type: ignore[arg-type]
+    roles: tuple[tuple[Side, Viewer, int], ...] = (("therapist", THER, 40), ("patient", PAT, 41))
+    for role, viewer, client_id in roles:
+        made.views[role].admissions.bind_client(client_id, made.admit(role, viewer))
     yield made, done
     with contextlib.redirect_stdout(io.StringIO()):
         made.close()

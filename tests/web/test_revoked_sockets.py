@@ -51,7 +51,7 @@ def scene(tmp_path: Path, poses: np.ndarray) -> Iterator[Scene]:
     from tests.server.server_testkit import make_settings, run_server
 
     manager = FakeManager(poses)
-    with run_server(make_settings(tmp_path, None), runner=manager) as live:  # type: ignore[arg-type]
+    with run_server(make_settings(tmp_path, None), runner=manager) as live:
         live.add_user("admin", "admin")
         live.add_user("ther", "therapist")
         account = live.add_user("pat", "patient")

@@ -4,6 +4,7 @@ markers, and who may drag or press a button."""
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
@@ -32,11 +33,16 @@ class Calls:
     clears: list[str] = field(default_factory=list)
     actions: list[tuple[str, Viewer]] = field(default_factory=list)
 
+    def action(self, action: str, viewer: Viewer) -> str | None:
+        """Record a button press; the lifecycle answers nothing (it went through)."""
+        self.actions.append((action, viewer))
+        return None
+
     def callbacks(self) -> ViewCallbacks:
         return ViewCallbacks(
             lambda side, f, t, v: self.forces.append((side, f, v)),
             self.clears.append,
-            lambda a, v: self.actions.append((a, v)) or None,
+            self.action,
         )
 
 
@@ -188,7 +194,7 @@ def test_drags_count_only_for_the_admitted_therapist(setup: tuple[SessionViews, 
     calls.forces.clear()
     anonymous = drag_event(12, "start")
     for event in (anonymous, drag_event(11, "start")):
-        in_thread(lambda event=event: view._on_drag(event))
+        in_thread(functools.partial(view._on_drag, event))
     assert calls.forces == []
     assert anonymous.client.notes == ["Dragging is not yours here"]
     in_thread(lambda: view._on_drag(drag_event(10, "start")))
