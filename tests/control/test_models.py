@@ -119,3 +119,14 @@ def test_scene_xml_carries_the_impedance_gains_in_the_form_control_writes() -> N
     np.testing.assert_array_equal(model.actuator_gainprm[imp, 0], 1.0)
     np.testing.assert_array_equal(model.actuator_gainprm[imp], written.actuator_gainprm[imp])
     np.testing.assert_array_equal(model.actuator_biasprm[imp], written.actuator_biasprm[imp])
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_the_home_keyframe_of_scene_xml_is_home_q_for_each_arm(side: str) -> None:
+    """The home pose is defined once (``control.types.HOME_Q``); the scene file's ``home``
+    keyframe, read as authored (nothing written at run time), must hold the same angles."""
+    model = mujoco.MjModel.from_xml_path(str(models_dir() / "scene.xml"))
+    key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
+    assert key >= 0, "scene.xml has no 'home' keyframe"
+    arm = ArmIndex.from_model(model, side)
+    assert tuple(model.key_qpos[key, arm.qpos]) == HOME_Q
