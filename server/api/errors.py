@@ -1,7 +1,9 @@
 """One error shape for every failure: ``{"detail": str, "errors"?: [...], "allowed_actions"?}``.
 
-Validation errors name each field (``loc``) without echoing the input back (it may hold NaN
-or secrets); unexpected exceptions become a logged 500 that reveals nothing internal.
+``detail`` is text for people: no request-part prefixes such as ``body.``; where the fault
+lies is structured in each error item (``loc`` and ``field``). Validation errors name each
+field without echoing the input back (it may hold NaN or secrets); unexpected exceptions
+become a logged 500 that reveals nothing internal.
 """
 
 from __future__ import annotations
@@ -42,14 +44,22 @@ def not_found(what: str, hint: str) -> ApiError:
     return ApiError(404, f"{what} not found (or not visible to you); {hint}")
 
 
+#: The request part a validation location starts with (not part of a field's name).
+REQUEST_PARTS = ("body", "query", "path", "header", "cookie")
+
+
+def field_name(loc: Sequence[str | int]) -> str:
+    """The field as people name it: ``("body", "parameters", "input_ttl")`` is
+    ``parameters.input_ttl``; the whole body (``("body",)``) is ``""``."""
+    parts = list(loc[1:]) if loc and loc[0] in REQUEST_PARTS else list(loc)
+    return ".".join(str(p) for p in parts)
+
+
 def field_error(status_code: int, loc: Sequence[str | int], msg: str) -> ApiError:
-    """An error about one request field, e.g. ``("body", "patient_id")``."""
-    where = ".".join(str(p) for p in loc)
-    return ApiError(
-        status_code,
-        f"{where}: {msg}",
-        errors=[ErrorItem(loc=list(loc), msg=msg, type="value_error")],
-    )
+    """An error about one request field, e.g. ``("body", "patient_id")``: ``msg`` is the
+    whole text (it says what is wrong in words); the field is in the error item."""
+    item = ErrorItem(loc=list(loc), field=field_name(loc), msg=msg, type="value_error")
+    return ApiError(status_code, msg, errors=[item])
 
 
 def _response(
@@ -78,6 +88,7 @@ def _error_items(raw: Sequence[Any]) -> list[ErrorItem]:
         items.append(
             ErrorItem(
                 loc=loc,
+                field=field_name(loc),
                 msg=str(error.get("msg", "invalid")),
                 type=str(error.get("type", "value_error")),
             )
@@ -88,7 +99,7 @@ def _error_items(raw: Sequence[Any]) -> list[ErrorItem]:
 async def validation_error_handler(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError)
     items = _error_items(exc.errors())
-    summary = "; ".join(f"{'.'.join(map(str, i.loc))}: {i.msg}" for i in items[:3])
+    summary = "; ".join(f"{i.field}: {i.msg}" if i.field else i.msg for i in items[:3])
     more = f" (+{len(items) - 3} more)" if len(items) > 3 else ""
     return _response(422, ErrorPublic(detail=f"invalid request: {summary}{more}", errors=items))
 

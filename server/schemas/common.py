@@ -31,9 +31,13 @@ class PublicModel(BaseModel):
 
 
 class ErrorItem(BaseModel):
-    """One problem with the request: where (``loc``), what (``msg``), which kind (``type``)."""
+    """One problem with the request: where (``loc``, e.g. ``["body", "username"]``), the field
+    as people name it (``field``: ``loc`` without the request part, dotted, e.g. ``username``
+    or ``parameters.input_ttl``; empty for the whole request), what (``msg``), which kind
+    (``type``)."""
 
     loc: list[str | int]
+    field: str
     msg: str
     type: str
 

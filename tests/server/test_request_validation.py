@@ -236,3 +236,29 @@ def test_lone_surrogates_in_passwords_and_reasons_never_crash(module_live: LiveS
         headers={"Content-Type": "application/json"},
     )
     assert reason.status_code < 500
+
+
+def test_a_bad_username_is_a_422_in_plain_words_with_the_field_given_separately(
+    module_live: LiveServer,
+) -> None:
+    """The text once read "body.username: String should match pattern ..."; people read the
+    ``detail``, programs read where the fault lies from ``errors[].loc`` and ``field``."""
+    module_live.add_user("admin-v", "admin")
+    body = {"username": "no spaces!", "role": "therapist", "password": "a-long-password"}
+    response = module_live.as_user("admin-v").post("/api/users", json=body)
+    assert response.status_code == 422, response.text
+    answer = response.json()
+    assert "body." not in answer["detail"]
+    where = [(e["loc"], e["field"]) for e in answer["errors"]]
+    assert where == [(["body", "username"], "username")]
+
+
+def test_a_field_error_is_its_message_alone_with_the_field_given_separately(
+    therapist: tuple[httpx.Client, int],
+) -> None:
+    client, _ = therapist
+    response = client.post("/api/sessions", json=session_body(999_999))
+    assert response.status_code == 404, response.text
+    answer = response.json()
+    assert answer["detail"].startswith("patient not found"), answer
+    assert [e["field"] for e in answer["errors"]] == ["patient_id"]
