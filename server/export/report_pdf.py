@@ -296,9 +296,9 @@ def _blocks(pdf: FPDF, report: SessionReport) -> None:
 def _figure(pdf: FPDF, report: SessionReport) -> None:
     if report.overlay is None:
         return
+    if pdf.get_y() > pdf.h - 120:
+        pdf.add_page()  # the heading stays with its figure
     _heading(pdf, f"Last block (block {report.overlay.block})")
-    if pdf.get_y() > pdf.h - 110:
-        pdf.add_page()
     pdf.image(io.BytesIO(overlay_svg(report.overlay)), w=135)
 
 

@@ -7,20 +7,21 @@ cut short are counted but in no number."""
 from __future__ import annotations
 
 import io
+import re
 import statistics
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
 import httpx
 import pytest
-from pypdf import PdfReader
+from pypdf import PageObject, PdfReader
 
 from server.db.crud.incidents import IncidentDraft, add_incident, list_incidents
 from server.db.crud.records import add_episode, add_iteration, list_episodes
 from server.db.crud.sessions import set_session_status
 from server.db.models import Incident
 from server.execution.incidents import link_loss
-from server.export.report_pdf import clock, number
+from server.export.report_pdf import clock, number, span
 from server.export.safety import pause_ends, safety_events
 from tests.server.server_testkit import RECORD_UNITS, LiveServer, sample_record, session_body
 
@@ -367,3 +368,28 @@ def test_every_incident_kind_has_plain_words() -> None:
     from server.vocabulary import INCIDENT_KINDS
 
     assert set(KIND_WORDS) == set(INCIDENT_KINDS)
+
+
+def _path_segments(page: PageObject) -> int:
+    """Line and curve segments (``l``, ``c``) the page draws: a plotted figure has hundreds
+    (its lines and glyph outlines); fpdf2's tables draw rectangles (``re``) and text none."""
+    contents = page.get_contents()
+    assert contents is not None, "the page draws nothing"
+    data = contents.get_data()
+    return len(re.findall(rb"\s[lc]\s", data))
+
+
+def test_pdf_shows_the_duration_and_the_last_block_as_a_drawn_figure(
+    live: LiveServer, sessions: dict[str, int]
+) -> None:
+    therapist = live.as_user("therapist-a")
+    report = therapist.get(f"/api/sessions/{sessions['current']}/report").json()
+    response = therapist.get(f"/api/sessions/{sessions['current']}/report.pdf")
+    assert response.status_code == 200, response.text
+    pages = PdfReader(io.BytesIO(response.content)).pages
+    flat = [" ".join(page.extract_text().split()) for page in pages]
+    duration = f"Duration {span(report['duration'])} (paused {span(report['paused'])})"
+    assert any(duration in text for text in flat), duration
+    heading = f"Last block (block {report['overlay']['block']})"
+    (figure_page,) = [page for page, text in zip(pages, flat, strict=True) if heading in text]
+    assert _path_segments(figure_page) >= 200
