@@ -340,3 +340,35 @@ def test_api_docs_render_with_nothing_from_another_origin(browser: Any, live: An
         assert foreign == []
     finally:
         page.close()
+
+
+def test_a_record_is_archived_and_restored_from_its_page(browser: Any, live: Any) -> None:
+    ther = live.as_user("ther")
+    patient = ther.post("/api/patients", json={"code": "ARC-1"}).json()["id"]
+
+    def listed() -> bool:
+        return patient in [p["id"] for p in ther.get("/api/patients").json()["items"]]
+
+    errors: list[str] = []
+    page = _page(browser, errors)  # accepts the "Archive ARC-1?" confirmation
+    try:
+        log_in(page, live.base_url, "ther")
+        page.wait_for_selector("#sessions-title")
+        page.goto(f"{live.base_url}/app/#/patient/{patient}")
+        page.wait_for_selector("#record-title:has-text('ARC-1')")
+        assert page.inner_text("#archive-record") == "Archive record"
+        page.click("#archive-record")
+        page.wait_for_selector("#archived-badge", timeout=15_000)
+        page.wait_for_selector("text=Record archived: hidden from the patient list")
+        assert page.locator("#record-new-session").count() == 0  # no new sessions
+        assert not listed()
+        keep("clinic_record_archived.png", page.screenshot())
+        assert page.inner_text("#archive-record") == "Restore record"
+        page.click("#archive-record")
+        page.wait_for_selector("#archived-badge", state="detached", timeout=15_000)
+        page.wait_for_selector("text=Record restored.")
+        assert page.locator("#record-new-session").count() == 1
+        assert listed()
+        assert errors == []
+    finally:
+        page.close()

@@ -6,6 +6,7 @@ and the skill models can be fitted (with a warning on too little data), renamed 
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
 from typing import Any
 
@@ -146,6 +147,7 @@ def test_a_one_point_chart_gets_an_axis_around_its_value_with_plain_tick_labels(
     assert found["labels"] == ["0.0040", "0.0045", "0.0050", "0.0055", "0.0060", "0.0065"]
     assert all("e" not in t for t in found["ticks"]), found["ticks"]
     assert "1.2" in found["ticks"] or "1.20" in found["ticks"], found["ticks"]
+    keep("forms_one_point_chart.png", page.locator("svg.chart").last.screenshot())
 
 
 def test_skill_models_default_to_the_task_with_data_warn_and_can_be_renamed_and_deleted(
@@ -239,3 +241,115 @@ def test_timing_health_is_shown_when_more_than_one_percent_of_steps_were_late(
         keep("session_timing_health.png", page.screenshot())
     else:
         assert page.locator("#timing-health").count() == 0
+
+
+REJECTED_UPDATE = {
+    "rejected": "reference rejected: max_speed bound violated, found 0.658 but the limit is 0.6",
+    "rejected_bound": "max_speed",
+    "governor": None,
+    "corrections": [
+        {
+            "episode": 0,
+            "t": 2.1,
+            "peak_force": 24.0,
+            "via_time": 2.3,
+            "share": 0.0,
+            "shift": 0.0,
+            "dropped": "rejected",
+        },
+    ],
+}
+SCALED_UPDATE = {
+    "rejected": None,
+    "rejected_bound": None,
+    "governor": {
+        "scale": 0.6,
+        "update_fraction": 1.0,
+        "anchor": "preference",
+        "limited_by": "max_speed",
+        "limit": 0.6,
+    },
+    "corrections": [
+        {
+            "episode": 0,
+            "t": 2.1,
+            "peak_force": 24.0,
+            "via_time": 2.3,
+            "share": 0.6,
+            "shift": 0.012,
+            "dropped": None,
+        },
+    ],
+}
+
+
+def _with_update(page: Any, sid: int, metrics: dict[str, Any]) -> None:
+    """Answer the session page's reads of its blocks as if block 1 had ended with an update
+    whose report is ``metrics`` (the server's ``update_report`` fields)."""
+    detail = {
+        "index": 0,
+        "created_at": "2026-01-05T10:00:00Z",
+        "reference": {},
+        "gmr_mean": None,
+        "gmr_cov": None,
+        "via_points": [],
+        "therapist_state": None,
+        "metrics": metrics,
+        "checksums": {},
+    }
+
+    def iterations(route: Any) -> None:
+        if "/iterations/0" in route.request.url:
+            route.fulfill(json=detail)
+        else:
+            route.fulfill(json={"items": [{"index": 0}], "total": 1, "limit": 100, "offset": 0})
+
+    page.route(re.compile(rf"/api/sessions/{sid}/iterations(/0)?(\?.*)?$"), iterations)
+
+
+@pytest.mark.parametrize(
+    ("name", "metrics", "words", "outcome", "row"),
+    [
+        (
+            "rejected",
+            REJECTED_UPDATE,
+            "The new path was not used: it would have broken the speed limit",
+            "unused",
+            "not used: the new path failed its safety check",
+        ),
+        (
+            "scaled",
+            SCALED_UPDATE,
+            "Your corrections were scaled to 60 % so that the guided path "
+            "stays within the speed limit of 0.60 m/s (1 of 1 used)",
+            "scaled",
+            "used at 60 %",
+        ),
+    ],
+)
+def test_a_rejected_or_scaled_update_is_said_in_plain_words_on_the_session_page(
+    page: Any, live: Any, name: str, metrics: dict[str, Any], words: str, outcome: str, row: str
+) -> None:
+    body = {
+        "patient_id": live.patients["P-1"],
+        "task": "triangle",
+        "method": "proposed",
+        "stage": 1,
+        "patient": {"kind": "simulated", "seed": 1},
+        "therapist": {"kind": "simulated"},
+        "iterations": 2,
+        "episodes": 1,
+        "pace": "fast",
+    }
+    sid = live.as_user("ther").post("/api/sessions", json=body).json()["id"]
+    _with_update(page, sid, metrics)
+    page.goto(f"{live.base_url}/app/#/session/{sid}")
+    summary = page.locator("#corrections #update-summary")
+    summary.wait_for(timeout=30_000)
+    assert words in summary.inner_text(), summary.inner_text()
+    assert summary.get_attribute("data-kind") == name
+    rows = page.locator("#corrections tbody tr")
+    assert rows.evaluate_all("rows => rows.map(r => r.dataset.outcome)") == [outcome]
+    assert row in rows.first.inner_text()
+    keep(f"session_update_{name}.png", page.screenshot(full_page=True))
+    assert _errors(page) == []

@@ -6,6 +6,8 @@ one viser page at a time).
   on the pad shows the 10 N threshold being crossed and is listed as a correction, the
   block's corrections are then said in plain words, Esc e-stops with an immediate
   acknowledgement, and nothing live stays on screen after the stop;
+* a browser patient pushes on the patient page's pad: the worker applies the patient's force
+  while the press lasts and none after it; the panel's Reset view undoes a camera drag;
 * the patient page keeps its status and progress current across pause, resume and stop,
   acknowledges Stop now at once and then as an incident on the record, and the blue target
   ball shows around the handle;
@@ -48,12 +50,10 @@ RING = """([name, r]) => {
 }"""
 
 
-def _start(live: Any, patient: str, **changes: Any) -> int:
+def _start(live: Any, code: str, **changes: Any) -> int:
     ther = live.as_user("ther")
     sid = int(
-        ther.post("/api/sessions", json=session_body(live.patients[patient], **changes)).json()[
-            "id"
-        ]
+        ther.post("/api/sessions", json=session_body(live.patients[code], **changes)).json()["id"]
     )
     assert ther.post(f"/api/sessions/{sid}/start").status_code == 200
     return sid
@@ -93,8 +93,14 @@ def test_a_session_that_has_not_started_offers_no_stop_and_no_live_values(
         page.close()
 
 
-def _push_on_pad(page: Any, live: Any, sid: int) -> list[float]:
-    """Press the pad's centre and pull to its rim; the worker's therapist force meanwhile."""
+def _force(live: Any, sid: int, side: str) -> float:
+    """The size of the worker's latest ``side`` force [N] (0 without a frame)."""
+    frame = live.runner.frame(sid)
+    return 0.0 if frame is None else float(np.hypot(*getattr(frame, f"{side}_force")))
+
+
+def _push_on_pad(page: Any, live: Any, sid: int, side: str = "therapist") -> list[float]:
+    """Press the pad's centre and pull to its rim; the worker's ``side`` force meanwhile."""
     pad = page.locator("#push-pad svg").bounding_box()
     cx, cy = pad["x"] + pad["width"] / 2, pad["y"] + pad["height"] / 2
     page.mouse.move(cx, cy)
@@ -103,8 +109,7 @@ def _push_on_pad(page: Any, live: Any, sid: int) -> list[float]:
     for k in range(1, 11):
         page.mouse.move(cx + 0.04 * k * pad["width"], cy - 0.02 * k * pad["height"], steps=2)
         time.sleep(0.12)
-        frame = live.runner.frame(sid)
-        seen.append(0.0 if frame is None else float(np.hypot(*frame.therapist_force)))
+        seen.append(_force(live, sid, side))
     return seen
 
 
@@ -136,7 +141,7 @@ def test_the_session_page_shows_the_push_the_corrections_and_stops_at_once(
         outcomes = page.eval_on_selector_all(
             "#corrections tbody tr", "rows => rows.map(r => r.dataset.outcome)"
         )
-        assert "used" in outcomes, outcomes
+        assert {"used", "scaled"} & set(outcomes), outcomes  # in full, or scaled to fit
         page.mouse.wheel(0, 3000)
         time.sleep(0.5)
         bar = page.locator("#safety-bar").bounding_box()
@@ -319,6 +324,63 @@ def test_a_pause_and_an_e_stop_are_listed_on_the_session_page_the_list_and_the_r
         assert "EMERGENCY STOP" in events
         assert "(+1 cut short)" in page.inner_text("#report-blocks")
         keep("clinic_report_incidents.png", page.screenshot(full_page=True))
+        assert errors == []
+    finally:
+        context.close()
+        live.as_user("ther").post(f"/api/sessions/{sid}/stop")
+
+
+CAMERA = "() => window.__viserMutable.camera.position.toArray()"
+
+
+def _camera_drag(page: Any, iframe: Any, view: Any) -> np.ndarray:
+    """A press on the floor (no handle there) rotates the camera; returns where it started."""
+    start = np.array(view.evaluate(CAMERA))
+    box = iframe.bounding_box()
+    bottom = min(box["y"] + box["height"], page.viewport_size["height"])  # the visible part
+    x, y = box["x"] + 30, bottom - 30  # the floor at the view's lower left corner
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x + 120, y - 40, steps=6)
+    page.mouse.up()
+    time.sleep(1.0)
+    assert np.linalg.norm(np.array(view.evaluate(CAMERA)) - start) > 0.05, "the camera stayed"
+    return start
+
+
+def test_a_browser_patient_pushes_on_the_pad_and_resets_the_view(browser: Any, live: Any) -> None:
+    sid = _start(live, "P-2", patient={"kind": "browser"}, task=TASK, iterations=1, episodes=10)
+    context = browser.new_context(viewport={"width": 1024, "height": 760})
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    try:
+        log_in(page, live.base_url, "pat2")
+        page.wait_for_url("**/app/patient", timeout=30_000)
+        iframe = page.wait_for_selector("#patient-view", timeout=30_000)
+        view = iframe.content_frame()
+        wait_for_nodes(view, ["/task/target", "/task/patient"])
+        wait_for_phase(live.runner, sid)
+        page.wait_for_selector("#push-pad svg", timeout=15_000)
+        forces = _push_on_pad(page, live, sid, side="patient")
+        assert max(forces) > 10.0, f"the pad pushed the patient's arm with at most {max(forces)} N"
+        readout = page.inner_text("#pad-readout")
+        assert "correction" not in readout, readout  # only the therapist's pushes correct
+        keep("patient_push_pad.png", page.screenshot())
+        page.mouse.up()
+        time.sleep(0.6)  # the worker's next samples after the release
+        assert _force(live, sid, "patient") == 0.0
+
+        start = _camera_drag(page, iframe, view)
+        view.get_by_role("button", name="Reset view").click()
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:
+            if np.linalg.norm(np.array(view.evaluate(CAMERA)) - start) < 0.02:
+                break
+            time.sleep(0.3)
+        back = np.array(view.evaluate(CAMERA))
+        keep("patient_view_reset.png", page.screenshot())
+        assert np.linalg.norm(back - start) < 0.02, f"camera at {back}, started at {start}"
         assert errors == []
     finally:
         context.close()

@@ -39,9 +39,15 @@ export function pushTracker() {
   };
 }
 
+/** A row's data-outcome: "used" in full, "scaled" (used in part, to fit a safety limit) or "unused". */
+function outcomeKind(c, outcome) {
+  if (!outcome.used) return "unused";
+  return c.share < 0.995 ? "scaled" : "used";
+}
+
 function correctionRow(c, governor) {
   const outcome = correctionOutcome(c, governor);
-  return h("tr", { "data-outcome": outcome.used ? "used" : "unused" },
+  return h("tr", { "data-outcome": outcomeKind(c, outcome) },
     h("td", {}, c.episode + 1), h("td", {}, fmt(c.t, 1)), h("td", {}, fmt(c.peak_force, 0)),
     h("td", {}, outcome.used ? cm(c.shift) : "–"),
     h("td", { class: outcome.used ? "ok-text" : "warn-text" }, outcome.text));

@@ -28,22 +28,24 @@ export function padForce(u, v) {
 }
 
 /**
- * The pad. opts: {send(message) -> bool, label}. `send` gets {type: "force", fx, fy, t} or
+ * The pad. opts: {send(message) -> bool, label, corrections}. `send` gets {type: "force", fx, fy, t} or
  * {type: "release"}. Returns {el, release(), destroy(), onHold}; set onHold(on) to learn
- * when a push starts and ends.
+ * when a push starts and ends. `corrections: false` (the patient's pad) leaves out the 10 N
+ * correction threshold: only the therapist's pushes become corrections.
  */
 export function pushPad(opts) {
   const c = SIZE / 2, rim = SIZE / 2 - 12;
   const svg = svgEl("svg", { viewBox: `0 0 ${SIZE} ${SIZE}`, class: "pushpad-svg", role: "img", "aria-label": "push pad" });
   svg.append(svgEl("circle", { cx: c, cy: c, r: rim, class: "pad-rim" }));
-  svg.append(svgEl("circle", { cx: c, cy: c, r: rim * THRESHOLD / MAX_FORCE, class: "pad-threshold" }));
+  const corrections = opts.corrections !== false;
+  if (corrections) svg.append(svgEl("circle", { cx: c, cy: c, r: rim * THRESHOLD / MAX_FORCE, class: "pad-threshold" }));
   svg.append(svgEl("line", { x1: c, y1: c, x2: c, y2: c, class: "pad-vector", id: "pad-vector" }));
   const knob = svgEl("circle", { cx: c, cy: c, r: 14, class: "pad-knob" });
   svg.append(knob);
   const readout = h("div", { class: "pad-readout", id: "pad-readout", "aria-live": "polite" }, "Press and pull to push.");
   const el = h("div", { class: "pushpad", id: "push-pad" },
     h("div", { class: "pad-title" }, opts.label || "Push pad"), svg, readout,
-    h("p", { class: "hint" }, "Rim = 30 N · dashed ring = 10 N: a push beyond it becomes a correction. Release to stop pushing."));
+    h("p", { class: "hint" }, corrections ? "Rim = 30 N · dashed ring = 10 N: a push beyond it becomes a correction. Release to stop pushing." : "Rim = 30 N. Release to stop pushing."));
   const vector = svg.querySelector("#pad-vector");
   let held = null; // {u, v}
   let timer = null;
@@ -56,9 +58,8 @@ export function pushPad(opts) {
     const over = n > THRESHOLD;
     el.dataset.over = String(over);
     el.dataset.force = n.toFixed(1);
-    readout.textContent = held
-      ? `${n.toFixed(1)} N – ${over ? "over 10 N: this push becomes a correction" : "under 10 N: not a correction yet"}`
-      : "Press and pull to push.";
+    const meaning = over ? "over 10 N: this push becomes a correction" : "under 10 N: not a correction yet";
+    readout.textContent = held ? (corrections ? `${n.toFixed(1)} N – ${meaning}` : `${n.toFixed(1)} N`) : "Press and pull to push.";
   };
   const send = () => {
     if (!held) return;
