@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from typing import Any
 
 import httpx
@@ -14,7 +13,7 @@ from tests.server.server_testkit import LiveServer, session_body
 
 
 @pytest.fixture(scope="module")
-def therapist(module_live: LiveServer) -> Iterator[tuple[httpx.Client, int]]:
+def therapist(module_live: LiveServer) -> tuple[httpx.Client, int]:
     """Shared by the module: tests compare session counts before and after, never absolute."""
     module_live.add_user("therapist-a", "therapist")
     client = module_live.as_user("therapist-a")
@@ -237,3 +236,29 @@ def test_lone_surrogates_in_passwords_and_reasons_never_crash(module_live: LiveS
         headers={"Content-Type": "application/json"},
     )
     assert reason.status_code < 500
+
+
+def test_a_bad_username_is_a_422_in_plain_words_with_the_field_given_separately(
+    module_live: LiveServer,
+) -> None:
+    """The text once read "body.username: String should match pattern ..."; people read the
+    ``detail``, programs read where the fault lies from ``errors[].loc`` and ``field``."""
+    module_live.add_user("admin-v", "admin")
+    body = {"username": "no spaces!", "role": "therapist", "password": "a-long-password"}
+    response = module_live.as_user("admin-v").post("/api/users", json=body)
+    assert response.status_code == 422, response.text
+    answer = response.json()
+    assert "body." not in answer["detail"]
+    where = [(e["loc"], e["field"]) for e in answer["errors"]]
+    assert where == [(["body", "username"], "username")]
+
+
+def test_a_field_error_is_its_message_alone_with_the_field_given_separately(
+    therapist: tuple[httpx.Client, int],
+) -> None:
+    client, _ = therapist
+    response = client.post("/api/sessions", json=session_body(999_999))
+    assert response.status_code == 404, response.text
+    answer = response.json()
+    assert answer["detail"].startswith("patient not found"), answer
+    assert [e["field"] for e in answer["errors"]] == ["patient_id"]
