@@ -238,23 +238,57 @@ class Baseline2Config:
     """Baseline 2: zero-impedance patient arm, therapist force transmitted directly.
 
     The force travels over the same therapist link as every other method's signals
-    (``EpisodeConfig.link_delay``, one control step by default): the paper's testbed had a
-    negligible delay for all methods, so baseline 2 gets no private delay. ``delay`` must
-    equal the episode's ``link_delay`` (raise both together to study a slower link).
+    (``EpisodeConfig.link``, one control step by default): the paper's testbed had a
+    negligible delay for all methods, so baseline 2 gets no private delay.
     """
 
     gate_on: float = 10.0  # [N]
     gate_off: float = 7.0  # [N]
     cutoff: float = 10.0  # first-order low-pass cut-off [Hz]
     max_force: float = 20.0  # cap on the transmitted planar force [N]
-    delay: float = 0.001  # the therapist link's delay [s] (= EpisodeConfig.link_delay)
 
     def __post_init__(self) -> None:
         require_range("baseline2 gate_on", self.gate_on, 0.0, 100.0, "N")
         require_range("baseline2 gate_off", self.gate_off, 0.0, self.gate_on, "N")
         require_range("baseline2 cutoff", self.cutoff, 0.1, 500.0, "Hz")
         require_range("baseline2 max_force", self.max_force, 0.0, 40.0, "N")
-        require_range("baseline2 delay", self.delay, 0.0, 1.0, "s")
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """The therapist link between the two sites, one direction at a time (both alike).
+
+    Every signal that crosses it -- the patient pose the therapist arm tracks, the therapist
+    force baseline 2 transmits, the therapist measurements the policy takes its via-points
+    from -- is one update per control step, and each update
+
+    * is late by ``delay`` plus a random excess: exponential with mean (= standard deviation)
+      ``jitter``, so ``delay`` is the smallest transit time; delivery keeps the sending order
+      (as over TCP or a WebSocket: an update never overtakes an earlier one);
+    * is lost with a two-state Gilbert-Elliott chain: a *bad* state that loses every update
+      and a *good* state that loses none, with the stationary loss fraction ``loss`` and a
+      mean bad-state (burst) duration ``loss_burst``; a lost update is never delivered, the
+      receiver keeps the last value it had.
+
+    A one-way delay below one control step is one control step (the loop's own). Drawn from
+    the episode's Generator (a spawned child stream, so the link never changes the other
+    draws of the episode): the same seed gives the same link, bit for bit.
+    """
+
+    delay: float = 0.001  # one-way delay [s]
+    jitter: float = 0.0  # standard deviation of the one-way delay [s]
+    loss: float = 0.0  # stationary fraction of updates lost [-]
+    loss_burst: float = 0.05  # mean duration of a loss burst [s]
+
+    def __post_init__(self) -> None:
+        require_range("link delay", self.delay, 0.0, 2.0, "s")
+        require_range("link jitter", self.jitter, 0.0, 1.0, "s")
+        require_range("link loss", self.loss, 0.0, 0.5)
+        require_range("link loss_burst", self.loss_burst, 0.001, 10.0, "s")
+
+    def perfect(self, dt: float) -> bool:
+        """True when every update arrives in the step it was sent (no extra delay or loss)."""
+        return self.delay < 1.5 * dt and self.jitter == 0.0 and self.loss == 0.0
 
 
 @dataclass(frozen=True)
@@ -298,9 +332,8 @@ class EpisodeConfig:
     baseline1: Baseline1Config = field(default_factory=Baseline1Config)
     baseline2: Baseline2Config = field(default_factory=Baseline2Config)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
-    #: the therapist link [s]: baseline 2's force path (= baseline2.delay); the pose mirror to
-    #: the therapist arm always runs one control step (1 ms) behind
-    link_delay: float = 0.001
+    #: the one therapist link (delay, jitter, loss) every signal between the sites crosses
+    link: LinkConfig = field(default_factory=LinkConfig)
     approach_time: float = 3.0  # min-jerk approach from home to the start [s]
     hold_time: float = 1.0  # hold at the start with the patient active [s]
 
@@ -310,12 +343,6 @@ class EpisodeConfig:
         require(
             isinstance(self.seed, int) and 0 <= self.seed < 2**63,
             f"seed = {self.seed!r}; use an integer in [0, 2^63)",
-        )
-        require_range("link_delay", self.link_delay, 0.001, 1.0, "s")
-        require(
-            math.isclose(self.baseline2.delay, self.link_delay, rel_tol=0.0, abs_tol=1e-12),
-            f"baseline2.delay = {self.baseline2.delay} s but link_delay = {self.link_delay} s: "
-            "baseline 2 transmits over the one therapist link; set both to the same value",
         )
         require_range("approach_time", self.approach_time, 0.5, 20.0, "s")
         require_range("hold_time", self.hold_time, 0.0, 20.0, "s")

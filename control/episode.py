@@ -9,8 +9,9 @@ Patient side (methods, paper Sec. V-B):
   proposed, reproduced: track the given reference x_r with K_P, D_P (eq. (2));
   baseline1: track x_e with the variable stiffness of :class:`control.schedules.VariableStiffness`;
   baseline2: zero planar impedance; the therapist's estimated force is transmitted.
-Therapist side: tracks the patient handle's pose and twist with K_Th, D_Th (eq. (3)) over a
-link with one control step (1 ms) of delay.
+Therapist side: tracks the patient handle's pose and twist with K_Th, D_Th (eq. (3)) over the
+therapist link (``EpisodeConfig.link``: one control step, 1 ms, by default; see
+:mod:`control.link`).
 
 Each episode starts from a cached start state taken after a minimum-jerk approach from home to
 x_e(0) and a hold there with band and patient active (deterministic, no noise), so every

@@ -310,12 +310,19 @@ class SimulatedTherapist:
         return float(sum(peak for *_, peak in self.pulses) * area)
 
 
+#: A browser input whose view is older than this when it arrives gets no age (0) [s].
+MAX_VIEW_AGE = 2.0
+
+
 class ExternalInput:
     """A human force written by another process, applied only while fresh and clamped.
 
-    ``buffer`` is a float64 array [fx, fy, fz, stamp] (forces [N] in the arm's base frame,
-    ``stamp`` a ``time.monotonic()`` value [s] taken when the input was received). It may
-    live in shared memory; readers tolerate torn writes by re-checking the stamp.
+    ``buffer`` is a float64 array [fx, fy, fz, stamp, seen] (forces [N] in the arm's base
+    frame; ``stamp`` a ``time.monotonic()`` value [s] taken when the input was received;
+    ``seen`` the episode time [s] of the live frame the human was looking at when they sent
+    it, NaN when unknown). It may live in shared memory; readers tolerate torn writes by
+    re-checking the stamp. Each new input (a changed stamp) is logged in ``arrivals`` as
+    (read index, seen): :meth:`read` runs once per control step, so the index is the step.
     """
 
     def __init__(
@@ -325,15 +332,28 @@ class ExternalInput:
         max_force: float = 30.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self.buffer = buffer if buffer is not None else np.array([0.0, 0.0, 0.0, -math.inf])
+        default = np.array([0.0, 0.0, 0.0, -math.inf, math.nan])
+        self.buffer = buffer if buffer is not None else default
         self.ttl = ttl
         self.max_force = max_force
         self.clock = clock
+        self.arrivals: list[tuple[int, float]] = []
+        self._reads = 0
+        self._stamp = -math.inf
 
-    def set(self, fx: float, fy: float, fz: float = 0.0, stamp: float | None = None) -> None:
-        """Write a force [N]; ``stamp`` defaults to now."""
+    def set(
+        self,
+        fx: float,
+        fy: float,
+        fz: float = 0.0,
+        stamp: float | None = None,
+        seen: float = math.nan,
+    ) -> None:
+        """Write a force [N]; ``stamp`` defaults to now; ``seen``: see the class docstring."""
         self.buffer[3] = -math.inf  # invalidate while writing
         self.buffer[0:3] = (fx, fy, fz)
+        if len(self.buffer) > 4:
+            self.buffer[4] = seen
         self.buffer[3] = self.clock() if stamp is None else stamp
 
     def clear(self) -> None:
@@ -341,10 +361,15 @@ class ExternalInput:
         self.buffer[3] = -math.inf
         self.buffer[0:3] = 0.0
 
+    def fresh(self) -> bool:
+        """Whether the newest input is younger than the TTL (the human proves alive)."""
+        return self.clock() - float(self.buffer[3]) <= self.ttl
+
     def read(self) -> tuple[float, float, float]:
         """The force to apply now: zero if older than the TTL or non-finite; else clamped."""
         stamp = float(self.buffer[3])
         fx, fy, fz = (float(v) for v in self.buffer[0:3])
+        self._log(stamp)
         if not (self.clock() - stamp <= self.ttl) or float(self.buffer[3]) != stamp:
             return 0.0, 0.0, 0.0
         if not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)):
@@ -355,7 +380,26 @@ class ExternalInput:
             return fx * s, fy * s, fz * s
         return fx, fy, fz
 
+    def _log(self, stamp: float) -> None:
+        if stamp != self._stamp and math.isfinite(stamp):
+            seen = float(self.buffer[4]) if len(self.buffer) > 4 else math.nan
+            self.arrivals.append((self._reads, seen))
+        self._stamp = stamp
+        self._reads += 1
+
     def add_to(self, fx: float, fy: float) -> tuple[float, float]:
         """(fx, fy) [N] plus the planar part of :meth:`read` (one call in the 1 kHz loop)."""
         ex, ey, _ = self.read()
         return fx + ex, fy + ey
+
+    def view_age(self, n: int, dt: float) -> FloatArray:
+        """Per step of ``n``, how old the human's view was when the input in force arrived
+        [s]: arrival time - seen, held until the next input; 0 where unknown or implausible
+        (no seen time, negative, or above MAX_VIEW_AGE)."""
+        age = np.zeros(n)
+        for i, (step, seen) in enumerate(self.arrivals):
+            until = self.arrivals[i + 1][0] if i + 1 < len(self.arrivals) else n
+            value = step * dt - seen
+            if math.isfinite(value) and 0.0 <= value <= MAX_VIEW_AGE:
+                age[step:until] = value
+        return age

@@ -84,18 +84,16 @@ def step_bodies(loop: LoopParts) -> Generator[int, int, None]:
         stop = yield done
         m, d, observe, step1, step2, posture, refresh, store = loop.machinery
         target, feedforward, drive, noise, xd_e, busy, therapist_force = loop.rows
-        mocap_p, ctrl_p, handle_p, quat_p, vel_p, err_p, wrench_p, b1_bias, bx, by = loop.patient
-        mocap_t, quat_t, ctrl_t, damp_t, offset, handle_t, wrench_t, tbx, tby = loop.therapist
+        mocap_p, ctrl_p, handle_p, _, vel_p, err_p, wrench_p, b1_bias, bx, by = loop.patient
+        handle_t, wrench_t, tbx, tby = loop.therapist[5:]
         motors, bias, tau_ns, pinv_t, r_t = loop.joints
         K_h, D_h, F_h, spastic, patient, ax, ay, l0, f100, f200 = loop.humans
-        b1, b2, patient_input, therapist_input = loop.sources
+        b1, b2, patient_input, therapist_input, mirror = loop.sources
         for k in range(done, stop):
             observe(k)
             mocap_p[:] = target[k]
             step1(m, d)
-            np.add(handle_p, offset, out=mocap_t)  # therapist arm: the patient pose and twist
-            quat_t[:] = quat_p
-            np.multiply(damp_t, vel_p, out=ctrl_t)
+            mirror(k)  # therapist arm: the patient pose and twist, over the link
             if k % refresh == 0:
                 posture()
             np.add(bias, tau_ns, out=motors)  # gravity/Coriolis and the null-space posture
@@ -237,6 +235,7 @@ class EpisodeStepper:
     def _meta(self, pacer: DeadlinePacer | None, ended: float) -> EpisodeMeta:
         cfg, task = self._loop.cfg, self.task
         limited, interventions, transmissions = self._loop.counters(self.steps)
+        link = cfg.link
         return EpisodeMeta(
             method=cfg.method,
             stage=cfg.stage,
@@ -254,6 +253,11 @@ class EpisodeStepper:
             torque_rate_limited_steps=limited,
             interventions=interventions,
             transmissions=transmissions,
+            link_delay=link.delay,
+            link_jitter=link.jitter,
+            link_loss=link.loss,
+            link_loss_burst=link.loss_burst,
+            link_lost=self._loop.link.lost if self._loop.link else (0.0, 0.0),
             estopped=self.estopped,
             stopped=self.stopped,
             started_monotonic=self.started,

@@ -21,6 +21,7 @@ import numpy as np
 
 from control.config import EpisodeConfig, PatientConfig
 from control.humans import ExternalInput
+from control.link import DirectMirror, LinkPaths, MirrorLine, SampleLine
 from control.live import LiveLink, LiveView, LoopStatus
 from control.observer import JacobianCache, MomentumObserver
 from control.plan import ESTOP_GAINS, EpisodePlan, patient_gains
@@ -115,12 +116,13 @@ class Humans(NamedTuple):
 
 
 class Sources(NamedTuple):
-    """Baseline schedules and browser inputs (None when absent)."""
+    """Baseline schedules, browser inputs and the pose link (None when absent)."""
 
     stiffness: VariableStiffness | None  # baseline 1
     transmission: ForceTransmission | None  # baseline 2
     patient_input: ExternalInput | None  # browser patient (replaces the simulated one)
     therapist_input: ExternalInput | None  # browser therapist (adds to the simulated one)
+    mirror: DirectMirror  # the patient pose to the therapist arm, over the link (per step)
 
 
 class LoopParts:
@@ -142,13 +144,18 @@ class LoopParts:
         set_impedance_gains(rig.model, rig.patient, gains, cfg.safety.corrective_force_max)
         set_impedance_gains(rig.model, rig.therapist, cfg.therapist_gains)
         self.rig, self.plan, self.cfg = rig, plan, cfg
+        self.link = _link(cfg, plan.n_steps, rig.dt, rng) if record else None
         self.observer = _observer(rig, plan, cfg, record, live, rng)
         self.observer.start(start_residual)
         self.limiter = _limiter(rig, cfg, realtime)
-        self.recorder = _recorder(rig, plan, cfg, self.observer, self.limiter) if record else None
+        self.recorder = (
+            _recorder(rig, plan, cfg, self.observer, self.limiter, self.link, live)
+            if record
+            else None
+        )
         self.stiffness_xy = gains.stiffness[0]  # planar K in use (baseline 1 varies it) [N/m]
         b1 = VariableStiffness(cfg.baseline1, rig.dt) if cfg.method == "baseline1" else None
-        b2 = ForceTransmission(cfg.baseline2, rig.dt) if cfg.method == "baseline2" else None
+        b2 = _transmission(cfg, rig.dt, self.link, live) if cfg.method == "baseline2" else None
         self.transmission = b2
         self.forces = np.zeros(6)  # the live view's copy of the step's human forces [N]
         tau_ns = np.zeros(rig.model.nv)
@@ -158,7 +165,8 @@ class LoopParts:
         self.therapist = _therapist_side(rig, cfg)
         self.joints = _joints(rig, self.observer, tau_ns)
         self.humans = _humans(cfg)
-        self.sources = Sources(b1, b2, live.patient_input, live.therapist_input)
+        mirror = _mirror(self.link, self.patient, self.therapist)
+        self.sources = Sources(b1, b2, live.patient_input, live.therapist_input, mirror)
 
     def _machinery(self, tau_ns: FloatArray) -> Machinery:
         rig, cfg, limiter = self.rig, self.cfg, self.limiter
@@ -200,7 +208,9 @@ class LoopParts:
         still = np.broadcast_to(np.zeros(6), rows.feedforward.shape)
         self.rows = rows._replace(target=held, feedforward=still, busy=None)
         released = ExternalInput()  # never set: reads zero force
-        self.sources = Sources(None, None, released, self.sources.therapist_input)
+        self.sources = Sources(
+            None, None, released, self.sources.therapist_input, self.sources.mirror
+        )
 
     def counters(self, steps: int) -> tuple[int, int, int]:
         """(torque-rate limited steps, therapist interventions, baseline-2 transmissions)."""
@@ -251,10 +261,40 @@ def _recorder(
     cfg: EpisodeConfig,
     observer: MomentumObserver,
     limiter: TorqueRateLimiter,
+    link: LinkPaths | None,
+    live: LiveLink,
 ) -> Recorder:
     """A monitored limiter needs the applied torques; a deferred observer logs them anyway."""
     track_torque = not limiter.active and not observer.deferred
-    return Recorder(rig, plan, observer, cfg.controller.nullspace_refresh, track_torque)
+    refresh = cfg.controller.nullspace_refresh
+    return Recorder(rig, plan, observer, refresh, track_torque, link, live.therapist_input)
+
+
+def _link(
+    cfg: EpisodeConfig, n: int, dt: float, rng: np.random.Generator | None
+) -> LinkPaths | None:
+    """The episode's therapist link; None for the default one (or without a Generator)."""
+    if cfg.link.perfect(dt) or rng is None:
+        return None
+    return LinkPaths.build(cfg.link, n, dt, rng)
+
+
+def _transmission(
+    cfg: EpisodeConfig, dt: float, link: LinkPaths | None, live: LiveLink
+) -> ForceTransmission:
+    """Baseline 2 over the episode's link, alive only while a browser therapist's input is."""
+    line = SampleLine(link.from_therapist) if link is not None else None
+    human = live.therapist_input
+    return ForceTransmission(cfg.baseline2, dt, link=line, alive=human.fresh if human else None)
+
+
+def _mirror(link: LinkPaths | None, patient: PatientSide, therapist: TherapistSide) -> DirectMirror:
+    """The therapist arm's set-point over the episode's link (DirectMirror: the default)."""
+    views = (patient.handle, patient.handle_quat, patient.velocity)
+    targets = (therapist.mocap, therapist.mocap_quat, therapist.ctrl)
+    if link is None:
+        return DirectMirror(views, targets, therapist.damping, therapist.offset)
+    return MirrorLine(link.to_therapist, views, targets, therapist.damping, therapist.offset)
 
 
 def _rows(plan: EpisodePlan, baseline1: bool) -> PlanRows:

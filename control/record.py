@@ -57,7 +57,12 @@ RECORD_UNITS: dict[str, str] = {
     "stiffness": "N/m",
     "q_patient": "rad",
     "q_therapist": "rad",
+    "therapist_input_age": "s",
 }
+
+#: Array fields added after records were first stored: absent in an older record, they load
+#: as zeros (the value they had then: no link age known).
+LATER_ARRAY_FIELDS = frozenset({"therapist_input_age"})
 
 
 #: Keys that older versions wrote into the stored meta and that no longer carry information
@@ -89,6 +94,12 @@ class EpisodeMeta:
     interventions: int = 0  # pushes decided by the simulated therapist
     transmissions: int = 0  # baseline 2: times the force-transmission gate opened
     estopped: bool = False  # ended by an emergency stop (after a damping-only hold)
+    link_delay: float = 0.001  # the simulated therapist link's one-way delay [s]
+    link_jitter: float = 0.0  # its jitter (standard deviation of the delay) [s]
+    link_loss: float = 0.0  # its stationary loss fraction [-]
+    link_loss_burst: float = 0.05  # its mean loss-burst duration [s]
+    #: share of updates lost in this episode (to, from) the therapist [-]
+    link_lost: tuple[float, float] = (0.0, 0.0)
     stopped: bool = False  # ended early by a stop command
     #: time.monotonic() before the first and after the last step, comparable across processes [s]
     started_monotonic: float = 0.0
@@ -115,7 +126,7 @@ class EpisodeMeta:
         for name in ("corners", "key_points"):
             if name in values:
                 values[name] = tuple((float(x), float(y)) for x, y in values[name])
-        for name in ("key_times", "overrun_histogram_s"):
+        for name in ("key_times", "overrun_histogram_s", "link_lost"):
             if name in values:
                 values[name] = tuple(values[name])
         return cls(**values)
@@ -135,7 +146,11 @@ class EpisodeRecord:
         on the therapist handle (simulated or browser);
       f_ext_therapist / f_ext_patient (T, 3): momentum-observer estimates at the handles;
       f_ext_*_true (T, 3): the forces actually applied (ground truth, simulation only);
-      stiffness (T,): patient-side planar stiffness in use; q_patient, q_therapist (T, 7).
+      stiffness (T,): patient-side planar stiffness in use; q_patient, q_therapist (T, 7);
+      therapist_input_age (T,): how old the patient state behind the therapist input held at
+        each step was when that input reached the patient side [s] (the simulated link's
+        round trip, or a browser therapist's view age; 0 when none or unknown). Over a slow
+        link ``f_ext_therapist`` is the estimate *as the patient side received it*.
     ``meta`` (:class:`EpisodeMeta`) says what ran and holds the loop's counters.
     """
 
@@ -158,6 +173,7 @@ class EpisodeRecord:
     stiffness: FloatArray
     q_patient: FloatArray
     q_therapist: FloatArray
+    therapist_input_age: FloatArray
     meta: EpisodeMeta = field(default_factory=EpisodeMeta)
 
     def __post_init__(self) -> None:
@@ -185,13 +201,30 @@ class EpisodeRecord:
     def from_arrays(
         cls, arrays: Mapping[str, FloatArray], meta: EpisodeMeta | None = None
     ) -> EpisodeRecord:
-        """Rebuild a record from :meth:`arrays` output; missing fields raise a KeyError."""
-        columns = {name: np.asarray(arrays[name]) for name in array_fields()}
+        """Rebuild a record from :meth:`arrays` output; a missing field raises a KeyError
+        (except LATER_ARRAY_FIELDS, which an older record lacks: zeros)."""
+        n = len(np.asarray(arrays["t"]))
+        columns = {
+            name: np.asarray(arrays[name]) if name in arrays else _later(name, n)
+            for name in array_fields()
+        }
         return cls(**columns, meta=meta or EpisodeMeta())
 
-    def to_policy(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(t, patient planar positions, estimated therapist planar force) for policy/."""
-        return self.t, self.patient_pos[:, :2], self.f_ext_therapist[:, :2]
+    def to_policy(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(t, patient planar positions, estimated therapist planar force as received, the
+        therapist input's view age [s]) for policy/."""
+        return (
+            self.t,
+            self.patient_pos[:, :2],
+            self.f_ext_therapist[:, :2],
+            self.therapist_input_age,
+        )
+
+
+def _later(name: str, n: int) -> FloatArray:
+    if name not in LATER_ARRAY_FIELDS:
+        raise KeyError(name)
+    return np.zeros(n)
 
 
 def _lists(value: Any) -> Any:

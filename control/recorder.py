@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from control.humans import ExternalInput
+from control.link import LinkPaths
 from control.observer import MomentumObserver
 from control.plan import EpisodePlan
 from control.record import EpisodeMeta, EpisodeRecord
@@ -28,11 +30,16 @@ class Recorder:
         observer: MomentumObserver,
         nullspace_refresh: int,  # [steps]
         track_torque: bool,
+        link: LinkPaths | None = None,
+        therapist_input: ExternalInput | None = None,
     ) -> None:
         """``track_torque`` keeps the joint torques so the rate limit can be verified
-        afterwards (needed when the observer is not deferred, which logs them anyway)."""
+        afterwards (needed when the observer is not deferred, which logs them anyway);
+        ``link``: the simulated therapist link (None: the default one), ``therapist_input``:
+        a browser therapist (their view ages go into ``therapist_input_age``)."""
         n, d, pa, ta = plan.n_steps, rig.data, rig.patient, rig.therapist
         self.rig, self.plan, self.observer = rig, plan, observer
+        self.link, self.therapist_input = link, therapist_input
         self.refresh = nullspace_refresh
         self._sites = (pa.handle_site, ta.handle_site)
         self._deferred = observer.deferred
@@ -103,6 +110,7 @@ class Recorder:
         est_p = np.einsum("kij,kj->ki", self.pinv[idx, 0], self.residual[:n, :7])
         est_t = np.einsum("kij,kj->ki", self.pinv[idx, 1], self.residual[:n, 7:])
         h, zeros = self.humans[:n], np.zeros((n, 1))
+        received, age = self._over_link(est_t[:, :3], n)
         return EpisodeRecord(
             t=np.arange(n, dtype=np.float64) * self.rig.dt,
             x_e=plan.x_e[:n].copy(),
@@ -116,15 +124,27 @@ class Recorder:
             patient_force=h[:, 0:2].copy(),
             band_force=h[:, 2:4].copy(),
             therapist_force=h[:, 4:6].copy(),
-            f_ext_therapist=est_t[:, :3],
+            f_ext_therapist=received,
             f_ext_therapist_true=np.hstack([h[:, 4:6], zeros]),
             f_ext_patient=est_p[:, :3],
             f_ext_patient_true=np.hstack([h[:, 0:2] + h[:, 2:4], zeros]),
             stiffness=self.stiffness[:n].copy(),
             q_patient=self.q[:n, :7].copy(),
             q_therapist=self.q[:n, 7:].copy(),
+            therapist_input_age=age,
             meta=meta,
         )
+
+    def _over_link(self, estimate: FloatArray, n: int) -> tuple[FloatArray, FloatArray]:
+        """The therapist-force estimate as the patient side received it, and the view age
+        behind it per step [s] (the link's, plus a browser therapist's)."""
+        age = np.zeros(n)
+        if self.link is not None:
+            estimate = self.link.received(estimate)
+            age += self.link.view_age()[:n]
+        if self.therapist_input is not None:
+            age += self.therapist_input.view_age(n, self.rig.dt)
+        return estimate, age
 
 
 class NoRecording:

@@ -8,18 +8,23 @@ method's K_P,xy (a fair comparison), K_max = 1000 N/m the paper's stiffest trans
 ratio 1.8 reproduces the paper's own pairs (800 -> 51, 1000 -> 57, 50 -> 13 N s/m) to 0.3.
 
 Baseline 2 (paper Sec. V-B: the therapist's corrective force transmitted directly to a
-zero-impedance patient arm): the therapist-side estimated force is delayed by the link,
-low-passed, gated with hysteresis (on above 10 N, the proposed method's via-point threshold,
-off below 7 N), rate-limited and capped, then commanded as a Cartesian force on the patient
-arm, whose planar impedance is zero.
+zero-impedance patient arm): the therapist-side estimated force crosses the therapist link
+(:class:`control.link.SampleLine`; the default 1 ms link is the one step of this schedule's
+own line), is low-passed, gated with hysteresis (on above 10 N, the proposed method's
+via-point threshold, off below 7 N), rate-limited and capped, then commanded as a Cartesian
+force on the patient arm, whose planar impedance is zero. With a browser therapist the
+transmission lives only while that human's input is fresh (``alive``): once the input is
+older than its TTL the commanded force is zero at once (releasing is always safe), so a lost
+link never keeps pushing the patient.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
+from collections.abc import Callable
 
 from control.config import Baseline1Config, Baseline2Config, damping_from_stiffness
+from control.link import SampleLine
 
 
 class VariableStiffness:
@@ -49,12 +54,23 @@ class VariableStiffness:
 
 
 class ForceTransmission:
-    """Baseline-2 transmitted force; :meth:`step` takes the therapist-side force [N]."""
+    """Baseline-2 transmitted force; :meth:`step` takes the therapist-side force [N].
 
-    def __init__(self, cfg: Baseline2Config, dt: float, rate_limit: float = 200.0) -> None:
+    ``link``: the therapist link beyond its first step (None: the default 1 ms link);
+    ``alive``: whether the therapist's input is fresh (None: a simulated therapist, always).
+    """
+
+    def __init__(
+        self,
+        cfg: Baseline2Config,
+        dt: float,
+        rate_limit: float = 200.0,
+        link: SampleLine | None = None,
+        alive: Callable[[], bool] | None = None,
+    ) -> None:
         self.cfg = cfg
-        n = max(1, int(round(cfg.delay / dt)))
-        self.line: deque[tuple[float, float]] = deque([(0.0, 0.0)] * n, maxlen=n)
+        self.link, self.alive = link, alive
+        self.line = (0.0, 0.0)  # the update of the previous step (the link's first step)
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * cfg.cutoff * dt)
         self.max_delta = rate_limit * dt  # [N per step]
         self.filtered = (0.0, 0.0)
@@ -64,8 +80,11 @@ class ForceTransmission:
 
     def step(self, fx: float, fy: float) -> tuple[float, float]:
         """Push the current measurement; returns the force to command now [N]."""
-        dx, dy = self.line[0]
-        self.line.append((fx, fy))
+        if self.link is not None:
+            fx, fy = self.link.push(fx, fy)
+        (dx, dy), self.line = self.line, (fx, fy)
+        if self.alive is not None and not self.alive():
+            return self._release()
         a = self.alpha
         gx = self.filtered[0] + a * (dx - self.filtered[0])
         gy = self.filtered[1] + a * (dy - self.filtered[1])
@@ -84,3 +103,9 @@ class ForceTransmission:
         oy = self.output[1] + min(max(ty - self.output[1], -self.max_delta), self.max_delta)
         self.output = (ox, oy)
         return ox, oy
+
+    def _release(self) -> tuple[float, float]:
+        """The human's input went stale: nothing transmitted, the filter and gate reset."""
+        self.filtered = self.output = (0.0, 0.0)
+        self.gate = False
+        return 0.0, 0.0

@@ -218,6 +218,11 @@ class ViaPointConfig:
         Rising edge of the planar force norm over this value is an event [N] (paper: 10).
     delay : float
         Via-point time t' = t_v + delay [s] (paper: 0.05).
+    correct_view_age : bool
+        Place each via-point at t' = t_v - age(t_v) + delay, where age is the demonstration's
+        ``view_age`` at the push's onset: the time the therapist saw, not the time their push
+        reached the patient side over a slow link (docs/evidence.md §6). False: the paper's
+        t_v + delay.
     beta : float
         Deformation gain beta_mu (paper: 1).
     direction_mode : str
@@ -250,6 +255,7 @@ class ViaPointConfig:
 
     force_threshold: float = 10.0
     delay: float = 0.05
+    correct_view_age: bool = False
     beta: float = 1.0
     direction_mode: str = "project"
     direction_window: float = 0.0

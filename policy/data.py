@@ -36,11 +36,16 @@ class Demonstration:
         Therapist-side external force f_ext,Th in the task axes [N]: the force the therapist
         applies to the therapist-side handle, pointing where the therapist wants the patient
         to go (its direction is the via-point's f_hat).
+    view_age : ndarray, shape (T,), optional
+        How old the patient state behind the therapist force at each sample was when that
+        force reached the patient side [s] (the link's round trip: a therapist reacting to a
+        late view pushes late). None: unknown (no correction is possible).
     """
 
     t: FloatArray
     x: FloatArray
     f_therapist: FloatArray
+    view_age: FloatArray | None = None
 
     def __post_init__(self) -> None:
         _set(self, "t", frozen_array("Demonstration.t", self.t, 1))
@@ -51,6 +56,11 @@ class Demonstration:
         require_shape("Demonstration.x", self.x, (n, None), f"(T, d) with T = len(t) = {n}")
         hint = f"(T, d) = ({n}, {d}) like x"
         require_shape("Demonstration.f_therapist", self.f_therapist, (n, d), hint)
+        if self.view_age is not None:
+            _set(self, "view_age", frozen_array("Demonstration.view_age", self.view_age, 1))
+            require_shape("Demonstration.view_age", self.view_age, (n,), f"(T,) = ({n},)")
+            if not np.all(np.isfinite(self.view_age)) or np.any(self.view_age < 0.0):
+                raise PolicyError("Demonstration.view_age must be finite and >= 0 [s]")
 
     @property
     def dim(self) -> int:

@@ -122,7 +122,11 @@ def endpoint_requests(
 def therapist_events(
     demos: Sequence[Demonstration], config: PolicyConfig, first: int = 0
 ) -> list[ForceEvent]:
-    """Raw force events of all episodes (before merging), tagged ``episode = first + j``."""
+    """Raw force events of all episodes (before merging), tagged ``episode = first + j``.
+
+    With ``config.via.correct_view_age`` each onset is moved back by the demonstration's
+    view age at that onset (the time the therapist saw; see :class:`ViaPointConfig`).
+    """
     via = config.via
     found: list[ForceEvent] = []
     for j, demo in enumerate(demos):
@@ -134,8 +138,17 @@ def therapist_events(
             via.lowpass_hz,
             via.direction_window,
         )
+        if via.correct_view_age and demo.view_age is not None:
+            events = [_seen(e, demo) for e in events]
         found += [replace(e, episode=first + j) for e in events]
     return found
+
+
+def _seen(event: ForceEvent, demo: Demonstration) -> ForceEvent:
+    """``event`` at the time the therapist saw: onset minus the view age there [s]."""
+    assert demo.view_age is not None
+    k = min(int(np.searchsorted(demo.t, event.t_v)), demo.t.size - 1)
+    return replace(event, t_v=event.t_v - float(demo.view_age[k]))
 
 
 def unused_corrections(events: Sequence[ForceEvent], reason: str) -> tuple[Correction, ...]:

@@ -18,7 +18,8 @@ from server.db.crud.incidents import IncidentDraft, add_incident
 from server.db.models import SkillModel, TherapySession
 from server.execution.worker import AppliedLimits
 from server.sessions import parameters
-from server.therapy.algorithm import IterationResult, TherapyLoop, TherapyPlan
+from server.therapy.algorithm import IterationResult, TherapyLoop, TherapyPlan, policy_config
+from server.therapy.bridge import view_age
 
 
 def desired_motion(task: Any) -> DesiredMotion:
@@ -51,7 +52,7 @@ def plan_for(row: TherapySession, skill: SkillModel | None) -> TherapyPlan:
     therapist = TherapistConfig() if row.therapist_side.get("kind") == "simulated" else None
     seed = int(row.patient_side.get("seed", row.seeds.get("patient", 0)) or 0)
     skill_model = policy.SkillModel.from_dict(skill.model["pls"]) if skill is not None else None
-    base = policy.PolicyConfig.study_default()
+    base = policy_config("age_corrected")  # via-points at the time the therapist saw
     return TherapyPlan(
         task=desired_motion(row.task),
         method=row.method,
@@ -165,8 +166,9 @@ def restore(db: Session, session_id: int, loop: TherapyLoop) -> None:
         if row.partial:  # evidence only: never part of the policy update
             continue
         rec = crud.load_episode_record(db, session_id, row.iteration, row.index)
+        age = view_age(rec.get("therapist_input_age"))
         demo = policy.Demonstration(
-            rec["t"], rec["patient_pos"][:, :2], rec["f_ext_therapist"][:, :2]
+            rec["t"], rec["patient_pos"][:, :2], rec["f_ext_therapist"][:, :2], age
         )
         metrics = {k: v for k, v in row.metrics.items() if k != "meta"}
         loop.record_outcome(demo, metrics)

@@ -49,8 +49,10 @@ REFERENCE_METHODS: tuple[Method, ...] = ("proposed", "reproduced")
 VIA_SOURCES: dict[Method, ViaMode] = {"proposed": "therapist", "reproduced": "skill"}
 
 
-#: Policy variants: the study default (docs/decisions.md §3) and the paper as printed.
-VARIANTS = ("default", "paper_literal")
+#: Policy variants: the study default (docs/decisions.md §3), the paper as printed, and the
+#: study default with via-point times corrected by the view age behind each push
+#: (docs/evidence.md §6; the live service's policy).
+VARIANTS = ("default", "paper_literal", "age_corrected")
 
 
 def policy_config(variant: str) -> policy.PolicyConfig:
@@ -59,6 +61,9 @@ def policy_config(variant: str) -> policy.PolicyConfig:
         return policy.PolicyConfig.study_default()
     if variant == "paper_literal":
         return policy.PolicyConfig.paper_literal()
+    if variant == "age_corrected":
+        base = policy.PolicyConfig.study_default()
+        return replace(base, via=replace(base.via, correct_view_age=True))
     raise ValueError(f"unknown policy variant {variant!r}; known: {', '.join(VARIANTS)}")
 
 

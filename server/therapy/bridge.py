@@ -26,9 +26,18 @@ def task_spec(task: DesiredMotion, dt: float = DT) -> policy.TaskSpec:
 
 
 def demonstration(record: EpisodeRecord) -> policy.Demonstration:
-    """The patient path and the estimated therapist-side force of one episode (planar)."""
-    t, x, f = record.to_policy()
-    return policy.Demonstration(t, x, f)
+    """The patient path, the estimated therapist-side force as the patient side received it
+    (planar) and the view age behind that force, of one episode."""
+    t, x, f, age = record.to_policy()
+    return policy.Demonstration(t, x, f, view_age(age))
+
+
+def view_age(age: np.ndarray | None) -> np.ndarray | None:
+    """A record's ``therapist_input_age`` for the policy: None when it is all zeros (the
+    default link, a simulated therapist in the service, an older record)."""
+    if age is None or not np.any(age):
+        return None
+    return np.clip(np.nan_to_num(np.asarray(age, dtype=float)), 0.0, None)
 
 
 def to_control(reference: policy.Reference) -> PlanarTrajectory:

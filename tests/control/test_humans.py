@@ -9,8 +9,8 @@ import pytest
 
 from control.config import (
     BandConfig,
-    Baseline2Config,
     EpisodeConfig,
+    LinkConfig,
     PatientConfig,
     TherapistConfig,
     band_for_stage,
@@ -187,8 +187,10 @@ def test_therapist_and_link_settings_say_what_would_have_worked() -> None:
         TherapistConfig(style="eager")
     with pytest.raises(ConfigError, match="therapist min_force"):
         TherapistConfig(min_force=16.0, peak_force=15.0)
-    with pytest.raises(ConfigError, match="one therapist link"):
-        EpisodeConfig(baseline2=Baseline2Config(delay=0.1))
-    slow = EpisodeConfig(baseline2=Baseline2Config(delay=0.1), link_delay=0.1)
-    assert slow.baseline2.delay == slow.link_delay
-    assert EpisodeConfig().baseline2.delay == EpisodeConfig().link_delay == 0.001
+    with pytest.raises(ConfigError, match=r"link loss = 0.7 is outside \[0.0, 0.5\]"):
+        LinkConfig(loss=0.7)
+    with pytest.raises(ConfigError, match="link jitter"):
+        LinkConfig(jitter=-0.01)
+    assert EpisodeConfig().link == LinkConfig(delay=0.001)
+    assert LinkConfig().perfect(0.001)
+    assert not LinkConfig(delay=0.002).perfect(0.001)

@@ -15,7 +15,7 @@ from control.episode import Testbed
 from control.live import LiveLink, LiveView
 from control.loop import pace, run_loop
 from control.pacing import DeadlinePacer
-from control.record import EpisodeRecord, array_fields
+from control.record import LATER_ARRAY_FIELDS, EpisodeRecord, array_fields
 from control.rig import StartState
 from control.tasks import DesiredMotion, named_task
 
@@ -50,9 +50,14 @@ GOLDEN_METHODS: tuple[Literal["proposed", "baseline1", "baseline2"], ...] = (
 )
 
 
+#: The record's array fields at the base commit (later fields are pinned by their own tests:
+#: on the default link ``therapist_input_age`` is all zeros, asserted below).
+DIGEST_FIELDS = tuple(name for name in array_fields() if name not in LATER_ARRAY_FIELDS)
+
+
 def _digest(record: EpisodeRecord) -> str:
     h = hashlib.sha256()
-    for name in array_fields():
+    for name in DIGEST_FIELDS:
         h.update(name.encode())
         h.update(np.ascontiguousarray(getattr(record, name), dtype=np.float64).tobytes())
     return h.hexdigest()
@@ -92,6 +97,7 @@ def test_short_episodes_are_bit_identical_to_the_code_before_the_untangling(
     )
     assert {name: _digest(r) for name, r in runs.items()} == GOLDEN
     assert {name: _counters(r) for name, r in runs.items()} == GOLDEN_COUNTERS
+    assert all(not r.therapist_input_age.any() for r in runs.values())
 
 
 def test_the_stepper_returns_after_every_batch_and_equals_an_unbroken_run(short) -> None:  # type: ignore[no-untyped-def]

@@ -8,8 +8,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from control.config import Baseline1Config, Baseline2Config, EpisodeConfig, PatientConfig
+from control.config import (
+    Baseline1Config,
+    Baseline2Config,
+    EpisodeConfig,
+    LinkConfig,
+    PatientConfig,
+)
 from control.errors import ConfigError
+from control.link import SampleLine, realise
 from control.pacing import DeadlinePacer
 from control.scene import load_scene, reset_home
 from control.schedules import ForceTransmission, VariableStiffness
@@ -28,7 +35,8 @@ def test_variable_stiffness_spans_kmin_to_kmax_at_a_bounded_rate() -> None:
 
 
 def test_force_transmission_gates_with_hysteresis_caps_and_delays() -> None:
-    ft = ForceTransmission(Baseline2Config(delay=0.1), 0.001, rate_limit=1e9)
+    line = SampleLine(realise(LinkConfig(delay=0.1), 2000, 0.001, np.random.default_rng(0)))
+    ft = ForceTransmission(Baseline2Config(), 0.001, rate_limit=1e9, link=line)
     out = [ft.step(15.0, 0.0)[0] for _ in range(99)]
     assert max(out) == 0.0  # still inside the 0.1 s link delay
     out = [ft.step(15.0, 0.0)[0] for _ in range(400)]

@@ -47,7 +47,8 @@ class EpisodeOutcome:
     episode: int
     t: FloatArray  # (T,) [s]
     x: FloatArray  # (T, 2) patient handle [m]
-    f_therapist: FloatArray  # (T, 2) estimated therapist-side force [N]
+    f_therapist: FloatArray  # (T, 2) estimated therapist-side force, as received [N]
+    view_age: FloatArray | None  # (T,) the view age behind it [s]; None: all zero
     metrics: dict[str, Any]
     trace: dict[str, list[Any]] | None
     sim_seconds: float
@@ -68,7 +69,7 @@ def init_worker() -> None:
 def run_job(job: EpisodeJob) -> EpisodeOutcome:
     """Run ``job`` on this process's Testbed and reduce the record."""
     from control.episode import Testbed
-    from server.therapy.bridge import episode_metrics, task_spec
+    from server.therapy.bridge import episode_metrics, task_spec, view_age
 
     clock = _Clock()
     bed = _BEDS.get(job.config.plant)
@@ -82,9 +83,18 @@ def run_job(job: EpisodeJob) -> EpisodeOutcome:
     metrics = episode_metrics(record, task_spec(job.task))
     clock.lap("metrics")
     trace = _trace(record) if job.trace else None
-    t, x, f = record.to_policy()
+    t, x, f, age = record.to_policy()
     outcome = EpisodeOutcome(
-        job.run, job.iteration, job.episode, t, x.copy(), f.copy(), metrics, trace, float(t[-1])
+        job.run,
+        job.iteration,
+        job.episode,
+        t,
+        x.copy(),
+        f.copy(),
+        view_age(age),
+        metrics,
+        trace,
+        float(t[-1]),
     )
     clock.lap("reduce")
     return replace(outcome, timing=clock.laps)

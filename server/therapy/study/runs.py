@@ -87,7 +87,8 @@ class RunDriver:
         outcomes = [self.pending[j] for j in sorted(self.pending)]
         self.pending = {}
         for o in outcomes:
-            self.loop.record_outcome(policy.Demonstration(o.t, o.x, o.f_therapist), o.metrics)
+            demo = policy.Demonstration(o.t, o.x, o.f_therapist, o.view_age)
+            self.loop.record_outcome(demo, o.metrics)
         result = self.loop.finish_iteration()
         traces = [o.trace for o in outcomes if o.trace is not None]
         self.iterations.append(iteration_record(result, self.loop, traces))
