@@ -214,14 +214,24 @@ class SimulatedTherapist:
     ``impulse`` report what the therapist did in the episode so far.
     """
 
-    def __init__(self, task: DesiredMotion, cfg: TherapistConfig, dt: float, n_steps: int) -> None:
+    def __init__(
+        self,
+        task: DesiredMotion,
+        cfg: TherapistConfig,
+        dt: float,
+        n_steps: int,
+        view_delay: int = 0,
+    ) -> None:
+        """``view_delay`` [steps]: how late the therapist's view of the patient is (the link's
+        extra steps to the therapist); the watch windows follow the view, as a therapist
+        looks for a corner when the screen shows it."""
         self.cfg = cfg
         self.dt = dt
         self.points = task.key_points
         self.reactive = cfg.style == "reactive"
         before = int(round(cfg.window / dt))
         after = int(round((cfg.watch_after if self.reactive else cfg.window) / dt))
-        centres = [int(round(tk / dt)) for tk in task.key_times]
+        centres = [int(round(tk / dt)) + view_delay for tk in task.key_times]
         self.windows = [(c - before, c + after) for c in centres]
         self.delay = int(round(cfg.reaction_delay / dt))
         self.length = max(1, int(round(cfg.duration / dt)))

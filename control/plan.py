@@ -86,7 +86,8 @@ def episode_plan(
     pd = patient_drive(task, t, cfg.patient, rng)
     plan = _plan(rig, pos, vel, patient_gains(cfg), pd.drive, pd.noise, x_e, xd_e)
     if cfg.therapist is not None and cfg.method in THERAPIST_METHODS:
-        therapist = SimulatedTherapist(task, cfg.therapist, rig.dt, len(t))
+        view_delay = max(1, round(cfg.link.delay / rig.dt)) - 1  # the link's extra steps
+        therapist = SimulatedTherapist(task, cfg.therapist, rig.dt, len(t), view_delay)
         return replace(plan, therapist=therapist)
     return plan
 

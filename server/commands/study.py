@@ -21,7 +21,7 @@ def register(subparsers: Any) -> None:
         default=",".join(METHODS),
         help=f"comma list of {', '.join(METHODS)}",
     )
-    p.add_argument("--stages", default="1,2", help="comma list of 1, 2")
+    p.add_argument("--stages", default=None, help="comma list of 1, 2 (default 1,2)")
     p.add_argument("--iterations", type=int, default=None, help="therapy iterations I (10)")
     p.add_argument("--episodes", type=int, default=None, help="episodes per iteration J (5)")
     p.add_argument(
@@ -54,6 +54,18 @@ def register(subparsers: Any) -> None:
         "else a local Ray instance",
     )
     p.add_argument("--no-ablation", action="store_true", help="skip the paper-literal ablation")
+    p.add_argument(
+        "--link-delays",
+        default=None,
+        help="delay study: comma list of one-way therapist-link delays [ms], e.g. "
+        "0,50,100,200,400; runs the Stage-1 methods at each (and proposed age-corrected)",
+    )
+    p.add_argument(
+        "--link-jitter", type=float, default=0.0, help="delay study: link jitter, SD [ms]"
+    )
+    p.add_argument(
+        "--link-loss", type=float, default=0.0, help="delay study: link loss fraction [0, 0.5]"
+    )
     p.add_argument(
         "--figures-only", action="store_true", help="re-render figures from OUT/results.json"
     )
@@ -113,20 +125,24 @@ def _announce(config: Any) -> None:
 
 def _report(results: dict[str, Any]) -> str:
     from server.therapy.study.claims import check_claims, format_claims, observations
+    from server.therapy.study.delay import at_delay, format_delay
     from server.therapy.study.results import summary_table
     from server.therapy.study.stats import format_statistics
 
     population = results.get("population", {}).get("size", 0)
-    claims = check_claims(results)
+    claims = check_claims(at_delay(results))
     first = claims[0].patient if claims else None
     parts = [
         ("patient 0 of the population:\n" if population else "") + summary_table(results),
-        "\nclaims (spatial key-point errors; at-time beside them):",
+        "\nclaims (spatial key-point errors; at-time beside them"
+        + ("; at the smallest link delay):" if "delay_study" in results else "):"),
         format_claims([c for c in claims if c.patient == first]),
         "\nobservations (not asserted):\n" + observations(results),
     ]
     if population:
         parts.append("\n" + format_statistics(results["statistics"]))
+    if "delay_study" in results:
+        parts.append("\n" + format_delay(results["delay_study"]))
     timing = results.get("timing", {})
     if timing:
         parts.append(
@@ -145,7 +161,8 @@ def _config(args: argparse.Namespace) -> Any:
     kwargs: dict[str, Any] = {
         "tasks": _split(args.tasks),
         "methods": _split(args.methods),
-        "stages": tuple(int(s) for s in _split(args.stages)),
+        "stages": _stages(args),
+        **_link(args),
         "iterations": iterations,
         "episodes": episodes,
         "seed": args.seed,
@@ -162,6 +179,35 @@ def _config(args: argparse.Namespace) -> Any:
     if args.workers is not None:
         kwargs["workers"] = args.workers
     return StudyConfig(**kwargs)
+
+
+def _stages(args: argparse.Namespace) -> tuple[int, ...]:
+    """--stages, by default 1,2 (a delay study: 1)."""
+    if args.stages is None:
+        return (1,) if args.link_delays else (1, 2)
+    try:
+        return tuple(int(s) for s in _split(args.stages))
+    except ValueError:
+        raise ValueError(f"--stages {args.stages!r}: use a comma list of 1, 2") from None
+
+
+def _link(args: argparse.Namespace) -> dict[str, Any]:
+    """The delay study's link settings in SI units (delays and jitter are given in ms)."""
+    if args.link_delays is None:
+        delays: tuple[float, ...] = ()
+    else:
+        try:
+            delays = tuple(float(d) / 1000.0 for d in _split(args.link_delays))
+        except ValueError:
+            raise ValueError(
+                f"--link-delays {args.link_delays!r}: use a comma list of milliseconds, "
+                "e.g. 0,50,100,200,400"
+            ) from None
+    return {
+        "link_delays": delays,
+        "link_jitter": args.link_jitter / 1000.0,
+        "link_loss": args.link_loss,
+    }
 
 
 def _split(text: str) -> tuple[str, ...]:

@@ -12,6 +12,7 @@ from control.config import SafetyConfig
 from control.record import EpisodeRecord, PlanarTrajectory
 from control.tasks import DesiredMotion
 from policy.events import rising_edges
+from server.therapy.safety_metrics import link_safety
 
 DT = 0.001  # control period [s]
 PUSH_LEVEL = 1.0  # a therapist push starts where |f_Th| rises above this [N]
@@ -82,7 +83,8 @@ def episode_metrics(record: EpisodeRecord, spec: policy.TaskSpec) -> dict[str, A
     interventions [-] (rising edges of the estimated therapist force over 10 N, i.e. what
     became via-point events), therapist_pushes [-] and therapist_impulse [N s] (what the
     therapist applied: pushes and the integral of |f_Th| of the applied force), path_length_ratio
-    [-].
+    [-], and the link-safety measures of ``server.therapy.safety_metrics`` (force_cap_share
+    [-], oscillation [N], corrective_peak [N]).
     """
     from policy.metrics import episode_metrics as compute
 
@@ -95,6 +97,7 @@ def episode_metrics(record: EpisodeRecord, spec: policy.TaskSpec) -> dict[str, A
         f_therapist=record.f_ext_therapist[:, :2],
     )
     pushes, impulse = therapist_interventions(record.t, record.therapist_force)
+    safety = link_safety(record.t, record.corrective_force)
     return {
         "M1": m.m1_force,
         "M2": m.sparc,
@@ -107,6 +110,7 @@ def episode_metrics(record: EpisodeRecord, spec: policy.TaskSpec) -> dict[str, A
         "therapist_pushes": pushes,
         "therapist_impulse": impulse,
         "path_length_ratio": m.path_length_ratio,
+        **safety,
     }
 
 

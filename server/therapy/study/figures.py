@@ -55,6 +55,8 @@ def overlay_figure(run: dict[str, Any], out: Path) -> Path | None:
         _overlay(axes[0, col], it)
         _force_profile(axes[1, col], it)
     variant = "" if run["variant"] == "default" else f"_{run['variant']}"
+    if run.get("link_delay") is not None:
+        variant += f"_link{1000 * run['link_delay']:g}ms"
     title = f"{run['task']} - {run['method']} - stage {run['stage']}{variant.replace('_', ' ')}"
     if run.get("patient") is not None:
         title += f" - patient {run['patient']}"

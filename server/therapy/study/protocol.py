@@ -9,6 +9,11 @@ For each task (triangle, rectangle):
     ``baseline1`` for comparison.
 With ``population = N > 0`` the protocol runs once per virtual patient
 (:mod:`server.therapy.study.population`); ``population = 0`` is the single reference patient.
+
+The delay study (``link_delays`` not empty; docs/evidence.md §6) runs the Stage-1 methods at
+every one-way link delay, with the study's jitter and loss: ``proposed`` with the paper's
+via-point times (t_v + 0.05 s) and with the view-age correction (variant ``age_corrected``),
+``baseline1`` (its patient arm never hears from the therapist: a control) and ``baseline2``.
 Seeds: every episode's noise seed derives from (the patient's noise seed, stage, iteration,
 episode) (:func:`server.therapy.algorithm.episode_seed`), so methods of a stage share their
 noise and the results do not depend on how (or where) runs are scheduled.
@@ -20,7 +25,7 @@ import os
 from dataclasses import dataclass, field
 
 import policy
-from control.config import THERAPIST_STYLES, EpisodeConfig
+from control.config import THERAPIST_STYLES, EpisodeConfig, LinkConfig
 from control.tasks import NAMED_TASKS, named_task
 from control.types import METHODS, Method
 from server.therapy.algorithm import TherapyPlan, policy_config
@@ -56,9 +61,13 @@ class StudyConfig:
     therapist_style: str = "reactive"  # the simulated therapist of every patient
     engine: str = "local"  # "local" process pool or "ray" tasks
     ray_address: str | None = None  # None: a local Ray instance (or RAY_ADDRESS if set)
+    link_delays: tuple[float, ...] = ()  # one-way therapist-link delays of a delay study [s]
+    link_jitter: float = 0.0  # the delay study's link jitter (standard deviation) [s]
+    link_loss: float = 0.0  # the delay study's stationary loss fraction [-]
 
     def __post_init__(self) -> None:
         self._check_population()
+        self._check_link()
         _check_subset("task", self.tasks, tuple(NAMED_TASKS))
         _check_subset("method", self.methods, METHODS)
         _check_subset("stage", self.stages, (1, 2))
@@ -86,6 +95,32 @@ class StudyConfig:
             raise ValueError("seed and population_seed must be non-negative integers")
         _check_subset("therapist style", (self.therapist_style,), THERAPIST_STYLES)
         _check_subset("engine", (self.engine,), ENGINES)
+
+    def _check_link(self) -> None:
+        if not self.link_delays:
+            if self.link_jitter or self.link_loss:
+                raise ValueError("link jitter and loss belong to a delay study: give link delays")
+            return
+        if self.stages != (1,):
+            raise ValueError(f"the delay study runs Stage 1 only; got stages {self.stages}")
+        if len(set(self.link_delays)) != len(self.link_delays):
+            raise ValueError(f"link delays repeat: {self.link_delays}")
+        for delay in self.link_delays:
+            self.link_for(delay)  # LinkConfig names a bad delay, jitter or loss
+
+    @property
+    def delay_study(self) -> bool:
+        """Whether this study runs the Stage-1 methods at several link delays."""
+        return bool(self.link_delays)
+
+    def link_for(self, delay: float | None) -> LinkConfig:
+        """The therapist link of a run at one-way ``delay`` [s] (None: the default link)."""
+        if delay is None:
+            return LinkConfig()
+        try:
+            return LinkConfig(delay=delay, jitter=self.link_jitter, loss=self.link_loss)
+        except ValueError as exc:
+            raise ValueError(f"link: {exc}") from None
 
     def patients(self) -> list[VirtualPatient]:
         """The patients of this study, each treated by a therapist of ``therapist_style``."""
@@ -116,6 +151,9 @@ class StudyConfig:
             "therapist_style": self.therapist_style,
             "engine": self.engine,
             "ray_address": self.ray_address,
+            "link_delays": list(self.link_delays),
+            "link_jitter": self.link_jitter,
+            "link_loss": self.link_loss,
         }
 
 
@@ -135,11 +173,15 @@ class RunSpec:
     stage: int
     variant: str = "default"
     patient: int | None = None  # index in the population; None: the reference patient
+    link_delay: float | None = None  # one-way link delay of a delay study [s]; None: default
 
     @property
     def key(self) -> str:
-        """Stable identifier, e.g. ``triangle/proposed/s1/default`` (``p3/...`` in a population)."""
+        """Stable identifier, e.g. ``triangle/proposed/s1/default`` (``p3/...`` in a
+        population, ``link100ms/...`` in a delay study)."""
         head = "" if self.patient is None else f"p{self.patient}/"
+        if self.link_delay is not None:
+            head += f"link{1000 * self.link_delay:g}ms/"
         return f"{head}{self.task}/{self.method}/s{self.stage}/{self.variant}"
 
     @property
@@ -152,7 +194,8 @@ class RunSpec:
     @property
     def critical(self) -> bool:
         """On the critical path: a run another run waits for, or that waited (scheduled first)."""
-        learned = self.method == "proposed" and self.stage == 1 and self.variant == "default"
+        learned = self.method == "proposed" and self.stage == 1
+        learned = learned and self.variant in ("default", "age_corrected")
         return learned or self.method == "reproduced"
 
 
@@ -164,6 +207,8 @@ def study_runs(config: StudyConfig) -> list[RunSpec]:
 
 
 def _patient_runs(config: StudyConfig, patient: int | None) -> list[RunSpec]:
+    if config.delay_study:
+        return [run for d in config.link_delays for run in _delay_runs(config, patient, d)]
     runs: list[RunSpec] = []
     for task in config.tasks:
         if 1 in config.stages:
@@ -179,6 +224,18 @@ def _patient_runs(config: StudyConfig, patient: int | None) -> list[RunSpec]:
     return runs
 
 
+def _delay_runs(config: StudyConfig, patient: int | None, delay: float) -> list[RunSpec]:
+    """One patient's Stage-1 runs at one link delay, with the corrected ``proposed``."""
+    runs: list[RunSpec] = []
+    for task in config.tasks:
+        for m in STAGE1_METHODS:
+            if m in config.methods:
+                runs.append(RunSpec(task, m, 1, patient=patient, link_delay=delay))
+        if "proposed" in config.methods:
+            runs.append(RunSpec(task, "proposed", 1, "age_corrected", patient, delay))
+    return runs
+
+
 def therapy_plan(
     spec: RunSpec,
     config: StudyConfig,
@@ -187,7 +244,10 @@ def therapy_plan(
 ) -> TherapyPlan:
     """The TherapyPlan of one run for ``patient`` (its band at the run's stage, its therapist)."""
     episode = EpisodeConfig(
-        patient=patient.patient, therapist=patient.therapist, band=patient.band(spec.stage)
+        patient=patient.patient,
+        therapist=patient.therapist,
+        band=patient.band(spec.stage),
+        link=config.link_for(spec.link_delay),
     )
     return TherapyPlan(
         task=named_task(spec.task, duration=config.duration),

@@ -8,6 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from server.therapy.study import population_figures as pf
+from server.therapy.study.delay import at_delay
+from server.therapy.study.delay_figures import delay_figure
 from server.therapy.study.figures import overlay_figure
 
 Job = tuple[Callable[..., Path | None], tuple[Any, ...]]
@@ -20,12 +22,15 @@ def render_all(results: dict[str, Any], out: Path, workers: int | None = None) -
     """Write every figure into ``out`` (``workers`` processes; default all cores)."""
     out.mkdir(parents=True, exist_ok=True)
     jobs: list[Job] = [(overlay_figure, (run, out)) for run in results["runs"] if _traced(run)]
+    standard = at_delay(results)  # a delay study: the standard figures at its smallest delay
     for task in results["config"]["study"]["tasks"]:
         jobs += [
-            (pf.fig6_figure, (results, task, out)),
-            (pf.interventions_figure, (results, task, out)),
+            (pf.fig6_figure, (standard, task, out)),
+            (pf.interventions_figure, (standard, task, out)),
         ]
-    jobs.append((pf.severity_figure, (results, out)))
+        if "delay_study" in results:
+            jobs.append((delay_figure, (results, task, out)))
+    jobs.append((pf.severity_figure, (standard, out)))
     paths = _draw(jobs, workers or os.cpu_count() or 1)
     return [p for p in paths if p is not None]
 

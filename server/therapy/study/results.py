@@ -23,6 +23,7 @@ CSV_COLUMNS = (
     "method",
     "stage",
     "variant",
+    "link_delay",
     "iteration",
     "episode",
     *METRIC_KEYS,
@@ -31,6 +32,7 @@ CSV_COLUMNS = (
 
 def build_results(config: StudyConfig, outcome: StudyOutcome) -> dict[str, Any]:
     """The results.json document: parameters, population, runs, summaries, statistics, timing."""
+    from server.therapy.study.delay import at_delay, delay_summary
     from server.therapy.study.stats import population_statistics
 
     variants = sorted({run["variant"] for run in outcome.runs})
@@ -60,7 +62,9 @@ def build_results(config: StudyConfig, outcome: StudyOutcome) -> dict[str, Any]:
             "profile_s": outcome.profile,
         },
     }
-    results["statistics"] = population_statistics(results)
+    if config.delay_study:
+        results["delay_study"] = delay_summary(results)
+    results["statistics"] = population_statistics(at_delay(results))
     return results
 
 
@@ -89,6 +93,7 @@ def summary_row(run: dict[str, Any]) -> dict[str, Any]:
         "method": run["method"],
         "stage": run["stage"],
         "variant": run["variant"],
+        "link_delay": run.get("link_delay"),
         "M1_mean": float(np.mean(m1)),
         "M2_mean": float(np.mean([it["summary"]["M2_mean"] for it in its])),
         "keypoint_error_mean": float(np.mean(ke)),
@@ -132,6 +137,7 @@ def write_outputs(results: dict[str, Any], out: Path) -> None:
                         run["method"],
                         run["stage"],
                         run["variant"],
+                        run.get("link_delay"),
                         it["index"],
                         j,
                     ]
@@ -167,8 +173,12 @@ def _summary_line(row: dict[str, Any]) -> str:
     kmp_text = f"{kmp:6.3f}" if kmp is not None else f"{'-':>6}"
     pushes = f"{row['pushes_first']:.1f}->{row['pushes_last']:.1f}"
     impulse = f"{row['impulse_first']:.1f}->{row['impulse_last']:.1f}"
+    variant = row["variant"]
+    if row.get("link_delay") is not None:
+        short = {"default": "", "age_corrected": "corr "}.get(variant, variant[:5] + " ")
+        variant = f"{short}{1000 * row['link_delay']:g}ms"
     return (
-        f"{row['task']:10} {row['method']:11} {row['stage']:>2} {row['variant']:13} "
+        f"{row['task']:10} {row['method']:11} {row['stage']:>2} {variant:13} "
         f"{row['M1_first']:8.2f} {row['M1_last']:8.2f} {row['M1_mean']:8.2f} "
         f"{row['M2_mean']:7.3f} {100 * row['keypoint_error_mean']:7.2f} "
         f"{100 * row['keypoint_error_last']:7.2f} "

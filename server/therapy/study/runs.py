@@ -48,6 +48,11 @@ class RunDriver:
         self.spec = spec
         self.loop = TherapyLoop(therapy_plan(spec, config, patient, skill_model))
         traced = spec.patient is None or spec.patient == 0  # figures show the first patient
+        if config.delay_study:  # and of a delay study its smallest and largest delays
+            traced = traced and spec.link_delay in (
+                min(config.link_delays),
+                max(config.link_delays),
+            )
         self.figure_iterations = config.figure_iterations if traced else ()
         self.episodes = config.episodes
         self.pending: dict[int, EpisodeOutcome] = {}
@@ -112,6 +117,7 @@ class RunDriver:
             "method": s.method,
             "stage": s.stage,
             "variant": s.variant,
+            "link_delay": s.link_delay,
             "node": node,
             "iterations": self.iterations,
         }

@@ -22,6 +22,9 @@ METRIC_KEYS = (
     "therapist_pushes",
     "therapist_impulse",
     "path_length_ratio",
+    "force_cap_share",
+    "oscillation",
+    "corrective_peak",
 )
 
 
