@@ -96,3 +96,33 @@ class IterationOverlay:
     rejected: str | None = None
     limited_by: str | None = None
     limit: float = float("nan")
+
+
+#: Link states, best first: answering quickly; answering late or losing heartbeats; not
+#: answering for longer than the lost bound (or dropped); never answered yet.
+LINK_STATES = ("good", "degraded", "lost", "unknown")
+
+
+@dataclass(frozen=True)
+class LinkStatus:
+    """One connection of a live session, as the link supervisor judges it (for the panels
+    and the dashboard): who, over which channel, the state and its numbers."""
+
+    role: str  # therapist | patient
+    channel: str  # dashboard (the live WebSocket) | therapist view | patient view
+    state: str  # one of LINK_STATES
+    rtt: float = float("nan")  # median heartbeat round trip [s]
+    loss: float = 0.0  # share of recent heartbeats unanswered in time [-]
+    username: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready (``rtt_ms`` in milliseconds, None when unknown)."""
+        rtt = None if self.rtt != self.rtt else round(1000.0 * self.rtt, 1)
+        return {
+            "role": self.role,
+            "channel": self.channel,
+            "state": self.state,
+            "rtt_ms": rtt,
+            "loss": round(self.loss, 4),
+            "username": self.username,
+        }

@@ -30,6 +30,7 @@ from server.db.engine import make_engine, make_session_factory
 from server.db.migrate import upgrade_to_head
 from server.db.models import TherapySession
 from server.files import private_directory
+from server.links.supervisor import LinkSupervisor, incident_store
 from server.logs import configure_logging, get_logger
 from server.runner import RunnerContext, RunnerFactory, SessionRunner
 from server.security import PasswordService, TokenService, load_or_create_secret_key
@@ -79,12 +80,14 @@ def create_app(
         state.runner = factory(RunnerContext(settings, state.session_factory))
         from server.views import attach_views  # live 3D views (issue 6)
 
-        state.views = attach_views(state.runner, state.session_factory)
+        state.links = _links(settings, state)  # link supervision (issue 13)
+        state.views = attach_views(state.runner, state.session_factory, state.links)
         try:
             yield
         finally:
             if state.views is not None:  # live 3D views (issue 6)
                 await run_in_threadpool(state.views.shutdown)
+            await run_in_threadpool(state.links.stop)
             await run_in_threadpool(state.runner.shutdown)
             state.engine.dispose()
 
@@ -134,6 +137,12 @@ def _services(settings: Settings, skill_fitter: SkillFitter | None) -> AppState:
         skill_fitter=skill_fitter or _pls_skill_fitter,
         sockets=OpenSockets(),  # open live and /viz sockets per account
     )
+
+
+def _links(settings: Settings, state: AppState) -> LinkSupervisor:
+    """The link supervisor of the app's live sessions, judging every 0.1 s."""
+    store = incident_store(state.session_factory)
+    return LinkSupervisor(settings, store, state.runner.latest_state).start()
 
 
 def _secret(value: Any) -> str | None:

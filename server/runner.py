@@ -19,6 +19,7 @@ Contract for implementations:
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -91,9 +92,16 @@ class SessionRunner(Protocol):
         """Halt motion at once: zero corrective force, damping hold, then end the session."""
 
     def submit_human_input(
-        self, session_id: int, side: Side, force_xy: tuple[float, float], client_time: float
+        self,
+        session_id: int,
+        side: Side,
+        force_xy: tuple[float, float],
+        client_time: float,
+        seen: float = math.nan,
     ) -> None:
-        """A browser human's force on one handle [N], stamped with the client clock [s]."""
+        """A browser human's force on one handle [N], with the client's clock [s] (kept for
+        the record, never compared) and ``seen``: the worker sample time [s] of the frame
+        they were looking at (NaN: unknown; see ``server.links.perceived``)."""
 
     def latest_state(self, session_id: int) -> LiveState | None:
         """The newest live snapshot, or ``None`` when the session is not live."""
@@ -120,6 +128,7 @@ class NullRunner:
     calls: list[tuple[str, int]] = field(default_factory=list)
     states: dict[int, LiveState] = field(default_factory=dict)
     inputs: list[tuple[int, Side, tuple[float, float], float]] = field(default_factory=list)
+    seen: list[float] = field(default_factory=list)  # each input's perceived time [s]
     fail_on: set[str] = field(default_factory=set)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
@@ -145,10 +154,16 @@ class NullRunner:
         self._record("estop", session_id)
 
     def submit_human_input(
-        self, session_id: int, side: Side, force_xy: tuple[float, float], client_time: float
+        self,
+        session_id: int,
+        side: Side,
+        force_xy: tuple[float, float],
+        client_time: float,
+        seen: float = math.nan,
     ) -> None:
         with self._lock:
             self.inputs.append((session_id, side, force_xy, client_time))
+            self.seen.append(seen)
 
     def latest_state(self, session_id: int) -> LiveState | None:
         with self._lock:

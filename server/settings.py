@@ -115,6 +115,41 @@ class Settings(BaseSettings):
     max_request_bytes: int = Field(
         default=1024 * 1024, ge=1024, description="largest accepted request body [bytes]"
     )
+    link_heartbeat_period: float = Field(
+        default=0.5,
+        gt=0.05,
+        le=10.0,
+        description="the live socket sends each client a heartbeat this often [s] (the 3D "
+        "views ask their viser clients as often); the answers measure round trip and loss",
+    )
+    link_degraded_rtt: float = Field(
+        default=0.25,
+        gt=0.0,
+        le=10.0,
+        description="a connection whose median heartbeat round trip is above this is "
+        "'degraded' [s]",
+    )
+    link_degraded_loss: float = Field(
+        default=0.05,
+        ge=0.0,
+        le=1.0,
+        description="a connection that leaves more than this share of its recent heartbeats "
+        "unanswered in time is 'degraded' [-]",
+    )
+    link_lost_after: float = Field(
+        default=1.0,
+        gt=0.1,
+        le=60.0,
+        description="a connection that answered before but not for this long is 'lost'; for "
+        "the therapist during a session that is a link_loss incident [s]",
+    )
+    link_max_view_age: float = Field(
+        default=1.0,
+        gt=0.0,
+        le=10.0,
+        description="a browser force whose sender saw a frame older than this is stale and "
+        "not applied (what a slow link flushes after an outage) [s]",
+    )
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
     log_format: Literal["json", "text"] = "json"
 

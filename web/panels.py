@@ -135,6 +135,8 @@ class TherapistPanel:
         gui.configure_theme(control_width="medium", show_logo=False, show_share_button=False)
         gui.main_panel.dock_right()  # the scene keeps the rest of the canvas (drag targets)
         self.status = gui.add_markdown("Waiting for the first state of the session...")
+        self.links = gui.add_markdown("Connection: measuring...")
+        self._links_text = ""
         self.buttons = self._add_buttons(gui, press)
         self.progress = gui.add_progress_bar(0.0, color="blue")
         self.reset = gui.add_button("Reset view", icon="focus-centered")
@@ -226,6 +228,12 @@ class TherapistPanel:
         self._samples.clear()
         self.plot.data = _plot_data(self._samples)
         self.force_text.content = "Session ended: no live values."
+
+    def show_links(self, text: str) -> None:
+        """The session's connections and their state (markdown; only on change)."""
+        if text != self._links_text:
+            self._links_text = text
+            self.links.content = text
 
     def show_update(self, overlay: IterationOverlay) -> None:
         """What the last block's update did with the corrections (when the overlay changes)."""

@@ -14,7 +14,7 @@ only when that side is a browser human).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,14 +22,15 @@ import numpy as np
 import viser
 
 from control.geometry import SceneGeometry
-from control.state import IterationOverlay, LiveFrame
+from control.state import IterationOverlay, LinkStatus, LiveFrame
 from control.types import SIDES, Side
 from web.forces import DragSpring
 from web.identity import Admissions, Viewer, handshake_ticket, live_connection
-from web.liveness import Liveness
+from web.liveness import FrameLog, HeartbeatStats, Liveness, SentFrame
 from web.panels import ACK, PatientPanel, SessionInfo, TherapistPanel
 from web.robot import add_robot, body_node, move_bodies
 from web.task_layer import ORANGE, PURPLE, LayerStyle, TaskLayer
+from web.words import links_text
 
 GRAB_NODE = {side: body_node(f"{side}/handle") + "/grab" for side in SIDES}
 PROBE_NODE = "/probe"  # hidden latency probe: position.x = probe_time() at each publish
@@ -47,18 +48,21 @@ CAMERAS = {  # (position, look_at) [m], world frame, z up: the exercise area, no
 }
 GRAB_RADIUS = 0.08  # [m] a forgiving grab target around the handle (the grip is 3 cm)
 FLOOR = (1.2, 2.4)  # [m] grid under both arms' workspaces (x, y)
+HOLD_TIMEOUT = 1.0  # [s] heartbeats answered later than this do not count for the round trip
 
 
 @dataclass(frozen=True)
 class ViewCallbacks:
     """What the views may ask of the session (provided by the server).
 
-    submit_force(side, (fx, fy) [N], stamp [s, time.time()], viewer): a browser force.
+    submit_force(side, (fx, fy) [N], stamp [s, time.time()], viewer, seen): a browser
+    force; ``seen`` the frame the viewer was looking at when they sent it (the one this view
+    sent them one measured round trip ago; None when unknown).
     clear_force(side): release that side's browser force at once.
     lifecycle(action, viewer) -> None | error text: pause | resume | stop | estop.
     """
 
-    submit_force: Callable[[Side, tuple[float, float], float, Viewer], None]
+    submit_force: Callable[[Side, tuple[float, float], float, Viewer, SentFrame | None], None]
     clear_force: Callable[[Side], None]
     lifecycle: Callable[[str, Viewer], str | None]
 
@@ -99,6 +103,7 @@ class RoleView:
         )
         self.spring = DragSpring(self._send_force, self._release_force, liveness=info.input_ttl)
         self.liveness = Liveness(self.server, self.spring.alive)
+        self.sent = FrameLog()  # what this view sent its clients, for the drags' seen frame
         if isinstance(self.panel, TherapistPanel):
             self.panel.gain.on_update(self._gain_changed)
             self.panel.advanced.on_update(self._advanced_changed)
@@ -172,6 +177,8 @@ class RoleView:
             else:
                 self.panel.update(frame)
             self.probe.position = (probe_time(), 0.0, 0.0)
+        if frame.phase == "episode":
+            self.sent.add(frame.iteration, frame.episode, frame.time)
         dragging = self.spring.owner_client()
         if dragging is not None:
             self.liveness.ping(dragging)  # the client must answer for its drag to go on
@@ -180,6 +187,22 @@ class RoleView:
     def heartbeat(self) -> None:
         """Only the latency probe (no live frame yet)."""
         self.probe.position = (probe_time(), 0.0, 0.0)
+
+    def client_links(self, timeout: float) -> list[tuple[Viewer, HeartbeatStats]]:
+        """Every admitted client's heartbeat round trip and loss (``timeout`` [s]: an answer
+        later than this counts as lost). Call :meth:`Liveness.ping_all` periodically."""
+        stats = self.liveness.stats(timeout)
+        out = []
+        for client_id, beat in stats.items():
+            viewer = self.admissions.viewer_of(client_id)
+            if viewer is not None:
+                out.append((viewer, beat))
+        return out
+
+    def show_links(self, statuses: Sequence[LinkStatus]) -> None:
+        """The session's link states on the therapist panel (on change)."""
+        if isinstance(self.panel, TherapistPanel):
+            self.panel.show_links(links_text(statuses))
 
     def show_overlay(self, overlay: IterationOverlay) -> None:
         """Redraw the iteration's paths and what became of the corrections (on change)."""
@@ -219,6 +242,7 @@ class RoleView:
     async def _on_disconnect(self, client: Any) -> None:
         self.spring.let_go(client.client_id)
         self.admissions.forget(client.client_id)
+        self.liveness.forget(client.client_id)
 
     def may_act(self, client_id: int | None) -> Viewer | None:
         """The viewer behind ``client_id`` if it may drag and press buttons here."""
@@ -248,7 +272,15 @@ class RoleView:
 
     def _send_force(self, force: tuple[float, float], owner: object) -> None:
         assert isinstance(owner, Viewer)
-        self.callbacks.submit_force(self.role, force, time.time(), owner)
+        self.callbacks.submit_force(self.role, force, time.time(), owner, self._seen())
+
+    def _seen(self) -> SentFrame | None:
+        """The frame the dragging client was looking at: sent one round trip ago."""
+        client = self.spring.owner_client()
+        beat = self.liveness.beats.get(client) if client is not None else None
+        if beat is None:
+            return None
+        return self.sent.seen(beat.stats(HOLD_TIMEOUT).rtt)
 
     def _release_force(self, _owner: object) -> None:
         self.callbacks.clear_force(self.role)
@@ -323,6 +355,20 @@ class SessionViews:
     def heartbeat(self) -> None:
         for view in self.views.values():
             view.heartbeat()
+
+    def ping_all(self) -> None:
+        """Send every client of both views a heartbeat (each heartbeat period)."""
+        for view in self.views.values():
+            view.liveness.ping_all()
+
+    def client_links(self, timeout: float) -> dict[Side, list[tuple[Viewer, HeartbeatStats]]]:
+        """Per view, its admitted clients' heartbeat statistics."""
+        return {role: view.client_links(timeout) for role, view in self.views.items()}
+
+    def show_links(self, statuses: Sequence[LinkStatus]) -> None:
+        """The session's link states on the therapist panel."""
+        for view in self.views.values():
+            view.show_links(statuses)
 
     def show_overlay(self, overlay: IterationOverlay) -> None:
         for view in self.views.values():

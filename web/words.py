@@ -1,14 +1,15 @@
 """Plain words for the 3D views' panels (the dashboard's ``static/words.js`` says the same).
 
 Blocks and repetitions (the API says iteration and episode), counted from 1; what became of
-the therapist's corrections; the safety bound a path update ran into.
+the therapist's corrections; the safety bound a path update ran into; the connections.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
-from control.state import CorrectionNote, IterationOverlay
+from control.state import CorrectionNote, IterationOverlay, LinkStatus
 
 THRESHOLD = 10.0  # [N] a push over this (as the robot measures it) becomes a correction
 MIN_GAP = 0.4  # [s] the update's debounce between two corrections of one repetition
@@ -81,3 +82,33 @@ def corrections_summary(overlay: IterationOverlay) -> str:
         for c in overlay.corrections
     ]
     return "\n".join([head, "", *lines])
+
+
+LINK_WORDS = {
+    "good": "good",
+    "degraded": "slow",
+    "lost": "LOST",
+    "unknown": "measuring",
+}
+
+
+def link_line(status: LinkStatus) -> str:
+    """'therapist (dashboard): good, 42 ms, 0 % lost'."""
+    who = f"{status.role} ({status.channel})"
+    word = LINK_WORDS.get(status.state, status.state)
+    if status.rtt != status.rtt:  # NaN: not measured yet
+        return f"{who}: {word}"
+    return f"{who}: {word}, {1000 * status.rtt:.0f} ms, {100 * status.loss:.0f} % lost"
+
+
+def links_text(statuses: Sequence[LinkStatus]) -> str:
+    """Markdown for the therapist panel: a warning first when the therapist's link is poor."""
+    if not statuses:
+        return "Connection: nobody connected yet."
+    mine = [s.state for s in statuses if s.role == "therapist"]
+    head = ""
+    if mine and all(state == "lost" for state in mine):
+        head = "**Your connection is LOST: your pushes are not applied.**\n\n"
+    elif mine and "good" not in mine and "degraded" in mine:
+        head = "**Your connection is slow: what you see is late.**\n\n"
+    return head + "Connection · " + " · ".join(link_line(s) for s in statuses)

@@ -16,6 +16,7 @@ from starlette.applications import Starlette
 from starlette.datastructures import State
 
 from server.api.sockets import OpenSockets
+from server.links.supervisor import LinkSupervisor
 from server.runner import SessionRunner
 from server.security import PasswordService, TokenService
 from server.settings import Settings
@@ -51,6 +52,7 @@ class AppState(State):
     sockets: OpenSockets  # open live and /viz sockets per account (closed on revocation)
     runner: SessionRunner  # set by the lifespan
     views: LiveViewHost | None  # set by the lifespan; None without live sessions (NullRunner)
+    links: LinkSupervisor  # set by the lifespan: every connection's link state (issue 13)
 
     def __init__(
         self,

@@ -84,9 +84,15 @@ class SessionManager:
 
     # ------------------------------------------------------------ live data
     def submit_human_input(
-        self, session_id: int, side: Side, force_xy: tuple[float, float], client_time: float
+        self,
+        session_id: int,
+        side: Side,
+        force_xy: tuple[float, float],
+        client_time: float,
+        seen: float = math.nan,
     ) -> None:
-        """Write a browser human's force; the worker applies it only while fresh (TTL)."""
+        """Write a browser human's force; the worker applies it only while fresh (TTL).
+        ``seen``: the worker sample time [s] of the frame they were looking at (NaN: unknown)."""
         driver = self._driver(session_id)
         fx, fy = (float(v) for v in force_xy)
         if not (math.isfinite(fx) and math.isfinite(fy)):
@@ -94,6 +100,7 @@ class SessionManager:
         buf = driver.block.patient_input if side == "patient" else driver.block.therapist_input
         buf[3] = -math.inf
         buf[0:3] = (fx, fy, 0.0)
+        buf[4] = seen
         buf[3] = time.monotonic()  # received now: the TTL runs from the server's clock
 
     def clear_human_input(self, session_id: int, side: Side) -> None:

@@ -6,9 +6,11 @@ worker at spawn:
 * state block (the worker writes it every 20 steps, 50 Hz; seqlock: the sequence number is
   odd while writing), latest value wins, read by the live WebSocket and the 3D views;
 * command flags (web writes): pause, stop, estop;
-* two human-input buffers (web writes): [fx, fy, fz, stamp] per side, ``stamp`` a
-  ``time.monotonic()`` value; the worker applies them through
-  :class:`control.humans.ExternalInput` (TTL and clamp enforced in the worker).
+* two human-input buffers (web writes): [fx, fy, fz, stamp, seen] per side, ``stamp`` a
+  ``time.monotonic()`` value, ``seen`` the worker sample time [s] of the frame the human was
+  looking at (NaN: unknown); the worker applies them through
+  :class:`control.humans.ExternalInput` (TTL and clamp enforced in the worker; ``seen``
+  becomes the record's ``therapist_input_age``).
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ for _name, _size in _FIELDS.items():
 STATE_SIZE = _pos
 FLAGS = {"pause": 0, "stop": 1, "estop": 2}
 N_FLAGS = 4
-INPUT_SIZE = 4
+INPUT_SIZE = 5  # fx, fy, fz [N], stamp [s], seen [s]
 
 
 class SharedBlock:
@@ -69,6 +71,7 @@ class SharedBlock:
         self.therapist_input = buf[start + INPUT_SIZE : start + 2 * INPUT_SIZE]
         if raw is None:
             self.patient_input[3] = self.therapist_input[3] = -np.inf
+            self.patient_input[4] = self.therapist_input[4] = np.nan
 
     def __getstate__(self) -> dict[str, Any]:
         return {"n_bodies": self.n_bodies, "raw": self.raw}

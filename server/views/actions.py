@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.api.errors import ApiError
 from server.api.routes.lifecycle import perform
 from server.db.models import User
+from server.links.perceived import judge
 from server.runner import RunnerError
 from server.sessions.state_machine import Transition
 from web import ViewCallbacks, Viewer
@@ -28,16 +29,25 @@ BUTTON_ACTIONS["estop"] = Transition.ESTOP
 
 
 def session_callbacks(
-    session_id: int, manager: Any, session_factory: sessionmaker[Session]
+    session_id: int,
+    manager: Any,
+    session_factory: sessionmaker[Session],
+    max_view_age: float = 1.0,
 ) -> ViewCallbacks:
-    """The callbacks of one session's views."""
+    """The callbacks of one session's views; a drag whose estimated view is older than
+    ``max_view_age`` [s] is stale and not applied (``server.links.perceived``)."""
 
-    def submit_force(side: str, force: tuple[float, float], stamp: float, viewer: Viewer) -> None:
+    def submit_force(
+        side: str, force: tuple[float, float], stamp: float, viewer: Viewer, sent: Any
+    ) -> None:
         if viewer.role != side:
             log.warning("refused a %s force from %s (%s)", side, viewer.username, viewer.role)
             return
+        seen = judge(None, sent, manager.frame(session_id), None, max_view_age)
+        if seen.stale:
+            return  # what they saw is too old: the last force expires by its TTL
         with contextlib.suppress(RunnerError):  # the worker has ended: nothing to push
-            manager.submit_human_input(session_id, side, force, stamp)
+            manager.submit_human_input(session_id, side, force, stamp, seen.worker_seen)
 
     def clear_force(side: str) -> None:
         manager.clear_human_input(session_id, side)

@@ -26,6 +26,7 @@ from control.geometry import SceneGeometry
 from control.types import SIDES
 from server.db.crud.sessions import get_session
 from server.db.models import TherapySession
+from server.links.supervisor import LinkSupervisor
 from server.sessions import parameters
 from server.views.actions import session_callbacks
 from web import SessionInfo, SessionViews
@@ -69,11 +70,14 @@ class LiveViews(threading.Thread):
         geometry: SceneGeometry,
         rate: float = RATE,
         linger: float = LINGER,
+        links: LinkSupervisor | None = None,
     ) -> None:
         super().__init__(name=f"views-{session_id}", daemon=True)
         self.session_id, self.driver, self.manager = session_id, driver, manager
         self.session_factory, self.geometry = session_factory, geometry
         self.period, self.linger = 1.0 / rate, linger
+        self.links = links
+        self._next_beat = 0.0  # monotonic time of the next heartbeat round [s]
         self.views: SessionViews | None = None
         self.ready = threading.Event()
         self.error: str | None = None
@@ -102,7 +106,8 @@ class LiveViews(threading.Thread):
     def _build(self) -> SessionViews:
         with self.session_factory() as db:
             info = session_info(get_session(db, self.session_id))
-        callbacks = session_callbacks(self.session_id, self.manager, self.session_factory)
+        max_age = self.links.settings.link_max_view_age if self.links else 1.0
+        callbacks = session_callbacks(self.session_id, self.manager, self.session_factory, max_age)
         _quiet_viser()
         return SessionViews(self.geometry, info, callbacks)
 
@@ -129,7 +134,21 @@ class LiveViews(threading.Thread):
         latest = self.driver.overlay
         if latest is not None and latest is not overlay:
             views.show_overlay(latest)
+        self._supervise(views)
         return latest if latest is not None else overlay
+
+    def _supervise(self, views: SessionViews) -> None:
+        """Each heartbeat period: ask every client, report them, show the session's links."""
+        links, now = self.links, time.monotonic()
+        if links is None or now < self._next_beat:
+            return
+        self._next_beat = now + links.settings.link_heartbeat_period
+        views.ping_all()
+        for role, clients in views.client_links(links.settings.link_lost_after).items():
+            channel = f"{role} view"
+            judged = [links.judge_view(v.role, channel, v.username, st) for v, st in clients]
+            links.view_links(self.session_id, channel, judged)
+        views.show_links(links.report(self.session_id))
 
     def _teardown(self, views: SessionViews) -> None:
         for side in SIDES:
@@ -149,9 +168,11 @@ class ViewRegistry:
         geometry: SceneGeometry | None = None,
         rate: float = RATE,
         linger: float = LINGER,
+        links: LinkSupervisor | None = None,
     ) -> None:
         self.manager, self.session_factory = manager, session_factory
         self.rate, self.linger = rate, linger
+        self.links = links
         self._geometry = geometry
         self._live: dict[int, LiveViews] = {}
         self._drivers: dict[int, Any] = {}
@@ -204,6 +225,7 @@ class ViewRegistry:
                 self.geometry,
                 self.rate,
                 self.linger,
+                self.links,
             )
             self._live[session_id] = live
         live.start()

@@ -59,6 +59,7 @@ class FakeManager:
     on_driver: list[Any] = field(default_factory=list)
     drivers: dict[int, FakeDriver] = field(default_factory=dict)
     inputs: list[tuple[int, str, tuple[float, float]]] = field(default_factory=list)
+    seen: list[float] = field(default_factory=list)  # each input's perceived time [s]
     clears: list[tuple[int, str]] = field(default_factory=list)
     calls: list[tuple[str, int]] = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock)
@@ -90,10 +91,16 @@ class FakeManager:
         self._command("estop", session_id, "stopped")
 
     def submit_human_input(
-        self, session_id: int, side: Side, force_xy: tuple[float, float], client_time: float
+        self,
+        session_id: int,
+        side: Side,
+        force_xy: tuple[float, float],
+        client_time: float,
+        seen: float = math.nan,
     ) -> None:
         with self._lock:
             self.inputs.append((session_id, side, (float(force_xy[0]), float(force_xy[1]))))
+            self.seen.append(seen)
 
     def clear_human_input(self, session_id: int, side: Side) -> None:
         with self._lock:

@@ -34,7 +34,7 @@ class Calls:
 
     def callbacks(self) -> ViewCallbacks:
         return ViewCallbacks(
-            lambda side, f, t, v: self.forces.append((side, f, v)),
+            lambda side, f, t, v, seen: self.forces.append((side, f, v)),
             self.clears.append,
             lambda a, v: self.actions.append((a, v)) or None,
         )

@@ -123,8 +123,11 @@ export function progressValue(s) {
 /**
  * A live-state subscription: WebSocket /api/sessions/{id}/live (cookie auth), falling back
  * to polling GET .../state when the socket cannot be opened. onState(state|null, how).
+ * The server's heartbeats ({type: "ping", id}) are answered at once ({type: "pong", id}):
+ * they measure this link's round trip, shown in every frame's `link`. `rate` [Hz]: frames
+ * per second asked for (a pushing therapist wants the newest frame to echo).
  */
-export function liveState(sessionId, onState, onStatus) {
+export function liveState(sessionId, onState, onStatus, rate = 10) {
   let ws = null;
   let timer = null;
   let closed = false;
@@ -143,11 +146,13 @@ export function liveState(sessionId, onState, onStatus) {
   const open = () => {
     if (closed) return;
     const scheme = location.protocol === "https:" ? "wss" : "ws";
-    ws = new WebSocket(`${scheme}://${location.host}/api/sessions/${sessionId}/live?rate=10`);
+    ws = new WebSocket(`${scheme}://${location.host}/api/sessions/${sessionId}/live?rate=${rate}`);
     ws.onopen = () => { failures = 0; onStatus("live"); };
     ws.onmessage = (ev) => {
+      stop.heard = performance.now();
       try {
         const state = JSON.parse(ev.data);
+        if (state && state.type === "ping") { ws.send(JSON.stringify({ type: "pong", id: state.id })); return; }
         if (state && state.status) onState(state, state.status);
       } catch { /* ignore a malformed frame */ }
     };
@@ -166,6 +171,7 @@ export function liveState(sessionId, onState, onStatus) {
     if (ws) ws.close();
     if (timer) clearTimeout(timer);
   };
+  stop.heard = performance.now(); // the page's own clock: when the server was last heard
   /** Send a message over the open socket; false when it is not open. */
   stop.send = (message) => {
     if (!ws || ws.readyState !== WebSocket.OPEN) return false;

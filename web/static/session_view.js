@@ -11,7 +11,7 @@ import { THRESHOLD, pushPad } from "./pushpad.js";
 import { keepAtTop, safetyBar } from "./safety.js";
 import { banner } from "./shell.js";
 import { paceView } from "./viewload.js";
-import { METHOD_LABELS, blockText, metricTitle, metricValue } from "./words.js";
+import { LINK_WORDS, METHOD_LABELS, blockText, linkLine, metricTitle, metricValue } from "./words.js";
 
 const LIVE = ["running", "paused"];
 const LIVE_TEXT = { live: "live", polling: "live link unavailable: updating every second", reconnecting: "reconnecting…", offline: "offline", expired: "your log-in expired: reload the page and log in again" };
@@ -96,7 +96,7 @@ function viewerCard(s, live) {
   const reset = h("button", { type: "button", id: "reset-view", disabled: !shown }, "Reset view");
   reset.addEventListener("click", () => resetCamera(iframe));
   const browser = s.therapist.kind === "browser";
-  const pad = browser ? pushPad({ send: (m) => live.send(m), label: "Push the patient's arm" }) : null;
+  const pad = browser ? pushPad({ send: (m) => live.send(withSeen(m, live.latest())), label: "Push the patient's arm" }) : null;
   const help = browser
     ? "Push with the pad beside the view (it stays still while the arm moves), or drag the purple ball. Your force acts only while fresh (0.25 s) and never above 30 N."
     : "The therapist side is simulated: watch, pause or stop from here.";
@@ -109,6 +109,13 @@ function viewerCard(s, live) {
   return { card, iframe, pad };
 }
 
+/** A force message with the frame on screen when it left: the server places the push at that
+ * worker sample time (its own clock only; nothing of this page's clock is compared). */
+function withSeen(message, state) {
+  if (message.type !== "force" || !state || state.phase !== "episode" || state.time === undefined) return message;
+  return { ...message, seen: { iteration: state.iteration, episode: state.episode, time: state.time } };
+}
+
 function resetCamera(iframe) {
   try {
     const reset = iframe && iframe.contentWindow.__viserMutable && iframe.contentWindow.__viserMutable.resetCameraPose;
@@ -119,9 +126,30 @@ function resetCamera(iframe) {
 
 function liveCard() {
   return h("section", { class: "card", "aria-labelledby": "live-title", id: "live-card" },
-    h("div", { class: "row" }, h("h2", { id: "live-title" }, "Live"), h("span", { id: "live-link", class: "badge" }, "connecting…")),
+    h("div", { class: "row" }, h("h2", { id: "live-title" }, "Live"), h("span", { id: "live-link", class: "badge" }, "connecting…"),
+      h("span", { id: "link-state", class: "badge link", "data-state": "unknown", role: "status" }, "Your link: measuring")),
+    h("ul", { id: "links", class: "links muted", "aria-label": "connections of this session" }),
     h("div", { class: "grid3", id: "live-values" }, h("p", { class: "muted" }, "No live values: the session is not running.")),
     h("div", { id: "live-pushes" }));
+}
+
+const SILENT = 1500; // [ms] nothing from the server for this long on the page's own clock: lost
+
+/** This page's link and the session's connections, from a frame (or from silence). */
+function showLinks(state, silentMs) {
+  const badge = document.getElementById("link-state");
+  const list = document.getElementById("links");
+  if (!badge || !list) return;
+  const mine = state && state.link ? state.link : null;
+  const lost = silentMs > SILENT;
+  const word = lost ? "lost" : mine ? mine.state : "unknown";
+  badge.dataset.state = word;
+  badge.textContent = lost
+    ? `Your link: LOST – nothing from the server for ${(silentMs / 1000).toFixed(1)} s; your pushes are not applied`
+    : mine ? `Your link: ${linkLine(mine).split(": ").slice(1).join(": ")}` : `Your link: ${LINK_WORDS.unknown}`;
+  if (state && Array.isArray(state.links)) {
+    mount(list, ...state.links.map((l) => h("li", { "data-state": l.state, "data-channel": l.channel, "data-role": l.role }, linkLine(l))));
+  }
 }
 
 function meter(force) {
@@ -269,6 +297,7 @@ export async function sessionView(el, r) {
   bar.el.addEventListener("pointerenter", () => pacer && pacer.pause(true));
   bar.el.addEventListener("pointerleave", () => pacer && pacer.pause(false));
   const liveSend = (m) => (stopLive ? stopLive.send(m) : false);
+  const linkTimer = setInterval(() => { if (stopLive) showLinks(lastState, performance.now() - stopLive.heard); }, 250);
 
   const act = async (action) => {
     try {
@@ -288,6 +317,7 @@ export async function sessionView(el, r) {
   };
   const onState = (state) => {
     lastState = state;
+    showLinks(state, 0);
     const measured = tracker.add(state);
     if (session) {
       bar.update({ status: state.status, text: LIVE.includes(state.status) ? blockText(state.iteration, state.episode, session.iterations, session.episodes) : "" });
@@ -298,7 +328,7 @@ export async function sessionView(el, r) {
   };
   const ensureLive = (s) => {
     if (LIVE.includes(s.status) && !stopLive) {
-      stopLive = liveState(id, onState, (how) => { link = LIVE_TEXT[how] || how; showLink(); });
+      stopLive = liveState(id, onState, (how) => { link = LIVE_TEXT[how] || how; showLink(); }, s.therapist.kind === "browser" ? 30 : 10);
     } else if (!LIVE.includes(s.status) && stopLive) {
       stopLive();
       stopLive = null;
@@ -307,7 +337,7 @@ export async function sessionView(el, r) {
   const mountViewer = (s) => {
     if (view && view.pad) view.pad.destroy();
     if (pacer) pacer.stop();
-    const made = viewerCard(s, { send: liveSend });
+    const made = viewerCard(s, { send: liveSend, latest: () => lastState });
     view = made.card ? made : { card: made, iframe: null, pad: null };
     pacer = null;
     if (view.iframe) {
@@ -360,6 +390,7 @@ export async function sessionView(el, r) {
   document.addEventListener("viewer-toggle", onToggle);
   return () => {
     clearInterval(timer);
+    clearInterval(linkTimer);
     if (stopLive) stopLive();
     if (view && view.pad) view.pad.destroy();
     if (pacer) pacer.stop();

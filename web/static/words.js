@@ -110,3 +110,14 @@ function humanField(loc) {
 function capital(text) {
   return text ? text.charAt(0).toUpperCase() + text.slice(1) : text;
 }
+
+/** Link states in words (the panel's web/words.py says the same). */
+export const LINK_WORDS = { good: "good", degraded: "slow", lost: "LOST", unknown: "measuring" };
+
+/** "therapist (dashboard): good, 42 ms, 0 % lost" for one entry of a frame's `links`. */
+export function linkLine(l) {
+  const who = `${l.role} (${l.channel})`;
+  const word = LINK_WORDS[l.state] || l.state;
+  if (l.rtt_ms === null || l.rtt_ms === undefined) return `${who}: ${word}`;
+  return `${who}: ${word}, ${Math.round(l.rtt_ms)} ms, ${Math.round(100 * l.loss)} % lost`;
+}

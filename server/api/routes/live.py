@@ -15,10 +15,19 @@ publishes): time, iteration, episode, x_e, x_r, handle positions, corrective and
 forces, the current iteration's via-points, status, overrun count. Latest value wins: each
 connection has its own sender, so a slow client only delays itself, never the worker.
 
-Client -> server: ``{"type": "force", "fx": N, "fy": N, "t": client time [s]}`` from the role
-that owns a browser side (the session's patient for a browser patient, its therapist for a
-browser therapist); ``{"type": "release"}`` clears it. The worker applies a force only while
-it is younger than 250 ms and clamps it to 30 N; leaving or disconnecting clears it at once.
+Client -> server: ``{"type": "force", "fx": N, "fy": N, "t": client time [s], "seen":
+{"iteration", "episode", "time"}}`` from the role that owns a browser side (the session's
+patient for a browser patient, its therapist for a browser therapist); ``seen`` (optional)
+echoes the newest frame the client has, so the force is placed at the worker sample time the
+human was reacting to (``server.links.perceived``: checked, else estimated from the frames
+sent and the measured round trip; a view older than ``link_max_view_age`` is stale and not
+applied). ``{"type": "release"}`` clears it. The worker applies a force only while it is
+younger than 250 ms and clamps it to 30 N; leaving or disconnecting clears it at once.
+
+Link supervision (``server.links.supervisor``): the server sends ``{"type": "ping", "id"}``
+every ``link_heartbeat_period``; the client answers ``{"type": "pong", "id"}``. Every frame
+carries ``link`` (this connection: state, rtt_ms, loss) and ``links`` (every connection of
+the session, the 3D views' clients included).
 """
 
 from __future__ import annotations
@@ -26,6 +35,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
+import itertools
 import json
 import math
 import time
@@ -44,6 +54,8 @@ from server.api.sockets import (
 )
 from server.db.crud.sessions import get_visible_session
 from server.db.models import TherapySession, User
+from server.links.perceived import Seen, judge, parse_echo
+from server.links.supervisor import Peer
 from server.security import token_account
 
 router = APIRouter(tags=["live"])
@@ -67,27 +79,32 @@ async def live(websocket: WebSocket, session_id: int) -> None:
         )
         return
     user, row, credential = found
+    peer = app.state.links.open_peer(session_id, user.role, user.username)
     with app.state.sockets.watch(user.id) as watch:
-        await _serve(websocket, session_id, _owned_side(user, row), credential, watch)
+        await _serve(websocket, _owned_side(user, row), credential, watch, peer)
 
 
 async def _serve(
     websocket: WebSocket,
-    session_id: int,
     side: str | None,
     credential: SocketCredential,
     watch: SocketWatch,
+    peer: Peer,
 ) -> None:
-    """Send states and take inputs until the client leaves or the credential ends."""
-    app = websocket.app
+    """Send states and heartbeats, take inputs until the client leaves or the credential
+    ends; a socket dropped without a close handshake stays as a lost link."""
+    app, session_id = websocket.app, peer.session_id
     rate = _rate(websocket.query_params.get("rate"))
-    sender = asyncio.create_task(_send_states(websocket, app, session_id, rate))
-    receiver = asyncio.create_task(_receive_inputs(websocket, app, session_id, side, credential))
+    sender = asyncio.create_task(_send_states(websocket, app, peer, rate))
+    beats = asyncio.create_task(_heartbeats(websocket, app, peer))
+    receiver = asyncio.create_task(_receive_inputs(websocket, app, peer, side, credential))
     valid = functools.partial(credential_valid, app.state.session_factory, credential)
     closer = asyncio.create_task(until_closed(credential, watch, valid))
-    tasks = (sender, receiver, closer)
+    tasks = (sender, receiver, closer, beats)
+    dropped = True
     try:
         await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        dropped = not (receiver.done() and not receiver.cancelled() and receiver.result())
     finally:
         ended = closer.done() and not closer.cancelled() and closer.exception() is None
         for task in tasks:
@@ -95,9 +112,20 @@ async def _serve(
         await asyncio.gather(*tasks, return_exceptions=True)
         if side is not None:
             _release(app, session_id, side)
+        app.state.links.close_peer(peer, dropped=dropped and not ended)
         if ended:
             with contextlib.suppress(RuntimeError, WebSocketDisconnect):
                 await websocket.close(code=CLOSE_CODE, reason=closer.result())
+
+
+async def _heartbeats(websocket: WebSocket, app: Any, peer: Peer) -> None:
+    """A ``ping`` every heartbeat period; the answers measure this link (on our clock)."""
+    period = app.state.settings.link_heartbeat_period
+    for n in itertools.count():
+        ident = f"hb-{n}"
+        peer.beat.sent(ident)
+        await websocket.send_text(json.dumps({"type": "ping", "id": ident}))
+        await asyncio.sleep(period)
 
 
 def _renew(app: Any, credential: SocketCredential, token: Any) -> str | None:
@@ -174,8 +202,8 @@ def _rate(text: str | None) -> float:
     return min(max(value, 1.0), MAX_RATE) if math.isfinite(value) else 50.0
 
 
-async def _send_states(websocket: WebSocket, app: Any, session_id: int, rate: float) -> None:
-    period = 1.0 / rate
+async def _send_states(websocket: WebSocket, app: Any, peer: Peer, rate: float) -> None:
+    period, session_id = 1.0 / rate, peer.session_id
     last: Any = None
     next_due = time.monotonic()
     while True:
@@ -184,13 +212,28 @@ async def _send_states(websocket: WebSocket, app: Any, session_id: int, rate: fl
             state = snapshot.to_json()
         else:
             state = await run_in_threadpool(_stored_state, app, session_id)
-        key = (state.get("time"), state.get("status"), state.get("episode"), state.get("phase"))
+        links = _links_json(app, peer)
+        states = tuple(link["state"] for link in links["links"])
+        frame_key = (state.get("time"), state.get("status"), state.get("episode"))
+        key = (*frame_key, state.get("phase"), links["link"]["state"], states)  # a link
+        # change is news even while paused
         if key != last:
             state["server_time"] = time.time()
+            state |= links
             await websocket.send_text(json.dumps(state, allow_nan=False, default=_plain))
+            if snapshot is not None and snapshot.frame.phase == "episode":
+                frame = snapshot.frame
+                peer.frames.add(frame.iteration, frame.episode, frame.time)
             last = key
         next_due += period
         await asyncio.sleep(max(0.0, next_due - time.monotonic()))
+
+
+def _links_json(app: Any, peer: Peer) -> dict[str, Any]:
+    """This connection's link and every connection of its session, for the frame."""
+    links = app.state.links
+    report = [s.to_json() for s in links.report(peer.session_id)]
+    return {"link": links.status(peer).to_json(), "links": report}
 
 
 def _plain(value: Any) -> Any:
@@ -218,36 +261,41 @@ def _stored_state(app: Any, session_id: int) -> dict[str, Any]:
 async def _receive_inputs(
     websocket: WebSocket,
     app: Any,
-    session_id: int,
+    peer: Peer,
     side: str | None,
     credential: SocketCredential,
-) -> None:
+) -> bool:
+    """Take the client's messages until it leaves; True when it closed with a handshake."""
     while True:
         try:
             message = await websocket.receive_json()
-        except WebSocketDisconnect:
-            return
+        except WebSocketDisconnect as exc:
+            return exc.code in (1000, 1001)
         except (json.JSONDecodeError, ValueError, KeyError):
             await _error(websocket, "messages must be JSON objects")
             continue
         if isinstance(message, dict) and message.get("type") == "auth":
             reply = await run_in_threadpool(_renew, app, credential, message.get("token"))
+        elif isinstance(message, dict) and message.get("type") == "pong":
+            peer.beat.answered(str(message.get("id")))
+            reply = None
         else:
-            reply = _handle_input(app, session_id, side, message)
+            reply = _handle_input(app, peer, side, message)
         if reply is not None:
             await _error(websocket, reply)
 
 
-def _handle_input(app: Any, session_id: int, side: str | None, message: Any) -> str | None:
+def _handle_input(app: Any, peer: Peer, side: str | None, message: Any) -> str | None:
     """Apply one client message; returns an error text for the client, or None."""
-    if not isinstance(message, dict) or message.get("type") not in ("force", "release", "auth"):
+    kinds = ("force", "release", "auth", "pong")
+    if not isinstance(message, dict) or message.get("type") not in kinds:
         return "unknown message; send {'type': 'force', 'fx', 'fy', 't'} or {'type': 'release'}"
     if message["type"] == "auth":
         return None
     if side is None:
         return "you do not drive a browser side of this session"
     if message["type"] == "release":
-        _release(app, session_id, side)
+        _release(app, peer.session_id, side)
         return None
     try:
         fx, fy, t = (float(message[k]) for k in ("fx", "fy", "t"))
@@ -255,11 +303,33 @@ def _handle_input(app: Any, session_id: int, side: str | None, message: Any) -> 
         return "force messages need numbers fx [N], fy [N] and t (client time) [s]"
     if not all(math.isfinite(v) for v in (fx, fy, t)):
         return "fx, fy and t must be finite numbers"
+    seen = _perceived(app, peer, message)
+    if seen.stale:
+        return f"input not applied: what you saw is {seen.age:.2f} s old (the link is too slow)"
     try:
-        app.state.runner.submit_human_input(session_id, side, (fx, fy), t)
+        app.state.runner.submit_human_input(peer.session_id, side, (fx, fy), t, seen.worker_seen)
     except Exception as exc:  # runner not live, etc.
         return f"input not applied: {exc}"
     return None
+
+
+def _perceived(app: Any, peer: Peer, message: dict[str, Any]) -> Seen:
+    """The sample time the sender reacted to: its echo if plausible, else the estimate."""
+    settings = app.state.settings
+    state = app.state.runner.latest_state(peer.session_id)
+    rtt = peer.beat.stats(settings.link_lost_after).rtt
+    echo, last = parse_echo(message), peer.last_seen
+    before = last[2] if echo is not None and last is not None and last[:2] == echo[:2] else None
+    seen = judge(
+        echo,
+        peer.frames.seen(rtt),
+        state.frame if state is not None else None,
+        before,
+        settings.link_max_view_age,
+    )
+    if echo is not None and seen.how == "echo" and seen.time is not None and not seen.stale:
+        peer.last_seen = (echo[0], echo[1], seen.time)
+    return seen
 
 
 def _release(app: Any, session_id: int, side: str) -> None:

@@ -1,0 +1,232 @@
+"""Link supervision and perceived times (issue 13), on injected clocks: no sockets, no timing.
+
+* the perceived time of a drag message: the client's echo of the frame it showed, checked
+  (same episode, not ahead of the worker, monotone, not older than the bound), else the
+  frame the server sent one measured round trip before the message arrived;
+* heartbeats: round trip (median) and loss measured on the server's clock only;
+* the supervisor: good / degraded / lost / unknown against the settings' thresholds, and a
+  ``link_loss`` incident with start, end and duration when the therapist's link is lost
+  during a session.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from control.state import LiveFrame
+from server.db.crud.incidents import IncidentDraft
+from server.links.perceived import judge, parse_echo
+from server.links.supervisor import LinkSupervisor, classify
+from server.runner import LiveState
+from server.settings import Settings
+from web.liveness import FrameLog, Heartbeat, HeartbeatStats, SentFrame
+from web.words import links_text
+
+
+class Clock:
+    """A hand-moved clock [s]."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def frame(t: float, iteration: int = 0, episode: int = 1, phase: str = "episode") -> LiveFrame:
+    zero = (0.0, 0.0)
+    return LiveFrame(
+        t, iteration, episode, "running", phase, zero, zero, (0, 0, 0), (0, 0, 0), zero, zero, zero,
+        zero, np.zeros((0, 7)),
+    )  # fmt: skip
+
+
+def settings(tmp_path: Path) -> Settings:
+    return Settings(data_dir=tmp_path, database_url=f"sqlite:///{tmp_path}/t.db")
+
+
+# ------------------------------------------------------------------ perceived time
+def test_a_plausible_echo_is_the_perceived_time_and_its_age_is_on_the_worker_clock() -> None:
+    seen = judge((0, 1, 2.0), None, frame(2.3), None, max_age=1.0)
+    assert (seen.how, seen.time, seen.stale) == ("echo", 2.0, False)
+    assert seen.age == pytest.approx(0.3)
+
+
+@pytest.mark.parametrize(
+    ("echo", "last", "why"),
+    [
+        ((0, 1, 2.5), None, "ahead of the worker's clock"),
+        ((0, 0, 2.0), None, "another episode"),
+        ((0, 1, 1.0), 1.5, "earlier than the last accepted echo"),
+    ],
+)
+def test_an_implausible_echo_falls_back_to_the_servers_estimate(
+    echo: tuple[int, int, float], last: float | None, why: str
+) -> None:
+    estimate = SentFrame(sent=0.0, iteration=0, episode=1, time=1.9)
+    seen = judge(echo, estimate, frame(2.3), last, max_age=1.0)
+    assert (seen.how, seen.time) == ("estimate", 1.9), why
+
+
+def test_a_view_older_than_the_bound_is_stale_so_the_message_is_not_applied() -> None:
+    seen = judge((0, 1, 0.5), None, frame(2.3), None, max_age=1.0)
+    assert seen.stale
+    assert seen.age == pytest.approx(1.8)
+
+
+def test_outside_an_episode_nothing_is_perceived() -> None:
+    seen = judge((0, 1, 2.0), None, frame(2.3, phase="update"), None, max_age=1.0)
+    assert seen.time is None
+    assert math.isnan(seen.worker_seen)
+
+
+@pytest.mark.parametrize(
+    "message",
+    [{}, {"seen": 3}, {"seen": {"iteration": 0}}, {"seen": {"iteration": 0, "episode": 1,
+     "time": "nan"}}, {"seen": {"iteration": "x", "episode": 1, "time": 1.0}}],
+)  # fmt: skip
+def test_a_malformed_echo_is_no_echo(message: dict[str, object]) -> None:
+    assert parse_echo(message) is None
+
+
+def test_the_estimate_is_the_frame_sent_one_round_trip_before_the_message_arrived() -> None:
+    clock = Clock()
+    log = FrameLog(clock)
+    for k in range(10):  # a frame every 20 ms, sample times 0.00 .. 0.18 s
+        log.add(0, 1, 0.02 * k)
+        clock.now += 0.02
+    # now = 100.2; a 150 ms round trip: the newest frame sent by 100.05 is the one of 0.04 s
+    seen = log.seen(0.15)
+    assert seen is not None
+    assert seen.time == pytest.approx(0.04)
+    assert log.seen(math.nan) is None
+    assert log.seen(5.0) is None  # nothing sent that long ago
+
+
+# ------------------------------------------------------------------ heartbeats
+def test_heartbeats_measure_the_median_round_trip_and_the_unanswered_share() -> None:
+    clock = Clock()
+    beat = Heartbeat(clock)
+    for n, rtt in enumerate([0.1, 0.3, 0.2, None]):
+        beat.sent(f"hb-{n}")
+        if rtt is not None:
+            clock.now += rtt
+            beat.answered(f"hb-{n}")
+        clock.now += 0.5
+    clock.now += 1.0  # the unanswered one is now overdue
+    stats = beat.stats(timeout=1.0)
+    assert stats.rtt == pytest.approx(0.2)
+    assert stats.loss == pytest.approx(0.25)
+    assert stats.answered
+    assert stats.silent_for == pytest.approx(2.0)
+
+
+def test_an_unknown_or_repeated_answer_measures_nothing() -> None:
+    beat = Heartbeat(Clock())
+    beat.sent("hb-0")
+    assert beat.answered("hb-9") is None
+    assert beat.answered("hb-0") is not None
+    assert beat.answered("hb-0") is None
+
+
+@pytest.mark.parametrize(
+    ("stats", "dropped", "state"),
+    [
+        (HeartbeatStats(math.nan, 0.0, 5.0, False), False, "unknown"),
+        (HeartbeatStats(0.04, 0.0, 0.2, True), False, "good"),
+        (HeartbeatStats(0.40, 0.0, 0.2, True), False, "degraded"),
+        (HeartbeatStats(0.04, 0.20, 0.2, True), False, "degraded"),
+        (HeartbeatStats(0.04, 0.0, 1.5, True), False, "lost"),
+        (HeartbeatStats(0.04, 0.0, 0.2, True), True, "lost"),
+    ],
+)
+def test_a_link_is_judged_against_the_thresholds_in_settings(
+    tmp_path: Path, stats: HeartbeatStats, dropped: bool, state: str
+) -> None:
+    assert classify(stats, settings(tmp_path), dropped) == state
+
+
+# ------------------------------------------------------------------ supervisor
+class Stored:
+    def __init__(self) -> None:
+        self.incidents: list[tuple[int, IncidentDraft]] = []
+
+    def __call__(self, session_id: int, draft: IncidentDraft) -> None:
+        self.incidents.append((session_id, draft))
+
+
+def test_a_lost_therapist_link_during_a_session_is_one_link_loss_incident(
+    tmp_path: Path,
+) -> None:
+    clock, stored = Clock(), Stored()
+    live = {7: LiveState(7, "running", "proposed", frame(1.25))}
+    links = LinkSupervisor(settings(tmp_path), stored, live.get)
+    peer = links.open_peer(7, "therapist", "ther")
+    peer.beat = Heartbeat(clock)
+    peer.beat.sent("hb-0")
+    peer.beat.answered("hb-0")
+    links.tick()
+    assert links.therapist_state(7) == "good"
+    assert stored.incidents == []
+    clock.now += 3.0  # silent for longer than link_lost_after
+    links.tick()
+    assert links.therapist_state(7) == "lost"
+    links.tick()  # still lost: nothing stored yet
+    assert stored.incidents == []
+    peer.beat.sent("hb-1")
+    peer.beat.answered("hb-1")
+    links.tick()
+    ((sid, draft),) = stored.incidents
+    assert (sid, draft.kind, draft.iteration, draft.episode) == (7, "link_loss", 0, 1)
+    assert draft.session_time == pytest.approx(1.25)
+    assert draft.at is not None
+    assert draft.ended_at is not None
+    assert draft.at <= draft.ended_at
+    assert draft.duration is not None
+    assert draft.duration >= 0.0
+
+
+def test_a_dropped_socket_stays_lost_and_the_loss_closes_when_the_session_ends(
+    tmp_path: Path,
+) -> None:
+    stored = Stored()
+    live = {3: LiveState(3, "running", "baseline2", frame(0.5))}
+    links = LinkSupervisor(settings(tmp_path), stored, live.get)
+    peer = links.open_peer(3, "therapist", "ther")
+    peer.beat.sent("hb-0")
+    peer.beat.answered("hb-0")
+    links.close_peer(peer, dropped=True)  # no close handshake: a broken network
+    links.tick()
+    assert links.therapist_state(3) == "lost"
+    live[3] = LiveState(3, "completed", "baseline2", frame(4.0), alive=False)
+    links.tick()
+    assert [d.kind for _, d in stored.incidents] == ["link_loss"]
+    assert links.report(3) == ()  # the dropped socket is forgotten with the session
+
+
+def test_a_socket_closed_with_a_handshake_is_gone_not_lost(tmp_path: Path) -> None:
+    stored = Stored()
+    live = {3: LiveState(3, "running", "proposed", frame(0.5))}
+    links = LinkSupervisor(settings(tmp_path), stored, live.get)
+    peer = links.open_peer(3, "therapist", "ther")
+    peer.beat.sent("hb-0")
+    peer.beat.answered("hb-0")
+    links.close_peer(peer, dropped=False)
+    links.tick()
+    assert links.therapist_state(3) is None
+    assert stored.incidents == []
+
+
+def test_the_panel_warns_the_therapist_first_when_their_link_is_lost(tmp_path: Path) -> None:
+    links = LinkSupervisor(settings(tmp_path), Stored(), {}.get)
+    peer = links.open_peer(1, "therapist", "ther")
+    peer.beat.sent("hb-0")
+    peer.beat.answered("hb-0")
+    links.close_peer(peer, dropped=True)
+    text = links_text(links.report(1))
+    assert text.startswith("**Your connection is LOST")
+    assert "therapist (dashboard): LOST" in text
