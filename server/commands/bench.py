@@ -1,4 +1,4 @@
-"""``telerehab bench sim|policy|live|sessions|viz|estop|engines [--json]``: benchmarks
+"""``telerehab bench sim|policy|live|sessions|viz|estop|engines|link [--json]``: benchmarks
 printing their figures."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import json
 from collections.abc import Callable
 from typing import Any
 
-TARGETS = ("sim", "policy", "live", "sessions", "viz", "estop", "engines")
+TARGETS = ("sim", "policy", "live", "sessions", "viz", "estop", "engines", "link")
 
 
 def register(subparsers: Any) -> None:
@@ -26,6 +26,9 @@ def register(subparsers: Any) -> None:
         help="estop: comma list of paced, unpaced, hidden",
     )
     p.add_argument("--patients", type=int, default=4, help="engines: quick-population size")
+    p.add_argument(
+        "--link-delays", default="0,50,150", help="link: comma list of one-way delays [ms]"
+    )
     p.set_defaults(func=run)
 
 
@@ -55,6 +58,11 @@ def _target(args: argparse.Namespace) -> tuple[Callable[[], dict[str, Any]], Cal
         from server.bench.engines import format_engines_benchmark, run_engines_benchmark
 
         return lambda: run_engines_benchmark(args.patients), format_engines_benchmark
+    if args.target == "link":  # a drag through a delaying link, view latency (issue 13)
+        from server.bench.link import format_link_benchmark, run_link_benchmark
+
+        delays = tuple(float(d) for d in args.link_delays.split(",") if d.strip())
+        return lambda: run_link_benchmark(delays), format_link_benchmark
     if args.target == "viz":  # the 3D views through the proxy, 1 and 4 viewers (issue 6)
         from server.bench.viz import format_viz_benchmark, run_viz_benchmark
 

@@ -2,10 +2,11 @@
 one viser page at a time).
 
 * a session that has not started shows no E-STOP to press and no live values;
-* with the 3D view open: the page opens at the top, the safety bar stays on screen, a push
-  on the pad shows the 10 N threshold being crossed and is listed as a correction, the
-  block's corrections are then said in plain words, Esc e-stops with an immediate
-  acknowledgement, and nothing live stays on screen after the stop;
+* with the 3D view open: the page opens at the top, the safety bar stays on screen, the
+  therapist's link is measured and shown (state, round trip) with the session's
+  connections, a push on the pad shows the 10 N threshold being crossed and is listed as a
+  correction, the block's corrections are then said in plain words, Esc e-stops with an
+  immediate acknowledgement, and nothing live stays on screen after the stop;
 * the patient page keeps its status and progress current across pause, resume and stop,
   acknowledges Stop now at once, and the blue target ball shows around the handle.
 """
@@ -114,6 +115,10 @@ def test_the_session_page_shows_the_push_the_corrections_and_stops_at_once(
         wait_for_nodes(iframe.content_frame(), ["/task/target"])
         wait_for_phase(live.runner, sid)
         assert page.evaluate("window.scrollY") == 0, "the page must open at the top"
+        measured = "#link-state[data-state='good'], #link-state[data-state='degraded']"
+        page.wait_for_selector(measured, timeout=15_000)  # the page answers the heartbeats
+        assert " ms" in page.inner_text("#link-state"), page.inner_text("#link-state")
+        page.wait_for_selector("#links li[data-role='therapist'][data-channel='dashboard']")
         forces = _push_on_pad(page, live, sid)
         assert max(forces) > 10.0, f"the pad pushed no more than {max(forces)} N"
         readout = page.inner_text("#pad-readout")
