@@ -145,3 +145,31 @@ async def drag_and_vanish(
         await ws.send(drag("start", name, grab, pull))
         await ws.send(drag("update", name, grab, pull))
         await _read(ws, 0.3)
+
+
+HEARTBEAT = "LocalStorageGetItemRequestMessage"  # the views' heartbeat (web/liveness.py)
+
+
+async def answer_heartbeats(ws: Any, seconds: float) -> int:
+    """Read windows for ``seconds`` and answer the view's heartbeats as a browser's viser
+    client does; returns how many were answered."""
+    answered, loop = 0, asyncio.get_running_loop()
+    end = loop.time() + seconds
+    while (left := end - loop.time()) > 0:
+        try:
+            raw = await asyncio.wait_for(ws.recv(), left)
+        except TimeoutError:
+            break
+        if not isinstance(raw, bytes):
+            continue
+        for message in decode_window(raw).messages:
+            if message.get("type") == HEARTBEAT:
+                reply = {
+                    "type": "LocalStorageGetItemResponseMessage",
+                    "value": None,
+                    "error": None,
+                    "request_uuid": message["request_uuid"],
+                }
+                await ws.send(encode_client_message(reply))
+                answered += 1
+    return answered

@@ -2,7 +2,8 @@
 delay, jitter, freeze, drop) between raw clients and a real server with a control worker.
 
 * the live socket and the 3D view keep streaming at 200 ms one-way with 50 ms jitter, and
-  the link is measured (round trip >= the two one-way delays) and judged degraded;
+  both links are measured by heartbeats (round trip >= the two one-way delays) and judged
+  degraded;
 * drag forces arrive and the worker gets the worker sample time the therapist saw (the echo
   of the frame on their screen), one round trip behind the worker's clock;
 * a network that goes silent releases the force by the input TTL (250 ms after the last
@@ -30,7 +31,7 @@ from server.bench.liveclient import LiveClient, live_client, wait_until
 from server.bench.probe import watch
 from tests.web.livekit import real_server, session_body, wait_for_phase
 from tests.web.netproxy import DelayProxy
-from tests.web.rawclient import in_thread
+from tests.web.rawclient import CAMERA, answer_heartbeats, connect, encode_client_message, in_thread
 
 pytestmark = pytest.mark.timeout(240)
 TASK = {"corners": [[0.4, -0.15], [0.65, 0.0], [0.4, 0.15]], "duration": 10.0}
@@ -148,6 +149,26 @@ def test_drag_forces_arrive_with_the_worker_sample_time_the_therapist_saw(
     ages = [t - s for t, s in at_worker if math.isfinite(s) and t >= s]
     print(f"view age at the worker: median {np.median(ages):.3f} s")
     assert 0.35 < float(np.median(ages)) < 1.0, ages  # one round trip (+ jitter) behind
+
+
+def test_a_view_client_that_answers_its_heartbeats_is_measured_through_the_link(
+    running: Running,
+) -> None:
+    links = running.live.app.state.links
+
+    async def view() -> tuple[int, list[Any]]:
+        async with connect(running.view_url(proxy), origin=_origin(proxy)) as ws:
+            await ws.send(encode_client_message(CAMERA))
+            answered = await answer_heartbeats(ws, 4.0)
+            return answered, [s for s in links.report(running.sid) if s.channel != "dashboard"]
+
+    with DelayProxy(running.port, delay=0.2, jitter=0.05, seed=5) as proxy:
+        answered, views = in_thread(view)
+    assert answered > 0, "the view sent no heartbeat"
+    assert [(s.role, s.channel) for s in views] == [("therapist", "therapist view")], views
+    (status,) = views
+    assert status.state == "degraded", status  # 400+ ms round trip
+    assert status.rtt >= 0.4, status
 
 
 def _push_until(client: LiveClient, stop: asyncio.Event) -> Any:
