@@ -101,6 +101,19 @@ _.with_close_button
 _.auto_close_seconds
 _.up_direction
 
-# server/execution/incidents.py: the link-loss incident (start, end, duration), recorded by the
-# link supervisor of the live service (issue 13) and exercised in tests/server/test_incidents.py.
+# EpisodeMeta.link_loss (and the incident kind of the same name): dataclass fields stored
+# with each episode's metadata (to_json).
 _.link_loss
+
+# EpisodeMeta fields stored with each episode's metadata (to_json).
+_.link_loss_burst
+_.link_lost
+
+# server/bench/netproxy.py is an identical copy of the tests' proxy (tests/web/netproxy.py);
+# the bench uses its delay, the tests also freeze and thaw it.
+_.freeze
+_.thaw
+
+# control/link.py: one direction's source indices without the lost share (the tests' view of
+# the link model; the recorder uses realise_lost).
+_.realise

@@ -25,7 +25,6 @@ class LiveClient:
         self.answer = answer  # answer heartbeats (False: a client that never does)
         self.frames: list[tuple[float, dict[str, Any]]] = []  # (arrival [s], frame)
         self.errors: list[str] = []
-        self.pings = 0
         self.closed = asyncio.Event()
 
     @property
@@ -48,7 +47,6 @@ class LiveClient:
     def _take(self, message: dict[str, Any]) -> str | None:
         """Keep one message; a heartbeat's id to answer, else None."""
         if message.get("type") == "ping":
-            self.pings += 1
             return str(message.get("id"))
         if message.get("type") == "error":
             self.errors.append(str(message.get("detail")))
