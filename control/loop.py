@@ -88,15 +88,18 @@ def step_bodies(loop: LoopParts) -> Generator[int, int, None]:
         mocap_t, quat_t, ctrl_t, damp_t, (ox, oy, oz), handle_t, wrench_t, tbx, tby = loop.therapist
         motors, bias, tau_ns, pinv_t, r_t = loop.joints
         K_h, D_h, F_h, spastic, patient, ax, ay, l0, f100, f200 = loop.humans
-        b1, b2, patient_input, therapist_input = loop.sources
+        b1, b2, patient_input, therapist_input, mirror = loop.sources
         for k in range(done, stop):
             observe(k)
             mocap_p[0], mocap_p[1] = target[k]  # the height is constant, written once
             step1(m, d)
             hx, hy, hz = handle_p.tolist()  # therapist arm: the patient pose and twist
-            mocap_t[0], mocap_t[1], mocap_t[2] = hx + ox, hy + oy, hz + oz
-            quat_t[:] = quat_p  # a byte copy (control.rowcopy)
-            multiply(damp_t, vel_p, ctrl_t)
+            if mirror is None:  # the default link: this step's, written inline
+                mocap_t[0], mocap_t[1], mocap_t[2] = hx + ox, hy + oy, hz + oz
+                quat_t[:] = quat_p  # a byte copy (control.rowcopy)
+                multiply(damp_t, vel_p, ctrl_t)
+            else:
+                mirror(k)  # over a slower link: what the therapist site last received
             if k % refresh == 0:
                 posture()
             add(bias, tau_ns, motors)  # gravity/Coriolis and the null-space posture
@@ -243,6 +246,7 @@ class EpisodeStepper:
     def _meta(self, pacer: DeadlinePacer | None, ended: float) -> EpisodeMeta:
         cfg, task = self._loop.cfg, self.task
         limited, interventions, transmissions = self._loop.counters(self.steps)
+        link = cfg.link
         return EpisodeMeta(
             method=cfg.method,
             stage=cfg.stage,
@@ -260,6 +264,11 @@ class EpisodeStepper:
             torque_rate_limited_steps=limited,
             interventions=interventions,
             transmissions=transmissions,
+            link_delay=link.delay,
+            link_jitter=link.jitter,
+            link_loss=link.loss,
+            link_loss_burst=link.loss_burst,
+            link_lost=self._loop.link.lost if self._loop.link else (0.0, 0.0),
             estopped=self.estopped,
             stopped=self.stopped,
             started_monotonic=self.started,

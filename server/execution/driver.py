@@ -139,11 +139,14 @@ class SessionDriver(threading.Thread):
         lease = self.lease
         return lease.read(self.status) if lease is not None else None
 
-    def write_input(self, side: Side, force: tuple[float, float], stamp: float) -> bool:
-        """A browser force for the worker (stamp: time.monotonic() [s]); False if the
-        session has no slot."""
+    def write_input(
+        self, side: Side, force: tuple[float, float], stamp: float, seen: float
+    ) -> bool:
+        """A browser force for the worker (stamp: time.monotonic() [s]; seen: the worker
+        sample time of the frame its sender saw [s], NaN unknown); False if the session has
+        no slot."""
         lease = self.lease
-        return lease is not None and lease.write_input(side, force[0], force[1], stamp)
+        return lease is not None and lease.write_input(side, force[0], force[1], stamp, seen)
 
     # ------------------------------------------------------------ the thread
     def run(self) -> None:

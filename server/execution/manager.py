@@ -138,22 +138,28 @@ class SessionManager:
 
     # ------------------------------------------------------------ live data
     def submit_human_input(
-        self, session_id: int, side: Side, force_xy: tuple[float, float], client_time: float
+        self,
+        session_id: int,
+        side: Side,
+        force_xy: tuple[float, float],
+        client_time: float,
+        seen: float = math.nan,
     ) -> None:
-        """Write a browser human's force; the worker applies it only while fresh (TTL)."""
+        """Write a browser human's force; the worker applies it only while fresh (TTL).
+        ``seen``: the worker sample time [s] of the frame they were looking at (NaN: unknown)."""
         driver = self._driver(session_id)
         fx, fy = (float(v) for v in force_xy)
         if not (math.isfinite(fx) and math.isfinite(fy)):
             raise RunnerError("force must be finite numbers [N]")
         # stamped when received: the TTL runs from the server's clock
-        if not driver.write_input(side, (fx, fy), time.monotonic()):
+        if not driver.write_input(side, (fx, fy), time.monotonic(), seen):
             raise RunnerError(f"session {session_id} has no running control worker")
 
     def clear_human_input(self, session_id: int, side: Side) -> None:
         """Release a side's browser force at once (mouse up, page left, disconnect)."""
         driver = self.drivers.get(session_id)
         if driver is not None:
-            driver.write_input(side, (0.0, 0.0), -math.inf)
+            driver.write_input(side, (0.0, 0.0), -math.inf, math.nan)
 
     def frame(self, session_id: int) -> LiveFrame | None:
         """The latest live frame of a session (an ended session's last one for a while;

@@ -203,15 +203,16 @@ class Lease:
         with self._lock:
             return self.active and self.block.flag(name)
 
-    def write_input(self, side: Side, fx: float, fy: float, stamp: float) -> bool:
-        """A browser force for ``side`` stamped ``stamp`` (time.monotonic() [s]); False
-        once released."""
+    def write_input(self, side: Side, fx: float, fy: float, stamp: float, seen: float) -> bool:
+        """A browser force for ``side`` stamped ``stamp`` (time.monotonic() [s]), seen on the
+        frame of worker time ``seen`` [s] (NaN: unknown); False once released."""
         with self._lock:
             if not self.active:
                 return False
             buf = self.block.patient_input if side == "patient" else self.block.therapist_input
             buf[3] = -math.inf
             buf[0:3] = (fx, fy, 0.0)
+            buf[4] = seen
             buf[3] = stamp
             return True
 

@@ -40,7 +40,7 @@ class Calls:
 
     def callbacks(self) -> ViewCallbacks:
         return ViewCallbacks(
-            lambda side, f, t, v: self.forces.append((side, f, v)),
+            lambda side, f, t, v, seen: self.forces.append((side, f, v)),
             self.clears.append,
             self.action,
         )

@@ -189,3 +189,14 @@ export function pauseDurations(items) {
 export function cutShortText(n) {
   return n ? `${n} repetition${n === 1 ? "" : "s"} cut short by a stop (kept as evidence, in no result)` : "";
 }
+
+/** Link states in words (the panel's web/words.py says the same). */
+export const LINK_WORDS = { good: "good", degraded: "slow", lost: "LOST", unknown: "measuring" };
+
+/** "therapist (dashboard): good, 42 ms, 0 % lost" for one entry of a frame's `links`. */
+export function linkLine(l) {
+  const who = `${l.role} (${l.channel})`;
+  const word = LINK_WORDS[l.state] || l.state;
+  if (l.rtt_ms === null || l.rtt_ms === undefined) return `${who}: ${word}`;
+  return `${who}: ${word}, ${Math.round(l.rtt_ms)} ms, ${Math.round(100 * l.loss)} % lost`;
+}
