@@ -99,11 +99,6 @@ class Testbed:
             rig, plan, cfg, task, start.residual, record=True, realtime=realtime, live=live, rng=rng
         )
 
-    def prepare(self, task: DesiredMotion, cfg: EpisodeConfig) -> None:
-        """Compute (and cache) the start state of ``task`` under ``cfg`` ahead of time, so
-        the first real-time episode does not begin with a burst of unpaced simulation."""
-        self._start(task, cfg)
-
     def start_approach(self, task: DesiredMotion, cfg: EpisodeConfig) -> Approach | None:
         """The approach to ``task``'s start state under ``cfg``, unstarted, for a caller that
         advances it in batches (unpaced) and then calls :meth:`finish_approach`; None when

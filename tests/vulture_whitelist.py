@@ -104,3 +104,7 @@ _.up_direction
 # server/execution/incidents.py: the link-loss incident (start, end, duration), recorded by the
 # link supervisor of the live service (issue 13) and exercised in tests/server/test_incidents.py.
 _.link_loss
+
+# server/execution/host.py: the fail-safe's hold latency, also logged; read by
+# tests/server/test_control_host.py (the hold within one round in virtual time).
+_.hold_latency

@@ -61,7 +61,7 @@ def _serve(conn: Connection, blocks: list[SharedBlock], parent_pid: int) -> None
     outbox = Outbox(conn)
     host = Host(inbox, outbox.send, blocks, body_ids, parent_pid, Priority().realtime)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, lambda signum, frame: setattr(host, "terminate", True))
+    signal.signal(signal.SIGTERM, lambda _signum, _frame: setattr(host, "terminate", True))
     threading.Thread(target=_receive, args=(conn, inbox), name="orders", daemon=True).start()
     outbox.send(WORKER, Ready(len(body_ids)))
     if host.serve() == "quit":

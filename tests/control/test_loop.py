@@ -150,7 +150,7 @@ def test_the_rig_is_frozen_and_start_states_are_read_only(short) -> None:  # typ
     bed = Testbed()
     with pytest.raises(dataclasses.FrozenInstanceError):
         bed.rig.dt = 0.002  # type: ignore[misc]
-    bed.prepare(short, EpisodeConfig())
+    bed._start(short, EpisodeConfig())  # computes and caches the start state
     (start,) = bed._starts.values()
     assert isinstance(start, StartState)
     with pytest.raises(dataclasses.FrozenInstanceError):
