@@ -101,8 +101,8 @@ class Testbed:
         )
 
     def prepare(self, task: DesiredMotion, cfg: EpisodeConfig) -> None:
-        """Compute (and cache) the start state of ``task`` under ``cfg`` ahead of time, so
-        the first real-time episode does not begin with a burst of unpaced simulation."""
+        """Compute (and cache) the start state of ``task`` under ``cfg`` ahead of time (the
+        study times it apart from the episode)."""
         self._start(task, cfg)
 
     def start_approach(self, task: DesiredMotion, cfg: EpisodeConfig) -> Approach | None:

@@ -117,18 +117,15 @@ def step_bodies(loop: LoopParts) -> Generator[int, int, None]:
                 norm = math.hypot(fx, fy)
                 if norm > F_h:
                     fx, fy = fx * F_h / norm, fy * F_h / norm
-                fx, fy = fx + noise[k][0], fy + noise[k][1]
-                if spastic:
-                    sx, sy = spasticity(vx, vy, patient)
-                    fx, fy = fx + sx, fy + sy
+                sx, sy = spasticity(vx, vy, patient) if spastic else (0.0, 0.0)
+                fx, fy = fx + noise[k][0] + sx, fy + noise[k][1] + sy  # (f + noise) + s
             dx, dy = ax - x, ay - y  # the band: tension only, piecewise linear (band_force)
             length = math.hypot(dx, dy)
             elong = (length - l0) / l0
-            gx = gy = 0.0
+            gx = gy = tx = ty = 0.0
             if elong > 0.0:
                 mag = f100 * elong if elong <= 1.0 else f100 + (f200 - f100) * (elong - 1.0)
                 gx, gy = mag * dx / length, mag * dy / length
-            tx = ty = 0.0
             if busy is not None and busy[k]:
                 hx, hy, _ = handle_t.tolist()
                 tx, ty = therapist_force(k, hx - tbx, hy - tby)

@@ -117,3 +117,7 @@ _.thaw
 # control/link.py: one direction's source indices without the lost share (the tests' view of
 # the link model; the recorder uses realise_lost).
 _.realise
+
+# server/execution/host.py: the fail-safe's hold latency, also logged; read by
+# tests/server/test_control_host.py (the hold within one round in virtual time).
+_.hold_latency

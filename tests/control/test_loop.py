@@ -173,7 +173,7 @@ def test_the_rig_is_frozen_and_start_states_are_read_only(short: DesiredMotion) 
     bed = Testbed()
     with pytest.raises(dataclasses.FrozenInstanceError):
         _assign(bed.rig, "dt", 0.002)
-    bed.prepare(short, EpisodeConfig())
+    bed._start(short, EpisodeConfig())  # computes and caches the start state
     (start,) = bed._starts.values()
     assert isinstance(start, StartState)
     with pytest.raises(dataclasses.FrozenInstanceError):
