@@ -69,6 +69,8 @@ def _attempt(url: str, headers: dict[str, str], first: list[dict[str, Any]]) -> 
                 for message in first:
                     await ws.send(json.dumps(message))
                 reply = json.loads(await asyncio.wait_for(ws.recv(), 10))
+                while reply.get("type") == "ping":  # the link heartbeat comes first at times
+                    reply = json.loads(await asyncio.wait_for(ws.recv(), 10))
                 await asyncio.sleep(0.2)  # let the runner receive the force, if it will
                 return "accepted" if "status" in reply else f"error {reply}"
         except websockets.InvalidStatus as exc:

@@ -170,6 +170,13 @@ def _age(live: LiveServer, session_id: int, days: float) -> None:
         db.commit()
 
 
+def _cli_database(live: LiveServer) -> list[str]:
+    """The CLI options that open the server's own database (SQLite file or PostgreSQL URL)."""
+    settings = live.app.state.settings
+    url = settings.database_url
+    return ["--data-dir", str(settings.data_dir)] + (["--database-url", url] if url else [])
+
+
 def _stored_session(live: LiveServer, client: httpx.Client, patient: int, status: str) -> int:
     """A session with two stored episodes, in ``status``."""
     sid = int(client.post("/api/sessions", json=session_body(patient)).json()["id"])
@@ -192,7 +199,7 @@ def test_prune_removes_old_arrays_only_keeps_metrics_and_says_so_in_exports(
     )
     for sid in (ended, interrupted):
         _age(live, sid, 40)
-    data_dir = ["--data-dir", str(live.app.state.settings.data_dir)]
+    data_dir = _cli_database(live)
     before = client.get(f"/api/sessions/{ended}/metrics").json()
     assert cli(["records", *data_dir, "prune", "--older-than", "30", "--dry-run"]) == 0
     assert "would prune 2 episode record(s) of 1 session(s)" in capsys.readouterr().out
@@ -226,7 +233,7 @@ def test_prune_by_keep_count_keeps_each_patients_newest_records(
     first, second = new_patient(client, "KEEPA"), new_patient(client, "KEEPB")
     older, newer = (_stored_session(live, client, first, "completed") for _ in range(2))
     other = _stored_session(live, client, second, "stopped")
-    data_dir = ["--data-dir", str(live.app.state.settings.data_dir)]
+    data_dir = _cli_database(live)
     assert cli(["records", *data_dir, "prune", "--keep", "2", "--dry-run"]) == 0
     assert "would prune 2 episode record(s) of 1 session(s)" in capsys.readouterr().out
     assert cli(["records", *data_dir, "prune", "--keep", "2"]) == 0
@@ -253,6 +260,6 @@ def test_prune_by_keep_count_keeps_each_patients_newest_records(
 def test_prune_without_a_valid_bound_changes_nothing_and_says_what_works(
     live: LiveServer, capsys: pytest.CaptureFixture[str], options: list[str], message: str
 ) -> None:
-    data_dir = ["--data-dir", str(live.app.state.settings.data_dir)]
+    data_dir = _cli_database(live)
     assert cli(["records", *data_dir, "prune", *options]) == 2
     assert message in capsys.readouterr().err

@@ -61,7 +61,9 @@ class Running:
         return float(np.hypot(*frame.therapist_force)), float(frame.wall_time)
 
     def buffer(self) -> Any:
-        return self.live.runner.drivers[self.sid].block.therapist_input
+        lease = self.live.runner.drivers[self.sid].lease
+        assert lease is not None, "the session holds no worker slot"
+        return lease.block.therapist_input
 
 
 @pytest.fixture(scope="module")
