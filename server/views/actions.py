@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
@@ -34,8 +35,11 @@ def session_callbacks(
     session_factory: sessionmaker[Session],
     max_view_age: float = 1.0,
 ) -> ViewCallbacks:
-    """The callbacks of one session's views; a drag whose estimated view is older than
-    ``max_view_age`` [s] is stale and not applied (``server.links.perceived``)."""
+    """The callbacks of one session's views. A drag's perceived time is the server's estimate
+    (``server.links.perceived``: the frame sent one measured round trip earlier); an estimate
+    older than ``max_view_age`` [s] is no proof that the drag is old (a browser that renders
+    slowly answers its heartbeats late), so that drag is applied at its arrival, uncorrected,
+    never dropped: the drag-liveness guard and the worker's TTL bound it as always."""
 
     def submit_force(
         side: str, force: tuple[float, float], stamp: float, viewer: Viewer, sent: Any
@@ -44,10 +48,9 @@ def session_callbacks(
             log.warning("refused a %s force from %s (%s)", side, viewer.username, viewer.role)
             return
         seen = judge(None, sent, manager.frame(session_id), None, max_view_age)
-        if seen.stale:
-            return  # what they saw is too old: the last force expires by its TTL
+        perceived = math.nan if seen.stale else seen.worker_seen  # NaN: stamped on arrival
         with contextlib.suppress(RunnerError):  # the worker has ended: nothing to push
-            manager.submit_human_input(session_id, side, force, stamp, seen.worker_seen)
+            manager.submit_human_input(session_id, side, force, stamp, perceived)
 
     def clear_force(side: str) -> None:
         manager.clear_human_input(session_id, side)

@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from sqlalchemy.orm import sessionmaker
 
 from control.state import LiveFrame
 from server.db.crud.incidents import IncidentDraft
@@ -23,6 +25,8 @@ from server.links.perceived import judge, parse_echo
 from server.links.supervisor import LinkSupervisor, classify
 from server.runner import LiveState
 from server.settings import Settings
+from server.views.actions import session_callbacks
+from web.identity import Viewer
 from web.liveness import FrameLog, Heartbeat, HeartbeatStats, SentFrame
 from web.words import links_text
 
@@ -231,3 +235,31 @@ def test_the_panel_warns_the_therapist_first_when_their_link_is_lost(tmp_path: P
     text = links_text(links.report(1))
     assert text.startswith("**Your connection is LOST")
     assert "therapist (dashboard): LOST" in text
+
+
+class _Inputs:
+    """The manager seen by a view's callbacks: the newest frame, and what it was given."""
+
+    def __init__(self, latest: LiveFrame) -> None:
+        self.latest, self.inputs = latest, list[tuple[Any, ...]]()
+
+    def frame(self, session_id: int) -> LiveFrame:
+        return self.latest
+
+    def submit_human_input(self, *args: Any) -> None:
+        self.inputs.append(args)
+
+
+@pytest.mark.parametrize(("sent_at", "expected"), [(2.1, 2.1), (0.5, None)])
+def test_a_view_drag_is_applied_even_when_its_estimated_view_is_old(
+    sent_at: float, expected: float | None
+) -> None:
+    """An estimate older than the bound is no proof the drag is old (a slowly rendering
+    browser answers its heartbeats late): applied uncorrected, never dropped."""
+    manager = _Inputs(frame(2.3))
+    callbacks = session_callbacks(1, manager, sessionmaker(), max_view_age=1.0)
+    sent = SentFrame(sent=0.0, iteration=0, episode=1, time=sent_at)
+    callbacks.submit_force("therapist", (12.0, 0.0), 5.0, Viewer(1, "ther", "therapist"), sent)
+    ((_, side, force, stamp, seen),) = manager.inputs
+    assert (side, force, stamp) == ("therapist", (12.0, 0.0), 5.0)
+    assert math.isnan(seen) if expected is None else seen == pytest.approx(expected)
