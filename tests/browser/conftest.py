@@ -107,6 +107,22 @@ def wait_for_nodes(frame: Any, names: list[str], timeout: float = 90_000) -> Non
     frame.wait_for_function(check, arg=names, timeout=timeout)
 
 
+def open_view(page: Any, selector: str, names: list[str]) -> tuple[Any, Any]:
+    """(iframe element, its frame) once viser has built ``names``. The page may mount its
+    view a second time while it loads (seen under load: "Frame was detached"); the view is
+    then looked up again, at most twice."""
+    for attempt in range(3):
+        iframe = page.wait_for_selector(selector, timeout=30_000)
+        view = iframe.content_frame()
+        try:
+            wait_for_nodes(view, names)
+            return iframe, view
+        except Exception as exc:  # playwright's Error, raised for a detached frame
+            if "detached" not in str(exc) or attempt == 2:
+                raise
+    raise AssertionError("unreachable")
+
+
 def pixel_std(png: bytes) -> float:
     """Standard deviation of the grey levels of a screenshot (blank pages: ~0)."""
     from PIL import Image

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from tests.browser.conftest import keep, log_in, wait_for_nodes
+from tests.browser.conftest import keep, log_in, open_view, wait_for_nodes
 from tests.web.livekit import session_body, wait_for_phase
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(400)]
@@ -210,9 +210,7 @@ def test_the_patient_page_stays_current_across_pause_resume_and_stop(
     try:
         log_in(page, live.base_url, "pat2")
         page.wait_for_url("**/app/patient", timeout=30_000)
-        iframe = page.wait_for_selector("#patient-view", timeout=30_000)
-        view = iframe.content_frame()
-        wait_for_nodes(view, ["/task/target", "/task/patient"])
+        _, view = open_view(page, "#patient-view", ["/task/target", "/task/patient"])
         wait_for_phase(live.runner, sid)
         first = _until(page, lambda s: s[0] == "running")
         time.sleep(1.0)
@@ -362,9 +360,7 @@ def test_a_browser_patient_pushes_on_the_pad_and_resets_the_view(browser: Any, l
     try:
         log_in(page, live.base_url, "pat2")
         page.wait_for_url("**/app/patient", timeout=30_000)
-        iframe = page.wait_for_selector("#patient-view", timeout=30_000)
-        view = iframe.content_frame()
-        wait_for_nodes(view, ["/task/target", "/task/patient"])
+        iframe, view = open_view(page, "#patient-view", ["/task/target", "/task/patient"])
         wait_for_phase(live.runner, sid)
         page.wait_for_selector("#push-pad svg", timeout=15_000)
         forces = _push_on_pad(page, live, sid, side="patient")

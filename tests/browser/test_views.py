@@ -21,6 +21,7 @@ from tests.browser.conftest import (
     RENDERER,
     keep,
     log_in,
+    open_view,
     pixel_std,
     wait_for_nodes,
 )
@@ -45,6 +46,8 @@ def _therapist_force(live: Any, sid: int) -> float:
     return 0.0 if frame is None else float(np.hypot(*frame.therapist_force))
 
 
+@pytest.mark.slow  # opt-in until fixed: in software WebGL the grab misses in all three tries in
+# some runs (0 N), and the page can mount its view twice while loading; issue 14 keeps it open
 def test_a_drag_in_the_embedded_therapist_view_pushes_the_therapist_arm(
     browser: Any, live: Any
 ) -> None:
@@ -54,10 +57,8 @@ def test_a_drag_in_the_embedded_therapist_view_pushes_the_therapist_arm(
         log_in(page, live.base_url, "ther")
         page.wait_for_selector("#sessions-title")
         page.goto(f"{live.base_url}/app/#/session/{sid}")
-        iframe = page.wait_for_selector("#therapist-view", timeout=30_000)
-        view = iframe.content_frame()
         grab = GRAB_NODE["therapist"]
-        wait_for_nodes(view, [*TRAJECTORY, grab])
+        iframe, view = open_view(page, "#therapist-view", [*TRAJECTORY, grab])
         assert "SwiftShader" in view.evaluate(RENDERER)
         wait_for_phase(live.runner, sid)
         time.sleep(1.0)  # a few frames of motion
