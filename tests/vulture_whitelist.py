@@ -109,7 +109,7 @@ _.link_loss
 _.link_loss_burst
 _.link_lost
 
-# server/bench/netproxy.py is an identical copy of the tests' proxy (tests/web/netproxy.py);
+# server/bench/netproxy.py, shared by bench link and the delayed-link tests;
 # the bench uses its delay, the tests also freeze and thaw it.
 _.freeze
 _.thaw

@@ -10,9 +10,8 @@ connection lost without a close handshake); ``close`` stops it all.
 
 It runs its own event loop in a daemon thread, so synchronous tests and benchmarks drive it
 (``with DelayProxy(port, delay=0.2, jitter=0.05) as proxy: ... proxy.port``). Measurement
-tooling, never used by the service: the tests' copy is ``tests/web/netproxy.py``, and
-``telerehab bench link`` imports an identical copy, ``server/bench/netproxy.py`` (a test
-keeps the two equal).
+tooling, never used by the service: ``telerehab bench link`` and the delayed-link tests
+(``tests/web/test_delayed_link.py``) share this one proxy.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The live service over a delaying network (issue 13): a TCP proxy (tests/web/netproxy.py,
+"""The live service over a delaying network (issue 13): a TCP proxy (server/bench/netproxy.py,
 delay, jitter, freeze, drop) between raw clients and a real server with a control worker.
 
 * the live socket and the 3D view keep streaming at 200 ms one-way with 50 ms jitter, and
@@ -20,7 +20,6 @@ import contextlib
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,9 +27,9 @@ import pytest
 import websockets
 
 from server.bench.liveclient import LiveClient, live_client, wait_until
+from server.bench.netproxy import DelayProxy
 from server.bench.probe import watch
 from tests.web.livekit import real_server, session_body, wait_for_phase
-from tests.web.netproxy import DelayProxy
 from tests.web.rawclient import CAMERA, answer_heartbeats, connect, encode_client_message, in_thread
 
 pytestmark = pytest.mark.timeout(240)
@@ -248,9 +247,3 @@ def test_the_therapist_link_state_changes_are_reported_and_a_loss_is_recorded(
     newest = losses[-1]
     assert newest["ended_at"] > newest["at"]
     assert newest["duration"] >= 0.5, newest  # the freeze outlasted the lost bound by 0.5 s
-
-
-def test_the_bench_imports_the_same_proxy_as_the_tests() -> None:
-    root = Path(__file__).resolve().parents[2]
-    tests_copy = (root / "tests" / "web" / "netproxy.py").read_text()
-    assert (root / "server" / "bench" / "netproxy.py").read_text() == tests_copy
