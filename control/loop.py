@@ -180,6 +180,7 @@ class EpisodeStepper:
         self._view = self._loop.view(self.status)
         self._bodies = step_bodies(self._loop)
         next(self._bodies)
+        self._held: list[tuple[float, float]] = []  # (t [s], all time held before t [s])
         self.started = time.monotonic()
 
     @property
@@ -207,7 +208,11 @@ class EpisodeStepper:
         assert self._callback is not None
         self.status.step = k
         self._loop.publish_forces(k)
-        self._obey(self._callback(k, self._view), k)
+        began = time.monotonic()
+        command = self._callback(k, self._view)
+        if command == "resync":  # it blocked (a pause)
+            self.note_hold(time.monotonic() - began)
+        self._obey(command, k)
 
     def command(self, command: LiveCommand) -> None:
         """Obey ``command`` now, between batches, as if the last step's callback had
@@ -225,6 +230,12 @@ class EpisodeStepper:
             self.end = min(self.end, k + _hold_steps(self._loop.rig.dt) + 1)
         elif command == "resync":
             self.status.resync = True
+
+    def note_hold(self, seconds: float) -> None:
+        """The run was held for ``seconds`` [s] after its last step (a pause): the samples
+        from the next one on ran that much later (the meta's ``clock_offsets``)."""
+        before = self._held[-1][1] if self._held else 0.0
+        self._held.append((self.steps * self.dt, before + max(0.0, seconds)))
 
     def finish(self, pacer: DeadlinePacer | None) -> LoopOutcome:
         """End the run (``pacer``: the real-time run's, for its counters) and assemble it;
@@ -270,6 +281,7 @@ class EpisodeStepper:
             stopped=self.stopped,
             started_monotonic=self.started,
             ended_monotonic=ended,
+            clock_offsets=tuple(self._held),
         )
 
 

@@ -104,6 +104,9 @@ class EpisodeMeta:
     #: time.monotonic() before the first and after the last step, comparable across processes [s]
     started_monotonic: float = 0.0
     ended_monotonic: float = 0.0
+    #: (episode time t [s], all time held before t [s]) at each hold of a real-time run (a
+    #: pause): a sample at t or later ran at started + t + that held time
+    clock_offsets: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -123,7 +126,7 @@ class EpisodeMeta:
             names = ", ".join(sorted(known))
             raise ValueError(f"unknown meta keys {sorted(unknown)}; known: {names}")
         values = {k: v for k, v in data.items() if k in known}
-        for name in ("corners", "key_points"):
+        for name in ("corners", "key_points", "clock_offsets"):
             if name in values:
                 values[name] = tuple((float(x), float(y)) for x, y in values[name])
         for name in ("key_times", "overrun_histogram_s", "link_lost"):

@@ -197,16 +197,23 @@ class Host:
         block = slot.block
         if not run.holdable or not block.flag("pause"):
             if run.paused:
-                run.paused, run.joined = False, False
+                self._release(run)
             return False
         if block.flag("estop") or block.flag("stop"):
             run.stepper.command("estop" if block.flag("estop") else "stop")
-            run.paused, run.joined = False, False
+            self._release(run)
             return False
         if not run.paused:
-            run.paused = True
+            run.paused, run.paused_at = True, self.now()
             block.write_phase("paused", run.order.iteration, run.order.episode)
         return True
+
+    def _release(self, run: Run) -> None:
+        """The run goes on after a hold: the samples from here ran later by the time held,
+        and its pacer joins the round's deadline again."""
+        if run.paused:
+            run.stepper.note_hold(self.now() - run.paused_at)
+        run.paused, run.joined = False, False
 
     # ------------------------------------------------------------------ the slack
     def _slice(self) -> bool:

@@ -45,8 +45,19 @@ def wall_start(started_monotonic: float) -> datetime:
     return utcnow() - timedelta(seconds=max(0.0, time.monotonic() - started_monotonic))
 
 
+def wall_time(start: datetime, t: float, offsets: tuple[tuple[float, float], ...]) -> datetime:
+    """Wall time (UTC) of an episode's sample at ``t`` [s] from the episode's ``start``: a
+    pause holds the loop, so the samples after it ran later by the held time
+    (:attr:`EpisodeMeta.clock_offsets`)."""
+    held = 0.0
+    for since, offset in offsets:
+        if t >= since:
+            held = offset
+    return start + timedelta(seconds=t + held)
+
+
 def _at_limit(
-    mask: np.ndarray, t: np.ndarray, start: datetime, where: tuple[int, int]
+    mask: np.ndarray, t: np.ndarray, meta: EpisodeMeta, start: datetime, where: tuple[int, int]
 ) -> dict[str, Any] | None:
     hits = np.flatnonzero(mask)
     if hits.size == 0:
@@ -54,8 +65,8 @@ def _at_limit(
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.001
     first, last = float(t[hits[0]]), float(t[hits[-1]])
     return {
-        "at": start + timedelta(seconds=first),
-        "ended_at": start + timedelta(seconds=last),
+        "at": wall_time(start, first, meta.clock_offsets),
+        "ended_at": wall_time(start, last, meta.clock_offsets),
         "session_time": first,
         "duration": float(hits.size * dt),
         "iteration": where[0],
@@ -64,10 +75,15 @@ def _at_limit(
 
 
 def _human(
-    arrays: dict[str, np.ndarray], limit: float, side: str, start: datetime, where: tuple[int, int]
+    arrays: dict[str, np.ndarray],
+    limit: float,
+    side: str,
+    meta: EpisodeMeta,
+    where: tuple[int, int],
 ) -> IncidentDraft | None:
     force = np.linalg.norm(np.asarray(arrays[f"{side}_force"])[:, :2], axis=1)
-    span = _at_limit(force >= limit * AT_LIMIT, arrays["t"], start, where)
+    start = wall_start(meta.started_monotonic)
+    span = _at_limit(force >= limit * AT_LIMIT, arrays["t"], meta, start, where)
     if span is None:
         return None
     message = (
@@ -79,10 +95,11 @@ def _human(
 
 
 def _corrective(
-    arrays: dict[str, np.ndarray], cap: float, start: datetime, where: tuple[int, int]
+    arrays: dict[str, np.ndarray], cap: float, meta: EpisodeMeta, where: tuple[int, int]
 ) -> IncidentDraft | None:
     axes = np.abs(np.asarray(arrays["corrective_force"])[:, :2])
-    span = _at_limit(np.any(axes >= cap * AT_LIMIT, axis=1), arrays["t"], start, where)
+    start = wall_start(meta.started_monotonic)
+    span = _at_limit(np.any(axes >= cap * AT_LIMIT, axis=1), arrays["t"], meta, start, where)
     if span is None:
         return None
     message = (
@@ -101,15 +118,14 @@ def safety_incidents(
     browser_sides: BrowserSides,
 ) -> list[IncidentDraft]:
     """The safety-limit incidents of one episode (``where`` = (iteration, episode))."""
-    start = wall_start(meta.started_monotonic)
     found: list[IncidentDraft | None] = []
     for side, browser in (
         ("patient", browser_sides.patient),
         ("therapist", browser_sides.therapist),
     ):
         if browser:
-            found.append(_human(arrays, limits.human_force, side, start, where))
-    found.append(_corrective(arrays, limits.corrective_force, start, where))
+            found.append(_human(arrays, limits.human_force, side, meta, where))
+    found.append(_corrective(arrays, limits.corrective_force, meta, where))
     return [f for f in found if f is not None]
 
 

@@ -41,6 +41,7 @@ class Run:
     then: Prepare | RunEpisode | None = None  # the order to carry on with after the approach
     joined: bool = False  # the pacer runs on the round's deadline (False: join at next batch)
     paused: bool = False  # held between batches (its phase "paused" is published)
+    paused_at: float = 0.0  # the host clock's time when the hold began [s]
 
     @property
     def realtime(self) -> bool:

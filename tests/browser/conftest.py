@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import io
 import shutil
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,8 @@ ARGS = [
 ]
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
 PASSWORD = "correct-horse-battery"
+POLL = 200  # [ms] polling interval of in-page waits (not animation frames: they stall)
+TIMELINES: dict[int, list[str]] = {}  # id(page) -> what it received since log_in
 VISER_READY = "() => !!window.__viserMutable && !document.body.innerText.includes('Connecting')"
 
 # Screen position of a scene node: its world origin through the client's camera
@@ -93,26 +96,64 @@ def live(browser: Any, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any
 
 
 def log_in(page: Any, base: str, username: str) -> None:
-    """Use the log-in form of the dashboard (sets the httpOnly session cookie)."""
+    """Use the log-in form of the dashboard (sets the httpOnly session cookie). The page
+    keeps a timeline of its API answers from here (``timeline(page)``, for failures)."""
+    began, seen = time.monotonic(), []
+    page.on(
+        "response",
+        lambda r: seen.append(
+            f"{time.monotonic() - began:.1f}s {r.status} {r.url.split('/', 3)[-1]}"
+        ),
+    )
+    page.on("console", lambda m: seen.append(f"{time.monotonic() - began:.1f}s console {m.text}"))
+    TIMELINES[id(page)] = seen
     page.goto(f"{base}/app/")
     page.fill("#username", username)
     page.fill("#password", PASSWORD)
     page.click("form.login button[type=submit]")
 
 
+def timeline(page: Any) -> str:
+    """The page's API answers and console lines since ``log_in``, newest last."""
+    return "\n".join(line for line in TIMELINES.get(id(page), []) if "/static/" not in line)
+
+
 def wait_for_nodes(frame: Any, names: list[str], timeout: float = 90_000) -> None:
     """Until viser's client is connected and has built the named scene nodes."""
-    frame.wait_for_function(VISER_READY, timeout=timeout)
+    frame.wait_for_function(VISER_READY, timeout=timeout, polling=POLL)
     check = "(names) => names.every((n) => !!window.__viserMutable.nodeRefFromName[n])"
-    frame.wait_for_function(check, arg=names, timeout=timeout)
+    frame.wait_for_function(check, arg=names, timeout=timeout, polling=POLL)
+
+
+def wait_for_element(page: Any, selector: str, timeout: float = 30.0) -> Any:
+    """The first element matching ``selector`` once it is laid out (a non-empty box).
+
+    Polled from here rather than with ``page.wait_for_selector``, whose checks run on the
+    page's animation frames: while software WebGL renders an embedded 3D view on a loaded
+    machine, those frames can stall for many seconds (an iframe that was on the page from
+    the first second was reported missing after 30 s)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        element = page.query_selector(selector)
+        box = element.bounding_box() if element is not None else None
+        if box is not None and box["width"] > 0 and box["height"] > 0:
+            return element
+        if time.monotonic() > deadline:
+            keep("missing_element.png", page.screenshot(full_page=True))
+            shown = page.inner_text("body")[:1500]
+            raise AssertionError(
+                f"no {selector} on {page.url} after {timeout:g} s; the page shows: {shown}\n"
+                f"its timeline: {timeline(page)}"
+            )
+        time.sleep(0.2)
 
 
 def open_view(page: Any, selector: str, names: list[str]) -> tuple[Any, Any]:
-    """(iframe element, its frame) once viser has built ``names``. The page may mount its
-    view a second time while it loads (seen under load: "Frame was detached"); the view is
-    then looked up again, at most twice."""
+    """(iframe element, its frame) once viser has built ``names``. Should the page mount its
+    view a second time while it loads ("Frame was detached"), the view is looked up again,
+    at most twice."""
     for attempt in range(3):
-        iframe = page.wait_for_selector(selector, timeout=30_000)
+        iframe = wait_for_element(page, selector)
         view = iframe.content_frame()
         try:
             wait_for_nodes(view, names)

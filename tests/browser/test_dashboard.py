@@ -108,3 +108,36 @@ def _watch_until_completed(page: Any, timeout: float = 180.0) -> list[str]:
             raise AssertionError(f"session ended {status}: {page.inner_text('main')[:400]}")
         time.sleep(0.5)
     raise AssertionError(f"session did not complete in {timeout} s; statuses seen {seen}")
+
+
+def test_leaving_the_sessions_list_while_it_loads_stops_its_polling(
+    browser: Any, live: Any
+) -> None:
+    """A route change while the previous view is still opening must clean that view up: the
+    sessions list left during its first (slow) load kept polling every 2 s, and its late
+    draw could replace the new page."""
+    page = browser.new_page(viewport={"width": 1024, "height": 700})
+    listed: list[float] = []
+
+    def slow_list(route: Any) -> None:
+        listed.append(time.monotonic())
+        time.sleep(1.5)  # the list answers late: the route changes meanwhile
+        route.continue_()
+
+    try:
+        log_in(page, live.base_url, "ther")
+        page.wait_for_selector("#sessions-title")
+        page.route("**/api/sessions?limit=*", slow_list)
+        page.goto(f"{live.base_url}/app/#/sessions?status=completed")
+        page.wait_for_selector("#sessions-title")
+        page.goto(f"{live.base_url}/app/#/patients")  # while the list still waits
+        page.wait_for_selector("#patient-code", timeout=20_000)
+        time.sleep(2.0)  # let the superseded list finish opening
+        left = time.monotonic()
+        time.sleep(5.0)  # two and a half polling periods
+        late = [t for t in listed if t > left]
+        assert late == [], f"the left sessions list still polled {len(late)} times"
+        assert page.locator("#patient-code").count() == 1  # the patients page stayed
+        assert page.locator("#sessions-title").count() == 0
+    finally:
+        page.close()

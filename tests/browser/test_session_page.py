@@ -117,7 +117,9 @@ def _push_on_pad(page: Any, live: Any, sid: int, side: str = "therapist") -> lis
 def test_the_session_page_shows_the_push_the_corrections_and_stops_at_once(
     browser: Any, live: Any
 ) -> None:
-    sid = _start(live, "P-1", therapist={"kind": "browser"}, task=TASK, iterations=2, episodes=2)
+    # three blocks: under load the first block's update can take long, and the test
+    # still needs a running session after it
+    sid = _start(live, "P-1", therapist={"kind": "browser"}, task=TASK, iterations=3, episodes=2)
     page = _therapist_page(browser, live)
     try:
         page.goto(f"{live.base_url}/app/#/session/{sid}")
@@ -203,7 +205,7 @@ def _blue_ring(page: Any, view: Any) -> int:
 def test_the_patient_page_stays_current_across_pause_resume_and_stop(
     browser: Any, live: Any
 ) -> None:
-    sid = _start(live, "P-2", task=TASK, iterations=1, episodes=3)
+    sid = _start(live, "P-2", task=TASK, iterations=1, episodes=6)  # it is stopped before
     ther = live.as_user("ther")
     context = browser.new_context(viewport={"width": 1024, "height": 760})
     page = context.new_page()
@@ -321,7 +323,13 @@ def test_a_pause_and_an_e_stop_are_listed_on_the_session_page_the_list_and_the_r
         kinds = page.eval_on_selector_all(
             "#report-events tr[data-kind]", "rs => rs.map(r => r.dataset.kind)"
         )
-        assert kinds[:2] == ["pause", "estop"], kinds
+        people = [
+            k for k in kinds if k != "safety_limit"
+        ]  # the worker's limits, if any, interleave
+        assert people[:2] == ["pause", "estop"], kinds
+        items = live.as_user("ther").get(f"/api/sessions/{sid}/incidents").json()["items"]
+        by_time = [i["kind"] for i in sorted(items, key=lambda i: i["at"])]
+        assert kinds == by_time, (kinds, items)  # in the order they happened
         events = page.inner_text("#report-events")
         assert events.count("ther (therapist)") >= 2
         assert "EMERGENCY STOP" in events

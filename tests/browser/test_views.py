@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from tests.browser.conftest import (
+    POLL,
     PROJECT,
     RENDERER,
     keep,
@@ -124,7 +125,7 @@ def _advanced_shows_the_research_layers(view: Any) -> None:
     """x_r (and the model layers) are hidden until the panel's Advanced box is ticked."""
     assert view.evaluate(VISIBLE, "/task/reference") is False
     view.get_by_text("Advanced (research layers)").click()
-    view.wait_for_function(f"() => ({VISIBLE})('/task/reference')", timeout=20_000)
+    view.wait_for_function(f"() => ({VISIBLE})('/task/reference')", timeout=20_000, polling=POLL)
 
 
 def _reset_view_undoes_a_camera_drag(page: Any, iframe: Any, view: Any) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import time
 from typing import Literal
 
 import numpy as np
@@ -223,6 +224,28 @@ def test_real_time_runs_are_paced_once_per_batch_and_a_resync_re_anchors(
     assert clock.now == pytest.approx(5.0 + (4001 - 20) * stepper.dt, abs=1e-9)
     assert outcome.meta.realtime
     assert outcome.meta.torque_rate_limit_active
+
+
+def test_a_pause_that_held_a_real_time_run_is_in_its_clock_offsets(
+    short: DesiredMotion,
+) -> None:
+    """The samples after a pause ran later by the time it held the loop: the record says
+    where and by how much, so a limit reached after it is dated after it."""
+
+    def pause_then_stop(k: int, _view: LiveView) -> Literal["resync", "stop"] | None:
+        if k == 300:
+            time.sleep(0.4)  # the callback blocked (a pause)
+            return "resync"
+        return "stop" if k == 600 else None
+
+    cfg = EpisodeConfig(seed=0)
+    stepper = Testbed(cfg).start_episode(short, cfg, realtime=True, live=LiveLink(pause_then_stop))
+    outcome = run_loop(stepper)
+    ((since, offset),) = outcome.meta.clock_offsets
+    assert since == pytest.approx(0.301)  # after step 300
+    assert 0.4 <= offset < 0.45, offset  # the time the callback held the loop
+    unpaused = Testbed(cfg).run_episode(short, cfg)
+    assert unpaused.meta.clock_offsets == ()
 
 
 def test_the_inline_band_equals_the_reference_band_force(short: DesiredMotion) -> None:

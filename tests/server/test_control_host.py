@@ -172,6 +172,10 @@ def test_a_paused_session_is_held_without_holding_back_the_other(worker: Worker)
         assert isinstance(record, EpisodeDone)
         for name, column in _alone(order).items():  # a pause changes nothing but time
             np.testing.assert_array_equal(record.arrays[name], column, err_msg=name)
+    ((since, held),) = answers[0].meta.clock_offsets  # when and how long it was held
+    assert 0.9 < since < 1.1
+    assert held == pytest.approx(2.0, abs=2 * BATCH * 0.001)
+    assert answers[1].meta.clock_offsets == ()
 
 
 def test_a_session_whose_episode_raises_faults_alone(

@@ -21,7 +21,14 @@ function route() {
   return { name: name || "sessions", id, params: new URLSearchParams(query || "") };
 }
 
-async function render() {
+// One view at a time: a view is async (it fetches before it returns its clean-up), so a
+// route change while one is still opening waits for it, cleans it up and opens only the
+// latest route. Without this the superseded view kept its timers and sockets, and its late
+// first draw could replace the new view's page (the 3D view then mounted twice).
+let rendering = null; // the render in progress
+let again = false; // the route changed while rendering
+
+async function renderOnce() {
   if (cleanup) cleanup();
   cleanup = null;
   banner(null);
@@ -38,6 +45,24 @@ async function render() {
     mount(main, h("div", { class: "card" }, h("h2", {}, "Something went wrong"), h("p", { class: "error-text" }, err.message)));
   }
   main.focus({ preventScroll: true });
+}
+
+async function render() {
+  if (rendering) {
+    again = true;
+    return rendering;
+  }
+  rendering = (async () => {
+    do {
+      again = false;
+      await renderOnce();
+    } while (again);
+  })();
+  try {
+    await rendering;
+  } finally {
+    rendering = null;
+  }
 }
 
 // ------------------------------------------------------------------ start
