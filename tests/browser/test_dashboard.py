@@ -132,9 +132,9 @@ def test_leaving_the_sessions_list_while_it_loads_stops_its_polling(
         page.wait_for_selector("#sessions-title")
         page.goto(f"{live.base_url}/app/#/patients")  # while the list still waits
         page.wait_for_selector("#patient-code", timeout=20_000)
-        time.sleep(2.0)  # let the superseded list finish opening
+        page.wait_for_timeout(2_000)  # the superseded list finishes opening (events pumped)
         left = time.monotonic()
-        time.sleep(5.0)  # two and a half polling periods
+        page.wait_for_timeout(5_000)  # two and a half polling periods
         late = [t for t in listed if t > left]
         assert late == [], f"the left sessions list still polled {len(late)} times"
         assert page.locator("#patient-code").count() == 1  # the patients page stayed
