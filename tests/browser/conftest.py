@@ -164,6 +164,22 @@ def open_view(page: Any, selector: str, names: list[str]) -> tuple[Any, Any]:
     raise AssertionError("unreachable")
 
 
+def node_on_screen(page: Any, iframe: Any, view: Any, name: str) -> tuple[float, float]:
+    """Page coordinates of scene node ``name`` in the embedded view ``iframe``, after
+    scrolling the page so that it sits mid-screen. A press outside the viewport reaches
+    nothing: at 1280 x 800 the session page's view starts 586 px down and the handle was
+    drawn below the bottom edge (every grab "missed" with 0 N)."""
+    box = iframe.bounding_box()
+    x, y = view.evaluate(PROJECT, name)
+    offset = box["y"] + y - page.viewport_size["height"] / 2
+    if abs(offset) > 50:
+        page.evaluate("(dy) => window.scrollBy(0, dy)", offset)
+        time.sleep(0.3)  # a frame or two at the new scroll position
+        box = iframe.bounding_box()
+        x, y = view.evaluate(PROJECT, name)
+    return box["x"] + x, box["y"] + y
+
+
 def pixel_std(png: bytes) -> float:
     """Standard deviation of the grey levels of a screenshot (blank pages: ~0)."""
     from PIL import Image

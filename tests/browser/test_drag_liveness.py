@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from tests.browser.conftest import PROJECT, log_in, wait_for_nodes
+from tests.browser.conftest import log_in, node_on_screen, wait_for_nodes
 from tests.web.livekit import session_body, wait_for_phase
 from web.views import GRAB_NODE
 
@@ -30,9 +30,7 @@ def _force(live: Any, sid: int) -> float:
 
 
 def _press_and_pull(page: Any, iframe: Any, view: Any, live: Any, sid: int) -> bool:
-    box = iframe.bounding_box()
-    x, y = view.evaluate(PROJECT, GRAB_NODE["therapist"])
-    x, y = box["x"] + x, box["y"] + y
+    x, y = node_on_screen(page, iframe, view, GRAB_NODE["therapist"])
     page.mouse.move(x, y)
     page.mouse.down()
     for k in range(1, 16):  # the pull of tests/browser/test_views.py, until it pushes

@@ -18,10 +18,10 @@ import pytest
 
 from tests.browser.conftest import (
     POLL,
-    PROJECT,
     RENDERER,
     keep,
     log_in,
+    node_on_screen,
     open_view,
     pixel_std,
     wait_for_nodes,
@@ -47,8 +47,6 @@ def _therapist_force(live: Any, sid: int) -> float:
     return 0.0 if frame is None else float(np.hypot(*frame.therapist_force))
 
 
-@pytest.mark.slow  # opt-in until fixed: in software WebGL the grab misses in all three tries in
-# some runs (0 N), and the page can mount its view twice while loading; issue 14 keeps it open
 def test_a_drag_in_the_embedded_therapist_view_pushes_the_therapist_arm(
     browser: Any, live: Any
 ) -> None:
@@ -98,9 +96,7 @@ def _drag(
 
 
 def _pull(page: Any, iframe: Any, view: Any, grab: str, live: Any, sid: int) -> list[float]:
-    box = iframe.bounding_box()
-    x, y = view.evaluate(PROJECT, grab)
-    x, y = box["x"] + x, box["y"] + y
+    x, y = node_on_screen(page, iframe, view, grab)
     page.mouse.move(x, y)
     page.mouse.down()
     during = []
@@ -128,27 +124,41 @@ def _advanced_shows_the_research_layers(view: Any) -> None:
     view.wait_for_function(f"() => ({VISIBLE})('/task/reference')", timeout=20_000, polling=POLL)
 
 
-def _reset_view_undoes_a_camera_drag(page: Any, iframe: Any, view: Any) -> None:
-    """A press that misses the handle rotates the camera; Reset view brings it back."""
-    start = np.array(view.evaluate(CAMERA))
-    box = iframe.bounding_box()
-    x, y = box["x"] + 0.15 * box["width"], box["y"] + 0.85 * box["height"]  # floor, no handle
-    page.mouse.move(x, y)
-    page.mouse.down()
-    page.mouse.move(x + 120, y - 40, steps=6)
-    page.mouse.up()
-    time.sleep(1.0)
-    moved = np.array(view.evaluate(CAMERA))
-    assert np.linalg.norm(moved - start) > 0.05, "the drag did not move the camera"
+def _camera_after_reset(page: Any, view: Any) -> np.ndarray:
+    """Press the page's Reset view; the camera once it has settled there."""
     page.click("#reset-view")
+    seen = np.array(view.evaluate(CAMERA))
     deadline = time.monotonic() + 20.0
     while time.monotonic() < deadline:
-        if np.linalg.norm(np.array(view.evaluate(CAMERA)) - start) < 0.02:
-            break
         time.sleep(0.3)
-    back = np.array(view.evaluate(CAMERA))
+        now = np.array(view.evaluate(CAMERA))
+        if np.linalg.norm(now - seen) < 1e-4:
+            return now
+        seen = now
+    raise AssertionError(f"the camera did not settle after Reset view (last at {seen})")
+
+
+def _reset_view_undoes_a_camera_drag(page: Any, iframe: Any, view: Any) -> None:
+    """A press that misses the handle rotates the camera; Reset view brings it back (to
+    where Reset view puts it: a missed grab may have turned the camera before)."""
+    home = _camera_after_reset(page, view)
+    moved = home
+    for corner in (0.15, 0.3, 0.45):  # a press can land while a frame is still drawn: retry
+        box = iframe.bounding_box()
+        bottom = min(box["y"] + box["height"], page.viewport_size["height"])  # visible part
+        x, y = box["x"] + corner * box["width"], bottom - 40  # the floor, no handle
+        page.mouse.move(x, y)
+        page.mouse.down()
+        page.mouse.move(x + 120, y - 40, steps=6)
+        page.mouse.up()
+        time.sleep(1.0)
+        moved = np.array(view.evaluate(CAMERA))
+        if np.linalg.norm(moved - home) > 0.05:
+            break
+    assert np.linalg.norm(moved - home) > 0.05, "the drag did not move the camera"
+    back = _camera_after_reset(page, view)
     keep("therapist_view_reset.png", iframe.screenshot())
-    assert np.linalg.norm(back - start) < 0.02, f"camera at {back}, started at {start}"
+    assert np.linalg.norm(back - home) < 0.02, f"camera at {back}, Reset view put it at {home}"
 
 
 def _stored_peak_after(live: Any, sid: int, first: int, timeout: float = 60.0) -> float:
