@@ -14,6 +14,7 @@ The service runs in this process on an embedded SQLite database in a temporary f
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import os
 import statistics
@@ -29,6 +30,7 @@ from typing import Any
 import httpx
 
 from control.record import EpisodeMeta
+from server.bench import cpu
 from server.bench.local import login, start_realtime_session, wait_for_episode
 
 PASSWORD = "bench-password-123"
@@ -141,10 +143,12 @@ def _one_load(client: httpx.Client, app: Any, patient: int, n: int) -> dict[str,
         sids.append(sid)
     _wait_workers(app, sids)
     spread = [w["sessions"] for w in app.state.runner.workers().get("realtime", [])]
+    released, cpu_before = time.monotonic(), cpu.sample(os.getpid())
     for sid in sids:
         client.post(f"/api/sessions/{sid}/resume").raise_for_status()
     while any(client.get(f"/api/sessions/{s}").json()["status"] == "running" for s in sids):
         time.sleep(0.5)
+    used = cpu.share(cpu_before, cpu.sample(os.getpid()), time.monotonic() - released)
     row = _overruns(client, sids)
     row.update(
         sessions=n,
@@ -152,6 +156,7 @@ def _one_load(client: httpx.Client, app: Any, patient: int, n: int) -> dict[str,
         load_1min_before=round(load_before, 2),
         load_1min_after=round(os.getloadavg()[0], 2),
         sessions_per_worker=spread,
+        cpu_cores=dataclasses.asdict(used),
     )
     return row
 
@@ -207,7 +212,7 @@ def format_sessions_benchmark(r: dict[str, Any]) -> str:
             f" completed {row['completed']}, all {row['sessions']} episodes overlapped for"
             f" {row['all_running_together_s']} s, wall {row['wall_s']} s, load (1 min)"
             f" {row['load_1min_before']} -> {row['load_1min_after']}, sessions per worker"
-            f" {row['sessions_per_worker']}"
+            f" {row['sessions_per_worker']}, {cpu.CpuShare(**row['cpu_cores']).words()}"
         )
     lines.append(
         "  largest count with <= 1 % overruns: every episode "

@@ -22,6 +22,7 @@ two orders of magnitude above these bounds.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import os
 import socket
 import statistics
@@ -39,6 +40,8 @@ from typing import Any
 import httpx
 import numpy as np
 
+from server.bench import cpu
+from server.bench.cpu import process_tree
 from server.bench.local import login, start_realtime_session
 
 USER, PASSWORD = "soak", "bench-soak-password"
@@ -67,12 +70,21 @@ class Lanes:
 
     current: list[int | None]
     ended: list[tuple[float, float, str]] = field(default_factory=list)  # (t, fraction, status)
+    #: when each running session was started (time.monotonic(), comparable with the
+    #: workers' episode clocks) and, per ended session, (to its episode, after it) [s]
+    started: dict[int, float] = field(default_factory=dict)
+    spans: list[tuple[float, float]] = field(default_factory=list)
     lock: threading.Lock = field(default_factory=threading.Lock)
     stop: threading.Event = field(default_factory=threading.Event)
 
     def take_ended(self) -> list[tuple[float, float, str]]:
         with self.lock:
             out, self.ended = self.ended, []
+        return out
+
+    def take_spans(self) -> list[tuple[float, float]]:
+        with self.lock:
+            out, self.spans = self.spans, []
         return out
 
 
@@ -84,6 +96,9 @@ class ClientCounts:
     messages: int = 0
     errors: int = 0
     closed: dict[str, int] = field(default_factory=dict)  # "kind code" -> closes by the server
+    #: "kind why" -> failed connections: an HTTP refusal of the handshake (its status), a
+    #: timeout or a socket error
+    refused: dict[str, int] = field(default_factory=dict)
 
 
 def growth_per_minute(times: Sequence[float], values: Sequence[float]) -> float:
@@ -171,25 +186,10 @@ def _wait_up(server: subprocess.Popen[bytes], base: str, timeout: float = 120.0)
 
 
 # --------------------------------------------------------------------------- measurements
-def _tree(pid: int) -> list[int]:
-    """``pid`` and its child processes (the control workers)."""
-    found = [pid]
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-        except OSError:
-            continue
-        if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-            found.append(int(entry.name))
-    return found
-
-
 def _fds_and_rss(pid: int) -> tuple[int, float]:
     """Open descriptors and resident memory [MB] of ``pid`` and its children."""
     fds, rss_kb = 0, 0
-    for proc in _tree(pid):
+    for proc in process_tree(pid):
         try:
             fds += len(os.listdir(f"/proc/{proc}/fd"))
             status = Path(f"/proc/{proc}/status").read_text()
@@ -217,7 +217,9 @@ def _drive_lanes(base: str, lanes: Lanes, poll: float = 1.0) -> None:
         while not lanes.stop.is_set():
             for lane, sid in enumerate(lanes.current):
                 if sid is None or _ended(client, sid, lanes):
-                    lanes.current[lane] = _start(client, patient)
+                    lanes.current[lane] = new = _start(client, patient)
+                    if new is not None:
+                        lanes.started[new] = time.monotonic()
             lanes.stop.wait(poll)
 
 
@@ -238,10 +240,15 @@ def _ended(client: httpx.Client, sid: int, lanes: Lanes) -> bool:
         status = f"{status} ({session.get('status_reason_code')})"
     iterations = client.get(f"/api/sessions/{sid}/metrics").json()["iterations"]
     now = time.monotonic()
+    started = lanes.started.pop(sid, None)
     with lanes.lock:
         for ep in (e for it in iterations for e in it["episodes"]):
-            overruns = (ep.get("metrics") or {}).get("meta", {}).get("overruns", 0)
+            meta = (ep.get("metrics") or {}).get("meta", {})
+            overruns = meta.get("overruns", 0)
             lanes.ended.append((now, overruns / max(ep["n_samples"], 1), status))
+            if started is not None and meta.get("started_monotonic", 0.0) > 0.0:
+                to_episode = meta["started_monotonic"] - started
+                lanes.spans.append((to_episode, now - meta.get("ended_monotonic", now)))
         if not iterations or not any(it["episodes"] for it in iterations):
             lanes.ended.append((now, 0.0, status))  # ended without a stored episode
     return True
@@ -298,8 +305,17 @@ async def _watch_session(
     except websockets.ConnectionClosed as exc:  # e.g. the session ended
         key = f"{'live' if '/live' in url else 'view'} {exc.rcvd.code if exc.rcvd else None}"
         counts.closed[key] = counts.closed.get(key, 0) + 1
-    except (OSError, TimeoutError, websockets.InvalidHandshake):
+    except (OSError, TimeoutError, websockets.InvalidHandshake) as exc:
         counts.errors += 1
+        key = f"{'live' if '/live' in url else 'view'} {_refusal(exc)}"
+        counts.refused[key] = counts.refused.get(key, 0) + 1
+
+
+def _refusal(exc: BaseException) -> str:
+    """Why a connection failed, in a word: the handshake's HTTP status, or the error."""
+    response = getattr(exc, "response", None)
+    status = getattr(response, "status_code", None)
+    return f"HTTP {status}" if status is not None else type(exc).__name__
 
 
 async def _receive(ws: Any, done: Callable[[], bool], counts: ClientCounts) -> None:
@@ -340,7 +356,12 @@ def run_soak(
                 thread.join(60)
         load = os.getloadavg()
     result: dict[str, Any] = {"minutes": minutes, "lanes": lanes, "clients": clients}
-    result.update(interval_s=interval, rows=rows, server_closes=dict(counts.closed))
+    result.update(
+        interval_s=interval,
+        rows=rows,
+        server_closes=dict(counts.closed),
+        client_refusals=dict(counts.refused),
+    )
     result.update(verdict(rows))
     return {**result, "load_1_5_15": [round(x, 2) for x in load]}
 
@@ -355,9 +376,12 @@ def _sample(
     report: Callable[[dict[str, Any]], None] | None,
 ) -> list[dict[str, Any]]:
     start, rows, seen = time.monotonic(), [], ClientCounts()
+    before = cpu.sample(pid)
     for k in range(1, max(1, round(seconds / interval)) + 1):  # whole rows only
         time.sleep(max(0.0, start + k * interval - time.monotonic()))
-        ended = lanes.take_ended()
+        now = cpu.sample(pid)
+        used, before = cpu.share(before, now, interval), now
+        ended, spans = lanes.take_ended(), lanes.take_spans()
         fractions = [f for _, f, _ in ended]
         fds, rss = _fds_and_rss(pid)
         row = {
@@ -374,12 +398,19 @@ def _sample(
             "messages": counts.messages - seen.messages,
             "client_errors": counts.errors - seen.errors,
             "load_1min": round(os.getloadavg()[0], 2),
+            "cpu_cores": dataclasses.asdict(used),
+            "to_episode_s": _median([a for a, _ in spans]),
+            "after_episode_s": _median([b for _, b in spans]),
         }
         seen = ClientCounts(counts.connects, counts.messages, counts.errors)
         rows.append(row)
         if report is not None:
             report(row)
     return rows
+
+
+def _median(values: list[float]) -> float | None:
+    return round(statistics.median(values), 1) if values else None
 
 
 def format_row(row: dict[str, Any]) -> str:
@@ -389,7 +420,10 @@ def format_row(row: dict[str, Any]) -> str:
         f" overruns mean {row['overrun_mean_pct']:.3f} %"
         f" worst {row['overrun_worst_pct']:.3f} %, FDs {row['fds']}, RSS {row['rss_mb']:.0f} MB,"
         f" /api/health {row['health_ms']:.1f} ms, clients: {row['connects']} connects,"
-        f" {row['messages']} messages, {row['client_errors']} errors; load {row['load_1min']}"
+        f" {row['messages']} messages, {row['client_errors']} errors; load {row['load_1min']},"
+        f" {cpu.CpuShare(**row['cpu_cores']).words()}; a session's start to its episode"
+        f" {row['to_episode_s']} s, the episode's end to the session's end seen"
+        f" {row['after_episode_s']} s (medians)"
     )
 
 
@@ -405,6 +439,7 @@ def format_soak(result: dict[str, Any]) -> str:
         f"back, {result['clients']} live/view clients, {len(result['rows'])} rows of "
         f"{result['interval_s']} s (printed above)",
         f"  closed by the server (client kind, code): {result['server_closes']}",
+        f"  failed connections (client kind, why): {result['client_refusals']}",
         "  growth per minute over the second half (limit): "
         + ", ".join(f"{k} {growth[k]:+.3f} ({limits[k]})" for k in growth),
         f"  verdict: {passed[result['passed']]}"

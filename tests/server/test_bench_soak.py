@@ -75,3 +75,8 @@ def test_soak_drives_a_real_server_with_sessions_and_clients(
     assert sum(r["messages"] for r in rows) > 100  # ... and received the streams
     assert sum(r["client_errors"] for r in rows) == 0
     assert all(r["fds"] > 0 and r["rss_mb"] > 0 and r["health_ms"] > 0 for r in rows)
+    assert all(r["cpu_cores"]["ours"] > 0.0 for r in rows)  # the server and its workers
+    spans = [r["to_episode_s"] for r in rows if r["to_episode_s"] is not None]
+    assert spans  # start -> episode, as measured
+    assert all(0.0 < s < 60.0 for s in spans)
+    assert result["client_refusals"] == {}

@@ -1,0 +1,64 @@
+"""The real-time benchmarks' CPU accounting (server/bench/cpu.py): whose cores a window
+used, so that an overrun burst during a foreign job is told apart from a capacity limit."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from server.bench import cpu
+
+#: 0.6 s of CPU in one line: a loop until the process's own CPU clock has advanced that much
+BURN = (
+    "import time; t = time.process_time(); "
+    "[0 for _ in iter(lambda: time.process_time() - t < 0.6, False)]"
+)
+needs_proc = pytest.mark.skipif(not os.path.exists("/proc/stat"), reason="needs Linux /proc")
+
+
+def test_the_shares_split_the_machines_busy_time_into_ours_and_others() -> None:
+    before = cpu.CpuSample(busy=100.0, steal=1.0, ours=10.0)
+    after = cpu.CpuSample(busy=103.0, steal=1.5, ours=11.0)
+    used = cpu.share(before, after, 2.0)
+    assert used == cpu.CpuShare(ours=0.5, others=1.0, steal=0.25)
+    assert used.words() == "cpu: ours 0.50, others 1.00, steal 0.25 cores"
+    assert cpu.share(before, after, 0.0) == cpu.CpuShare(0.0, 0.0, 0.0)
+
+
+def _window(action: object) -> tuple[cpu.CpuShare, float]:
+    before, began = cpu.sample(os.getpid()), time.monotonic()
+    assert callable(action)
+    action()
+    seconds = time.monotonic() - began
+    return cpu.share(before, cpu.sample(os.getpid()), seconds), seconds
+
+
+@needs_proc
+def test_our_children_live_or_reaped_count_as_ours() -> None:
+    def run_children() -> None:
+        subprocess.run([sys.executable, "-c", BURN], check=True)  # a child we reaped
+        live = subprocess.Popen([sys.executable, "-c", BURN + "; time.sleep(5)"])
+        try:
+            time.sleep(1.5)  # it burns its 0.6 s, then sleeps: still in our tree
+        finally:
+            live.kill()
+            live.wait()
+
+    used, seconds = _window(run_children)
+    assert used.ours * seconds >= 1.0  # both children's 0.6 s
+    assert cpu.process_tree(os.getpid())[0] == os.getpid()
+
+
+@needs_proc
+def test_a_process_that_is_not_ours_counts_as_others() -> None:
+    def run_stranger() -> None:  # orphaned at once: its parent shell exits, init adopts it
+        subprocess.run(["sh", "-c", f'"{sys.executable}" -c "{BURN}" &'], check=True)
+        time.sleep(1.5)
+
+    used, seconds = _window(run_stranger)
+    assert used.others * seconds >= 0.4  # the stranger's 0.6 s (less what we can miss)
+    assert used.ours * seconds < 0.4
