@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -74,40 +75,47 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the study (or only redraw its figures); exit code 2 for bad parameters."""
-    from server.therapy.study.render import render_all
+    """Run the study (or only redraw its figures); exit code 2 for bad parameters.
+
+    Figures are drawn by low-priority processes started first: each run's overlay as soon as
+    the run has finished, the figures across runs once results.json is written."""
+    from server.therapy.study.render import FigureRenderer
 
     started = time.perf_counter()
-    if args.figures_only:
-        path = args.out / "results.json"
-        if not path.is_file():
-            print(f"telerehab study: no {path}; run the study with --out first", file=sys.stderr)
-            return 2
-        results = json.loads(path.read_text())
-    else:
-        try:
-            config = _config(args)
-        except ValueError as exc:
-            print(f"telerehab study: {exc}", file=sys.stderr)
-            return 2
-        _announce(config)
-        results = _run_study(config, args.out)
-    drawn = time.perf_counter()
-    try:
-        paths = render_all(results, args.out, workers=args.workers)
-        report = _report(results)
-    except KeyError as exc:
+    if args.figures_only and not (args.out / "results.json").is_file():
         print(
-            f"telerehab study: {args.out}/results.json lacks {exc}; it was written by an older "
-            "version: run the study again with --out",
+            f"telerehab study: no {args.out}/results.json; run the study with --out first",
             file=sys.stderr,
         )
         return 2
+    try:
+        config = None if args.figures_only else _config(args)
+    except ValueError as exc:
+        print(f"telerehab study: {exc}", file=sys.stderr)
+        return 2
+    with FigureRenderer(args.out, args.workers) as figures:
+        if config is None:
+            results = json.loads((args.out / "results.json").read_text())
+        else:
+            _announce(config)
+            results = _run_study(config, args.out, figures.add_run)
+        drawn = time.perf_counter()
+        try:
+            paths = figures.finish(results)
+            report = _report(results)
+        except KeyError as exc:
+            print(
+                f"telerehab study: {args.out}/results.json lacks {exc}; it was written by an "
+                "older version: run the study again with --out",
+                file=sys.stderr,
+            )
+            return 2
     print(report)
     end = time.perf_counter()
     print(
         f"outputs: {args.out}/results.json, episodes.csv, {len(paths)} figures "
-        f"(this command: {end - started:.1f} s, of which figures {end - drawn:.1f} s)"
+        f"(this command: {end - started:.1f} s, of which waiting for figures after the "
+        f"results: {end - drawn:.1f} s)"
     )
     return 0
 
@@ -214,13 +222,14 @@ def _split(text: str) -> tuple[str, ...]:
     return tuple(part.strip() for part in text.split(",") if part.strip())
 
 
-def _run_study(config: Any, out: Path) -> dict[str, Any]:
+def _run_study(config: Any, out: Path, on_run: Callable[[dict[str, Any]], None]) -> dict[str, Any]:
+    """Run the study (``on_run`` gets each finished run's record), write its outputs."""
     from tqdm import tqdm
 
     from server.therapy.study.results import build_results, write_outputs
     from server.therapy.study.scheduler import StudyScheduler
 
-    scheduler = StudyScheduler(config)
+    scheduler = StudyScheduler(config, on_run=on_run)
     with tqdm(total=scheduler.total_episodes, unit="episode", desc="study", file=sys.stderr) as bar:
         scheduler.progress = bar.update
         outcome = scheduler.run()

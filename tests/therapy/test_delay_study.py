@@ -12,7 +12,7 @@ import pytest
 from server.cli import main
 from server.therapy.study.delay import ARMS, METRICS, at_delay, delays_of
 from server.therapy.study.protocol import RunSpec, StudyConfig, study_runs
-from server.therapy.study.render import render_all
+from server.therapy.study.render import FigureRenderer
 from server.therapy.study.results import build_results, write_outputs
 from server.therapy.study.scheduler import StudyScheduler
 
@@ -84,7 +84,8 @@ def test_the_delay_figure_redraws_from_results_json(
     study: tuple[dict[str, Any], Path], tmp_path: Path
 ) -> None:
     _, out = study
-    paths = render_all(json.loads((out / "results.json").read_text()), tmp_path, workers=1)
+    with FigureRenderer(tmp_path, workers=1) as figures:
+        paths = figures.finish(json.loads((out / "results.json").read_text()))
     names = {p.name for p in paths}
     assert {"delay_triangle.png", "metrics_triangle.png"} <= names
     assert "overlay_triangle_proposed_s1_link200ms.png" in names

@@ -27,11 +27,25 @@ TINY = {
 }
 
 
-def _study(out: Path, **overrides: Any) -> dict[str, Any]:
-    config = StudyConfig(**{**TINY, **overrides})
-    results = build_results(config, StudyScheduler(config).run())
+def _config(**overrides: Any) -> StudyConfig:
+    return StudyConfig(**{**TINY, **overrides})
+
+
+def _study(out: Path, finished: list[Any] | None = None, **overrides: Any) -> dict[str, Any]:
+    """Run the tiny study (``finished`` collects the records its scheduler hands on)."""
+    config = _config(**overrides)
+    on_run = finished.append if finished is not None else None
+    results = build_results(config, StudyScheduler(config, on_run=on_run).run())
     write_outputs(results, out)
     return results
+
+
+def _handed_on_once(finished: list[dict[str, Any]], results: dict[str, Any]) -> bool:
+    """Every run's record was handed on exactly once, as results.json has it."""
+    by_key = {run["key"]: run for run in finished}
+    return len(finished) == len(by_key) == len(results["runs"]) and all(
+        by_key[run["key"]] == run for run in results["runs"]
+    )
 
 
 def _numbers(results: dict[str, Any]) -> dict[str, Any]:
@@ -70,7 +84,9 @@ def local_results(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 def test_ray_cluster_runs_land_on_both_nodes_with_the_local_engines_numbers(
     cluster: Any, local_results: dict[str, Any], tmp_path: Path
 ) -> None:
-    results = _study(tmp_path, engine="ray", ray_address=cluster.address)
+    finished: list[Any] = []
+    results = _study(tmp_path, finished, engine="ray", ray_address=cluster.address)
+    assert _handed_on_once(finished, results)
     nodes = {run["node"] for run in results["runs"]}
     assert len(nodes) == 2, nodes  # both single-CPU nodes ran runs
     assert results["timing"]["nodes"] == sorted(nodes)
@@ -81,7 +97,10 @@ def test_ray_cluster_runs_land_on_both_nodes_with_the_local_engines_numbers(
 def test_local_engine_numbers_do_not_depend_on_the_worker_count(
     local_results: dict[str, Any], tmp_path: Path
 ) -> None:
-    assert _numbers(_study(tmp_path, workers=1)) == _numbers(local_results)
+    finished: list[Any] = []
+    results = _study(tmp_path, finished, workers=1)
+    assert _numbers(results) == _numbers(local_results)
+    assert _handed_on_once(finished, results)
 
 
 def test_population_figures_regenerate_from_results_json(
@@ -90,10 +109,11 @@ def test_population_figures_regenerate_from_results_json(
     import json
 
     from server.therapy.study.population_figures import severity_points
-    from server.therapy.study.render import render_all
+    from server.therapy.study.render import FigureRenderer
 
     saved = json.loads(json.dumps(local_results))  # what --figures-only reads
-    names = {p.name for p in render_all(saved, tmp_path, workers=1)}
+    with FigureRenderer(tmp_path, workers=1) as figures:
+        names = {p.name for p in figures.finish(saved)}
     assert {"metrics_triangle.png", "interventions_triangle.png", "severity.png"} <= names
     assert "overlay_triangle_proposed_s1.png" in names  # the first patient is traced
     stiffness, reduction = severity_points(saved, "triangle")

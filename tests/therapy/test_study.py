@@ -13,7 +13,7 @@ import pytest
 from control.types import Method
 from server.therapy.study.claims import CLAIMS, SANITY_WHY, check_claims
 from server.therapy.study.protocol import RunSpec, StudyConfig, study_runs
-from server.therapy.study.render import render_all
+from server.therapy.study.render import FigureRenderer
 from server.therapy.study.results import build_results, write_outputs
 from server.therapy.study.scheduler import StudyScheduler
 
@@ -170,12 +170,30 @@ def test_results_json_follows_the_schema_and_csv_has_every_episode(quick: QuickS
 def test_figures_regenerate_from_results_json_alone(quick: QuickStudy, tmp_path: Path) -> None:
     _, out = quick
     results = json.loads((out / "results.json").read_text())
-    paths = render_all(results, tmp_path)
+    with FigureRenderer(tmp_path) as figures:
+        paths = figures.finish(results)
     names = {p.name for p in paths}
     assert {"metrics_triangle.png", "interventions_triangle.png", "severity.png"} <= names
     assert "overlay_triangle_proposed_s1.png" in names
     assert "overlay_rectangle_reproduced_s2.png" in names
     assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_figures_drawn_as_runs_finish_equal_those_drawn_from_results_json(
+    quick: QuickStudy, tmp_path: Path
+) -> None:
+    results, _ = quick
+    picked = [r for r in results["runs"] if r["task"] == "triangle" and r["method"] != "baseline1"]
+    small = {**results, "runs": picked, "config": {"study": {"tasks": ["triangle"]}}}
+    with FigureRenderer(tmp_path / "early", workers=2) as figures:
+        for run in reversed(picked):  # in any order, as the runs finish
+            figures.add_run(run)
+        early = figures.finish(small)
+    with FigureRenderer(tmp_path / "late", workers=1) as figures:  # in this process
+        late = figures.finish(small)
+    assert [p.name for p in early] == [p.name for p in late]
+    assert len(early) == len(picked) + 3  # the overlays, Fig. 6, interventions, severity
+    assert all(p.read_bytes() == q.read_bytes() for p, q in zip(early, late, strict=True))
 
 
 def test_reproduced_without_the_stage1_proposed_run_is_refused() -> None:

@@ -11,7 +11,7 @@
   and the M1 reduction of ``proposed`` vs baseline 1 against band stiffness.
 
 Only the first patient of a population has traces (overlays). Every figure is drawn by
-:func:`server.therapy.study.render.render_all`.
+:class:`server.therapy.study.render.FigureRenderer`.
 """
 
 from __future__ import annotations

@@ -35,6 +35,7 @@ class Study(Protocol):
     specs: list[RunSpec]
     engine_profile: dict[str, float]
     progress: Callable[[int], None]
+    on_run: Callable[[dict[str, Any]], None]
 
     def patient_of(self, spec: RunSpec) -> VirtualPatient: ...
 
@@ -71,8 +72,11 @@ def _gather(ray: Any, refs: list[Any], study: Study) -> list[RunOutput]:
     pending = refs
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
-        outputs += ray.get(done)
+        finished: list[RunOutput] = ray.get(done)
+        outputs += finished
         study.progress(per_run * len(done))
+        for output in finished:
+            study.on_run(output.record)
     return outputs
 
 

@@ -27,6 +27,7 @@ from server.therapy.study.protocol import RunSpec, StudyConfig, study_runs
 from server.therapy.study.runs import RunDriver, RunOutput
 
 Progress = Callable[[int], None]
+RunHook = Callable[[dict[str, Any]], None]
 Priority = tuple[int, int, int, int]
 
 
@@ -61,9 +62,16 @@ class _Inline:
 class StudyScheduler:
     """Drives every run of a study to completion on the configured engine."""
 
-    def __init__(self, config: StudyConfig, progress: Progress | None = None) -> None:
+    def __init__(
+        self,
+        config: StudyConfig,
+        progress: Progress | None = None,
+        on_run: RunHook | None = None,
+    ) -> None:
         self.config = config
         self.progress = progress or (lambda n: None)
+        #: called with each run's record as soon as the run has finished (e.g. to draw it)
+        self.on_run = on_run or (lambda record: None)
         self.specs = study_runs(config)
         self.patients = config.patients()
         self.engine_profile: dict[str, float] = {}
@@ -177,6 +185,7 @@ class LocalEngine:
         self.outputs.append(output)
         for dep in dependents:
             self._begin(dep, output.skill_model)
+        self.study.on_run(output.record)
 
 
 def _order(outcome: EpisodeOutcome) -> tuple[str, int, int]:
