@@ -119,3 +119,36 @@ def test_population_figures_regenerate_from_results_json(
     stiffness, reduction = severity_points(saved, "triangle")
     assert stiffness.tolist() == [p["band_stiffness"] for p in saved["population"]["patients"]]
     assert reduction.shape == (2,)
+
+
+class _FakeRay:
+    """Records how ``ray.init`` was called and the BLAS variables it saw."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[dict[str, Any], str | None]] = []
+
+    def is_initialized(self) -> bool:
+        return False
+
+    def init(self, **kwargs: Any) -> None:
+        self.calls.append((kwargs, os.environ.get("OPENBLAS_NUM_THREADS")))
+
+
+def test_a_local_ray_instance_inherits_one_blas_thread_instead_of_a_runtime_env(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """No job runtime_env on a local instance: its prestarted workers serve the tasks."""
+    from server.therapy.study.ray_engine import _connect
+
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "3")
+    fake = _FakeRay()
+    assert _connect(fake, _config())
+    assert _connect(fake, _config(engine="ray", ray_address="head:6379"))
+    (local, local_blas), (joined, joined_blas) = fake.calls
+    assert "runtime_env" not in local
+    assert local["num_cpus"] == 2
+    assert local_blas == "1"
+    assert joined["runtime_env"]["env_vars"]["OPENBLAS_NUM_THREADS"] == "1"
+    assert joined_blas == "3"
+    assert os.environ["OPENBLAS_NUM_THREADS"] == "3"  # restored after the local start

@@ -13,13 +13,21 @@ cluster named by ``RAY_ADDRESS`` if that is set); an address (``auto``, ``ray://
 ``head:6379``) joins that cluster. Every node needs this project installed (same checkout,
 ``uv sync``); Ray's ``uv run`` working-directory upload is switched off for that reason.
 If Ray is already initialised in this process (e.g. by a test), that connection is used.
+
+A local instance gets no ``runtime_env``: it starts with the BLAS variables in its environment
+(its workers inherit them), so the workers the raylet prestarts while ``ray.init`` is still
+bringing the node up serve the tasks. A job ``runtime_env`` (even ``env_vars`` alone) makes
+Ray start new workers for it at the first task instead, ~1 s of worker start-up on every CPU
+before any episode runs. A cluster's nodes do not inherit the driver's environment: there the
+variables go in the job's ``runtime_env``.
 """
 
 from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any, Protocol
 
 import policy
@@ -112,11 +120,26 @@ def _connect(ray: Any, config: StudyConfig) -> bool:
     """Connect to (or start) Ray; True if this call started the connection."""
     if ray.is_initialized():
         return False
-    runtime_env = {"env_vars": dict(BLAS_ENV)}
-    common = {"runtime_env": runtime_env, "log_to_driver": False, "configure_logging": False}
+    common = {"log_to_driver": False, "configure_logging": False}
     address = config.ray_address or os.environ.get("RAY_ADDRESS")
     if address:
-        ray.init(address=address, **common)
+        ray.init(address=address, runtime_env={"env_vars": dict(BLAS_ENV)}, **common)
     else:
-        ray.init(num_cpus=config.workers, include_dashboard=False, **common)
+        with _environment(BLAS_ENV):  # inherited by the local raylet and its workers
+            ray.init(num_cpus=config.workers, include_dashboard=False, **common)
     return True
+
+
+@contextmanager
+def _environment(values: dict[str, str]) -> Iterator[None]:
+    """``values`` in ``os.environ`` for the duration (the previous values restored)."""
+    before = {key: os.environ.get(key) for key in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for key, value in before.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
