@@ -1,13 +1,17 @@
-"""Helpers shared by the CLI commands: settings from flags + environment, clear errors."""
+"""Helpers shared by the CLI commands: settings from flags + environment, clear errors.
+
+pydantic and the settings are imported when a command asks for settings, not when the parser
+is built (``telerehab study`` never needs them)."""
 
 from __future__ import annotations
 
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from pydantic import ValidationError
+if TYPE_CHECKING:
+    from pydantic import ValidationError
 
-from server.settings import Settings, load_settings
+    from server.settings import Settings
 
 
 class CommandError(Exception):
@@ -16,6 +20,10 @@ class CommandError(Exception):
 
 def settings_from(**overrides: Any) -> Settings:
     """Settings from ``TELEREHAB_*`` with command-line overrides; ``CommandError`` if invalid."""
+    from pydantic import ValidationError
+
+    from server.settings import load_settings
+
     try:
         return load_settings(**overrides)
     except ValidationError as exc:

@@ -8,8 +8,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from pydantic import ValidationError
-
 from server.commands._common import (
     CommandError,
     describe_validation_error,
@@ -77,6 +75,8 @@ def _read_password() -> str:
 
 
 def _add(args: argparse.Namespace, db: Any, passwords: Any) -> int:
+    from pydantic import ValidationError
+
     from server.db.audit import append_audit
     from server.db.crud.users import UsernameTakenError, create_user
     from server.schemas.users import UserCreate
