@@ -98,18 +98,19 @@ def run(args: argparse.Namespace) -> int:
             results = json.loads((args.out / "results.json").read_text())
         else:
             _announce(config)
-            results = _run_study(config, args.out, figures.add_run)
+            results = _run_study(config, figures.add_run)
         drawn = time.perf_counter()
         try:
-            paths = figures.finish(results)
-            report = _report(results)
+            figures.add_results(results)  # drawn while the outputs are written
         except KeyError as exc:
-            print(
-                f"telerehab study: {args.out}/results.json lacks {exc}; it was written by an "
-                "older version: run the study again with --out",
-                file=sys.stderr,
-            )
-            return 2
+            return _older_results(args.out, exc)
+        if config is not None:
+            _write_outputs(results, args.out)
+        try:
+            report = _report(results)
+            paths = figures.finish()
+        except KeyError as exc:
+            return _older_results(args.out, exc)
     print(report)
     end = time.perf_counter()
     print(
@@ -118,6 +119,15 @@ def run(args: argparse.Namespace) -> int:
         f"results: {end - drawn:.1f} s)"
     )
     return 0
+
+
+def _older_results(out: Path, missing: KeyError) -> int:
+    print(
+        f"telerehab study: {out}/results.json lacks {missing}; it was written by an older "
+        "version: run the study again with --out",
+        file=sys.stderr,
+    )
+    return 2
 
 
 def _announce(config: Any) -> None:
@@ -222,17 +232,21 @@ def _split(text: str) -> tuple[str, ...]:
     return tuple(part.strip() for part in text.split(",") if part.strip())
 
 
-def _run_study(config: Any, out: Path, on_run: Callable[[dict[str, Any]], None]) -> dict[str, Any]:
-    """Run the study (``on_run`` gets each finished run's record), write its outputs."""
+def _run_study(config: Any, on_run: Callable[[dict[str, Any]], None]) -> dict[str, Any]:
+    """Run the study (``on_run`` gets each finished run's record); its results document."""
     from tqdm import tqdm
 
-    from server.therapy.study.results import build_results, write_outputs
+    from server.therapy.study.results import build_results
     from server.therapy.study.scheduler import StudyScheduler
 
     scheduler = StudyScheduler(config, on_run=on_run)
     with tqdm(total=scheduler.total_episodes, unit="episode", desc="study", file=sys.stderr) as bar:
         scheduler.progress = bar.update
         outcome = scheduler.run()
-    results = build_results(config, outcome)
+    return build_results(config, outcome)
+
+
+def _write_outputs(results: dict[str, Any], out: Path) -> None:
+    from server.therapy.study.results import write_outputs
+
     write_outputs(results, out)
-    return results

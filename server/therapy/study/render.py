@@ -2,10 +2,11 @@
 
 :class:`FigureRenderer` draws a run's overlay as soon as the run has finished (``add_run``,
 the scheduler's ``on_run`` hook) and the figures across runs once the results exist
-(``finish``). Its processes run at the lowest CPU priority (nice 19): while the study runs they
-only take CPU time its workers leave idle (the last runs' tail, the gaps of their iterations)
-and they draw while the parent writes results.json, so less is left to draw at the end.
-Figures depend on results.json alone; where and when they are drawn changes no pixel.
+(``add_results``, while results.json is written; ``finish`` waits for them all). Its
+processes run at the lowest CPU priority (nice 19): while the study runs they only take CPU
+time its workers leave idle (the last runs' tail, the gaps of their iterations), so less is
+left to draw at the end. Figures depend on results.json alone; where and when they are drawn
+changes no byte of them.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ class FigureRenderer:
         out.mkdir(parents=True, exist_ok=True)
         self.out = out
         self._overlays: dict[tuple[Any, ...], Future[Path | None]] = {}
+        self._waiting: list[Future[Path | None]] = []  # every figure of add_results
         self._pool = _pool(workers or os.cpu_count() or 1)
 
     def __enter__(self) -> FigureRenderer:
@@ -53,14 +55,20 @@ class FigureRenderer:
         if _traced(run) and key not in self._overlays:
             self._overlays[key] = self._submit((overlay_figure, (run, self.out)))
 
-    def finish(self, results: dict[str, Any]) -> list[Path]:
-        """Draw what is left of ``results``' figures and wait; every figure's path (overlays
-        in run order, then per task, then the severity figure)."""
+    def add_results(self, results: dict[str, Any]) -> None:
+        """Start drawing every figure of ``results`` not yet started (the figures across runs
+        included)."""
         for run in results["runs"]:
             self.add_run(run)
-        futures = [self._overlays[_run_key(r)] for r in results["runs"] if _traced(r)]
-        futures += [self._submit(job) for job in _summary_jobs(_untraced(results), self.out)]
-        paths = [f.result() for f in futures]
+        self._waiting = [self._overlays[_run_key(r)] for r in results["runs"] if _traced(r)]
+        self._waiting += [self._submit(job) for job in _summary_jobs(_untraced(results), self.out)]
+
+    def finish(self, results: dict[str, Any] | None = None) -> list[Path]:
+        """Wait for the figures (``results``: added first); every figure's path, overlays in
+        run order, then per task, then the severity figure."""
+        if results is not None:
+            self.add_results(results)
+        paths = [f.result() for f in self._waiting]
         return [p for p in paths if p is not None]
 
     def close(self) -> None:
