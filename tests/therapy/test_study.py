@@ -196,6 +196,17 @@ def test_figures_drawn_as_runs_finish_equal_those_drawn_from_results_json(
     assert all(p.read_bytes() == q.read_bytes() for p, q in zip(early, late, strict=True))
 
 
+def test_a_study_without_baseline2_draws_its_interventions_figure(
+    quick: QuickStudy, tmp_path: Path
+) -> None:
+    """``--methods proposed,baseline1`` crashed drawing interventions (no baseline-2 rows)."""
+    from server.therapy.study.population_figures import interventions_figure
+
+    results, _ = quick
+    without = {**results, "runs": [r for r in results["runs"] if r["method"] != "baseline2"]}
+    assert interventions_figure(without, "triangle", tmp_path).stat().st_size > 10_000
+
+
 def test_reproduced_without_the_stage1_proposed_run_is_refused() -> None:
     with pytest.raises(ValueError, match="needs the Stage-1 'proposed' run"):
         StudyConfig(methods=("reproduced",))

@@ -36,6 +36,8 @@ def _series(results: dict[str, Any], task: str, method: str, stage: int, key: st
         if (run["task"], run["method"], run["stage"], run["variant"])
         == (task, method, stage, "default")
     ]
+    if not rows:  # e.g. a study run without this method
+        return np.empty((0, 0))
     return np.array(rows, dtype=float).reshape(len(rows), -1)
 
 
