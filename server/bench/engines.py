@@ -27,6 +27,9 @@ def run_engines_benchmark(patients: int = 4, workers: int | None = None) -> dict
     out["ray_over_local_after_start"] = round(
         remote["sim_s_per_wall_s_after_start"] / local["sim_s_per_wall_s"], 3
     )
+    out["ray_over_local_to_results"] = round(
+        remote["sim_s_per_wall_s_to_results"] / local["sim_s_per_wall_s_to_results"], 3
+    )
     out["identical"] = local.pop("numbers") == remote.pop("numbers")
     return out
 
@@ -39,12 +42,15 @@ def _measure(config: Any) -> dict[str, Any]:
     wall = time.perf_counter() - start
     numbers = [{k: v for k, v in run.items() if k != "node"} for run in outcome.runs]
     start = outcome.profile.get("ray_start", 0.0)
+    stop = outcome.profile.get("ray_stop", 0.0)  # after the results: Ray's shutdown
     return {
         "wall_s": round(wall, 2),
         "start_s": round(start, 2),
+        "stop_s": round(stop, 2),
         "simulated_s": round(outcome.sim_seconds, 1),
         "sim_s_per_wall_s": round(outcome.sim_seconds / wall, 2),
         "sim_s_per_wall_s_after_start": round(outcome.sim_seconds / (wall - start), 2),
+        "sim_s_per_wall_s_to_results": round(outcome.sim_seconds / (wall - stop), 2),
         "numbers": numbers,
     }
 
@@ -61,14 +67,19 @@ def format_engines_benchmark(result: dict[str, Any]) -> str:
     ]
     for name in ("local", "ray"):
         r = result[name]
-        extra = f" (incl. starting Ray: {r['start_s']:.1f} s)" if name == "ray" else ""
+        extra = (
+            f" (incl. starting Ray: {r['start_s']:.1f} s, stopping it: {r['stop_s']:.1f} s)"
+            if name == "ray"
+            else ""
+        )
         lines.append(
             f"  {name:5}  {r['wall_s']:7.1f} s wall  {r['sim_s_per_wall_s']:6.2f} simulated s "
             f"per wall s{extra}"
         )
     lines.append(
         f"  ray / local throughput {result['ray_over_local']:.3f} "
-        f"({result['ray_over_local_after_start']:.3f} after Ray has started); "
+        f"({result['ray_over_local_to_results']:.3f} until the results, without Ray's "
+        f"shutdown; {result['ray_over_local_after_start']:.3f} after Ray has started); "
         f"identical numbers: {result['identical']}"
     )
     return "\n".join(lines)

@@ -152,3 +152,26 @@ def test_a_local_ray_instance_inherits_one_blas_thread_instead_of_a_runtime_env(
     assert joined["runtime_env"]["env_vars"]["OPENBLAS_NUM_THREADS"] == "1"
     assert joined_blas == "3"
     assert os.environ["OPENBLAS_NUM_THREADS"] == "3"  # restored after the local start
+
+
+def test_the_engines_benchmark_says_what_ray_start_and_shutdown_cost() -> None:
+    from server.bench.engines import format_engines_benchmark
+
+    run = {"wall_s": 50.0, "sim_s_per_wall_s": 56.0, "start_s": 0.0, "stop_s": 0.0}
+    ray = {"wall_s": 57.0, "sim_s_per_wall_s": 49.1, "start_s": 3.3, "stop_s": 1.5}
+    text = format_engines_benchmark(
+        {
+            "patients": 4,
+            "workers": 2,
+            "load_before": "0.1",
+            "load_after": "1.9",
+            "local": run,
+            "ray": ray,
+            "ray_over_local": 0.877,
+            "ray_over_local_to_results": 0.9,
+            "ray_over_local_after_start": 0.95,
+            "identical": True,
+        }
+    )
+    assert "incl. starting Ray: 3.3 s, stopping it: 1.5 s" in text
+    assert "throughput 0.877 (0.900 until the results, without Ray's shutdown; 0.950" in text

@@ -71,7 +71,9 @@ def run_on_ray(study: Study) -> list[RunOutput]:
         return _gather(ray, list(refs.values()), study)
     finally:
         if started:
+            stopping = time.perf_counter()
             ray.shutdown()
+            study.engine_profile["ray_stop"] = time.perf_counter() - stopping
 
 
 def _gather(ray: Any, refs: list[Any], study: Study) -> list[RunOutput]:
