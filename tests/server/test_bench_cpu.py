@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 
 import pytest
 
@@ -29,9 +30,9 @@ def test_the_shares_split_the_machines_busy_time_into_ours_and_others() -> None:
     assert cpu.share(before, after, 0.0) == cpu.CpuShare(0.0, 0.0, 0.0)
 
 
-def _window(action: object) -> tuple[cpu.CpuShare, float]:
+def _window(action: Callable[[], None]) -> tuple[cpu.CpuShare, float]:
+    """The CPU shares while ``action`` runs, and how long it ran [s]."""
     before, began = cpu.sample(os.getpid()), time.monotonic()
-    assert callable(action)
     action()
     seconds = time.monotonic() - began
     return cpu.share(before, cpu.sample(os.getpid()), seconds), seconds
