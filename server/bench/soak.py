@@ -41,7 +41,6 @@ import httpx
 import numpy as np
 
 from server.bench import cpu
-from server.bench.cpu import process_tree
 from server.bench.local import login, start_realtime_session
 
 USER, PASSWORD = "soak", "bench-soak-password"
@@ -189,7 +188,7 @@ def _wait_up(server: subprocess.Popen[bytes], base: str, timeout: float = 120.0)
 def _fds_and_rss(pid: int) -> tuple[int, float]:
     """Open descriptors and resident memory [MB] of ``pid`` and its children."""
     fds, rss_kb = 0, 0
-    for proc in process_tree(pid):
+    for proc in cpu.process_tree(pid):
         try:
             fds += len(os.listdir(f"/proc/{proc}/fd"))
             status = Path(f"/proc/{proc}/status").read_text()

@@ -19,6 +19,7 @@ and the number of samples. Faults become ``fault`` incidents with a stable reaso
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from datetime import datetime, timedelta
 from typing import Any
 
@@ -57,7 +58,7 @@ def wall_time(start: datetime, t: float, offsets: tuple[tuple[float, float], ...
 
 
 def _at_limit(
-    mask: np.ndarray, t: np.ndarray, meta: EpisodeMeta, start: datetime, where: tuple[int, int]
+    mask: np.ndarray, t: np.ndarray, when: Callable[[float], datetime], where: tuple[int, int]
 ) -> dict[str, Any] | None:
     hits = np.flatnonzero(mask)
     if hits.size == 0:
@@ -65,8 +66,8 @@ def _at_limit(
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.001
     first, last = float(t[hits[0]]), float(t[hits[-1]])
     return {
-        "at": wall_time(start, first, meta.clock_offsets),
-        "ended_at": wall_time(start, last, meta.clock_offsets),
+        "at": when(first),
+        "ended_at": when(last),
         "session_time": first,
         "duration": float(hits.size * dt),
         "iteration": where[0],
@@ -78,12 +79,11 @@ def _human(
     arrays: dict[str, np.ndarray],
     limit: float,
     side: str,
-    meta: EpisodeMeta,
+    when: Callable[[float], datetime],
     where: tuple[int, int],
 ) -> IncidentDraft | None:
     force = np.linalg.norm(np.asarray(arrays[f"{side}_force"])[:, :2], axis=1)
-    start = wall_start(meta.started_monotonic)
-    span = _at_limit(force >= limit * AT_LIMIT, arrays["t"], meta, start, where)
+    span = _at_limit(force >= limit * AT_LIMIT, arrays["t"], when, where)
     if span is None:
         return None
     message = (
@@ -95,11 +95,13 @@ def _human(
 
 
 def _corrective(
-    arrays: dict[str, np.ndarray], cap: float, meta: EpisodeMeta, where: tuple[int, int]
+    arrays: dict[str, np.ndarray],
+    cap: float,
+    when: Callable[[float], datetime],
+    where: tuple[int, int],
 ) -> IncidentDraft | None:
     axes = np.abs(np.asarray(arrays["corrective_force"])[:, :2])
-    start = wall_start(meta.started_monotonic)
-    span = _at_limit(np.any(axes >= cap * AT_LIMIT, axis=1), arrays["t"], meta, start, where)
+    span = _at_limit(np.any(axes >= cap * AT_LIMIT, axis=1), arrays["t"], when, where)
     if span is None:
         return None
     message = (
@@ -118,14 +120,19 @@ def safety_incidents(
     browser_sides: BrowserSides,
 ) -> list[IncidentDraft]:
     """The safety-limit incidents of one episode (``where`` = (iteration, episode))."""
+    start = wall_start(meta.started_monotonic)
+
+    def when(t: float) -> datetime:
+        return wall_time(start, t, meta.clock_offsets)
+
     found: list[IncidentDraft | None] = []
     for side, browser in (
         ("patient", browser_sides.patient),
         ("therapist", browser_sides.therapist),
     ):
         if browser:
-            found.append(_human(arrays, limits.human_force, side, meta, where))
-    found.append(_corrective(arrays, limits.corrective_force, meta, where))
+            found.append(_human(arrays, limits.human_force, side, when, where))
+    found.append(_corrective(arrays, limits.corrective_force, when, where))
     return [f for f in found if f is not None]
 
 

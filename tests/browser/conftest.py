@@ -39,7 +39,6 @@ ARGS = [
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
 PASSWORD = "correct-horse-battery"
 POLL = 200  # [ms] polling interval of in-page waits (not animation frames: they stall)
-TIMELINES: dict[int, list[str]] = {}  # id(page) -> what it received since log_in
 VISER_READY = "() => !!window.__viserMutable && !document.body.innerText.includes('Connecting')"
 
 # Screen position of a scene node: its world origin through the client's camera
@@ -106,7 +105,7 @@ def log_in(page: Any, base: str, username: str) -> None:
         ),
     )
     page.on("console", lambda m: seen.append(f"{time.monotonic() - began:.1f}s console {m.text}"))
-    TIMELINES[id(page)] = seen
+    page.timeline = seen
     page.goto(f"{base}/app/")
     page.fill("#username", username)
     page.fill("#password", PASSWORD)
@@ -115,7 +114,7 @@ def log_in(page: Any, base: str, username: str) -> None:
 
 def timeline(page: Any) -> str:
     """The page's API answers and console lines since ``log_in``, newest last."""
-    return "\n".join(line for line in TIMELINES.get(id(page), []) if "/static/" not in line)
+    return "\n".join(line for line in getattr(page, "timeline", []) if "/static/" not in line)
 
 
 def wait_for_nodes(frame: Any, names: list[str], timeout: float = 90_000) -> None:
