@@ -52,7 +52,8 @@ class Testbed:
 
     @property
     def model(self) -> mujoco.MjModel:
-        """The rig's compiled MjModel (for geometry export)."""
+        """The rig's compiled MjModel: the physics, without the visual geoms (those are in
+        :func:`control.scene.load_scene`'s default model)."""
         return self.rig.model
 
     def run_episode(

@@ -175,9 +175,7 @@ class LoopParts:
     def _machinery(self, tau_ns: FloatArray) -> Machinery:
         rig, cfg, limiter = self.rig, self.cfg, self.limiter
         m, d = rig.model, rig.data
-        k_n = cfg.controller.nullspace_stiffness
-        q_home = np.tile(np.array(HOME_Q), 2)
-        posture = partial(_nullspace, rig.jacobians, d, q_home, k_n, 2.0 * math.sqrt(k_n), tau_ns)
+        posture = PostureTorque(rig.jacobians, d, cfg.controller.nullspace_stiffness, tau_ns)
         step2 = limiter.step2 if limiter.active else partial(mujoco.mj_step2, m, d)
         store = self.recorder.store if self.recorder is not None else NoRecording().store
         refresh, observe = cfg.controller.nullspace_refresh, self.observer.step_function()
@@ -397,15 +395,30 @@ def _humans(cfg: EpisodeConfig) -> Humans:
     )
 
 
-def _nullspace(
-    jacobians: JacobianCache,
-    data: mujoco.MjData,
-    q_home: FloatArray,
-    k_n: float,  # [Nm/rad]
-    d_n: float,  # 2 sqrt(k_n) [Nm s/rad]
-    out: FloatArray,
-) -> None:
-    """Null-space posture torque of both arms: N (k_n (q_home - q) - 2 sqrt(k_n) q')."""
-    jacobians.refresh()
-    posture = (k_n * (q_home - data.qpos[:14]) - d_n * data.qvel[:14]).reshape(2, 7, 1)
-    out[:14] = (jacobians.nullspace @ posture).reshape(14)
+class PostureTorque:
+    """The null-space posture torque of both arms, tau_ns = N (k_n (q_home - q) - d_n q'),
+    refreshed with the Jacobians (d_n = 2 sqrt(k_n)); written into ``out`` [Nm] through
+    buffers kept from one refresh to the next."""
+
+    def __init__(
+        self, jacobians: JacobianCache, data: mujoco.MjData, k_n: float, out: FloatArray
+    ) -> None:
+        """``k_n``: the posture stiffness [Nm/rad]; ``out``: (nv,) tau_ns, its first 14 rows
+        written."""
+        self.jacobians, self.out = jacobians, out
+        self.k_n, self.d_n = k_n, 2.0 * math.sqrt(k_n)  # [Nm/rad], [Nm s/rad]
+        self.q_home = np.tile(np.array(HOME_Q), 2)
+        self._q, self._qd = data.qpos[:14], data.qvel[:14]
+        self._drive, self._damping = np.zeros(14), np.zeros(14)
+        self._torque = np.zeros((2, 7, 1))
+
+    def __call__(self) -> None:
+        """Refresh the Jacobians and tau_ns at the current state."""
+        self.jacobians.refresh()
+        drive, damping = self._drive, self._damping
+        np.subtract(self.q_home, self._q, out=drive)
+        np.multiply(drive, self.k_n, out=drive)
+        np.multiply(self._qd, self.d_n, out=damping)
+        np.subtract(drive, damping, out=drive)
+        np.matmul(self.jacobians.nullspace, drive.reshape(2, 7, 1), out=self._torque)
+        self.out[:14] = self._torque.reshape(14)

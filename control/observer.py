@@ -222,21 +222,28 @@ class JacobianCache:
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, arms: list[ArmIndex]) -> None:
         self.model, self.data, self.arms = model, data, arms
-        self._jacp = np.zeros((3, model.nv))
-        self._jacr = np.zeros((3, model.nv))
         n = len(arms)
+        full = np.zeros((n, 6, model.nv))  # mj_jacSite's rows (translation, rotation) per arm
+        # per arm: where mj_jacSite writes, the arm's own columns of that, and its site
+        self._sites = [
+            (full[i, :3], full[i, 3:], full[i, :, arm.dof], arm.handle_site)
+            for i, arm in enumerate(arms)
+        ]
         self.jacobian = np.zeros((n, 6, 7))
         self.pinv_jt = np.zeros((n, 6, 7))
         self.nullspace = np.tile(np.eye(7), (n, 1, 1))
         self._eye = np.tile(np.eye(7), (n, 1, 1))
+        self._jjt = np.zeros((n, 6, 6))
+        self._projector = np.zeros((n, 7, 7))
 
     def refresh(self) -> None:
         """Recompute J at the handles (after mj_step1 / mj_forward) and the derived matrices."""
-        for i, arm in enumerate(self.arms):
-            mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, arm.handle_site)
-            self.jacobian[i, :3] = self._jacp[:, arm.dof]
-            self.jacobian[i, 3:] = self._jacr[:, arm.dof]
-        j = self.jacobian
+        m, d, j = self.model, self.data, self.jacobian
+        for i, (jacp, jacr, own, site) in enumerate(self._sites):
+            mujoco.mj_jacSite(m, d, jacp, jacr, site)
+            j[i] = own
         jt = j.transpose(0, 2, 1)
-        self.pinv_jt[:] = np.linalg.solve(j @ jt, j)
-        np.subtract(self._eye, jt @ self.pinv_jt, out=self.nullspace)
+        np.matmul(j, jt, out=self._jjt)
+        self.pinv_jt[:] = np.linalg.solve(self._jjt, j)
+        np.matmul(jt, self.pinv_jt, out=self._projector)
+        np.subtract(self._eye, self._projector, out=self.nullspace)

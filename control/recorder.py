@@ -9,6 +9,7 @@ step's. One call per step instead of two.
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 import numpy as np
@@ -125,7 +126,8 @@ class Recorder:
         idx = np.arange(n) // self.refresh
         est_p = np.einsum("kij,kj->ki", self.pinv[idx, 0], self.residual[:n, :7])
         est_t = np.einsum("kij,kj->ki", self.pinv[idx, 1], self.residual[:n, 7:])
-        scalars = np.array(self._scalars[:n], dtype=np.float64).reshape(n, 7)
+        flat = itertools.chain.from_iterable(self._scalars[:n])  # fromiter: no shape discovery
+        scalars = np.fromiter(flat, dtype=np.float64, count=7 * n).reshape(n, 7)
         h, zeros = scalars[:, :6], np.zeros((n, 1))
         received, age = self._over_link(est_t[:, :3], n)
         return EpisodeRecord(

@@ -35,8 +35,9 @@ class Rig:
 
     @classmethod
     def load(cls, plant: PlantConfig) -> Rig:
-        """Compile the scene with ``plant``'s joint parameters and resolve every id once."""
-        model = load_scene(plant)
+        """Compile the scene's physics (no visual geoms) with ``plant``'s joint parameters and
+        resolve every id once."""
+        model = load_scene(plant, visual=False)
         data = mujoco.MjData(model)
         patient = ArmIndex.from_model(model, "patient")
         therapist = ArmIndex.from_model(model, "therapist")

@@ -37,16 +37,46 @@ def models_dir() -> Path:
 
 
 @lru_cache(maxsize=8)
-def _compiled_scene(path: str) -> mujoco.MjModel:
-    return mujoco.MjModel.from_xml_path(path)
+def _compiled_scene(path: str, visual: bool) -> mujoco.MjModel:
+    if visual:
+        return mujoco.MjModel.from_xml_path(path)
+    return _physics_only(path)
 
 
-def load_scene(plant: PlantConfig | None = None, path: Path | None = None) -> mujoco.MjModel:
-    """A fresh copy of the compiled scene with the plant's joint parameters applied."""
+def _physics_only(path: str) -> mujoco.MjModel:
+    """The scene without its geoms. They are visual only here (no contacts, no mass): the
+    model's dynamics must be the scene's, so any difference in the bodies' inertia or any geom
+    that can collide is a ModelError (use the visual scene, which steps it all)."""
+    visual, spec = mujoco.MjModel.from_xml_path(path), mujoco.MjSpec.from_file(path)
+    colliding = [g.name or "unnamed" for g in spec.geoms if g.contype or g.conaffinity]
+    if colliding:
+        raise ModelError(f"geoms {colliding} can collide: only a contact-free scene drops geoms")
+    for geom in list(spec.geoms):
+        spec.delete(geom)
+    try:
+        physics = spec.compile()
+    except ValueError as exc:
+        raise ModelError(f"{path}: the geoms carry mass (without them: {exc})") from exc
+    for name in ("body_mass", "body_inertia", "body_ipos", "body_iquat", "body_subtreemass"):
+        if not np.array_equal(getattr(physics, name), getattr(visual, name)):
+            raise ModelError(f"{path}: the geoms carry mass ({name} differs without them)")
+    return physics
+
+
+def load_scene(
+    plant: PlantConfig | None = None, path: Path | None = None, *, visual: bool = True
+) -> mujoco.MjModel:
+    """A fresh copy of the compiled scene with the plant's joint parameters applied.
+
+    ``visual=False`` leaves out the geoms, which in this scene are drawn but never touch
+    anything: the dynamics are the same bit for bit (tested), and each step skips their
+    poses and the collision pass (about 1 us of a 14 us ``mj_step``). The 1 kHz loop steps
+    that model; the views draw the geoms of the visual one (same bodies, same ids).
+    """
     plant = plant or PlantConfig()
     target = path or models_dir() / "scene.xml"
     try:
-        model = _copy_model(_compiled_scene(str(target)))
+        model = _copy_model(_compiled_scene(str(target), visual))
     except ValueError as exc:  # mujoco raises ValueError on XML/compile errors
         raise ModelError(f"cannot load {target}: {exc}") from exc
     model.dof_armature[:] = plant.armature

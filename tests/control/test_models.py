@@ -3,11 +3,14 @@ every model compiles and steps without warnings."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
 
 from control.dh import link_frames
+from control.errors import ModelError
 from control.scene import ArmIndex, load_scene, models_dir
 from control.types import HOME_Q, SIDES
 
@@ -130,3 +133,60 @@ def test_the_home_keyframe_of_scene_xml_is_home_q_for_each_arm(side: str) -> Non
     assert key >= 0, "scene.xml has no 'home' keyframe"
     arm = ArmIndex.from_model(model, side)
     assert tuple(model.key_qpos[key, arm.qpos]) == HOME_Q
+
+
+def _trajectory(model: mujoco.MjModel, steps: int, seed: int) -> np.ndarray:
+    """qpos and qvel after each of ``steps`` steps from home under seeded random controls."""
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    controls = np.random.default_rng(seed).normal(scale=2.0, size=(steps, model.nu))
+    states = np.empty((steps, model.nq + model.nv))
+    for k in range(steps):
+        data.ctrl[:] = controls[k]
+        mujoco.mj_step(model, data)
+        states[k, : model.nq], states[k, model.nq :] = data.qpos, data.qvel
+    return states
+
+
+def test_the_physics_scene_drops_the_visual_geoms_and_keeps_the_dynamics_bit_for_bit() -> None:
+    visual, physics = load_scene(), load_scene(visual=False)
+    assert visual.ngeom > 0
+    assert physics.ngeom == 0
+    assert (physics.nbody, physics.nsite, physics.nu) == (visual.nbody, visual.nsite, visual.nu)
+    for name in ("body_mass", "body_inertia", "body_ipos", "dof_frictionloss"):
+        assert np.array_equal(getattr(physics, name), getattr(visual, name)), name
+    assert np.array_equal(_trajectory(physics, 2000, 3), _trajectory(visual, 2000, 3))
+
+
+def _scene_with_geom(tmp_path: Path, geom: str) -> Path:
+    """A copy of scene.xml whose floor is replaced by ``geom`` (franka_panda/ linked in)."""
+    (tmp_path / "franka_panda").symlink_to(models_dir() / "franka_panda")
+    text = (models_dir() / "scene.xml").read_text()
+    floor = next(line for line in text.splitlines() if '<geom name="floor"' in line)
+    target = tmp_path / "scene.xml"
+    target.write_text(text.replace(floor, geom))
+    return target
+
+
+@pytest.mark.parametrize(
+    ("geom", "reason"),
+    [
+        ('<geom name="box" type="box" size="0.1 0.1 0.1" pos="1 0 0"/>', "can collide"),
+        (
+            '<body pos="1 0 0"><geom type="sphere" size="0.1" contype="0" conaffinity="0"/></body>',
+            "carry mass",
+        ),
+        (
+            '<body pos="1 0 0"><joint type="free"/><geom type="sphere" size="0.1" '
+            'contype="0" conaffinity="0"/></body>',
+            "carry mass",
+        ),
+    ],
+)
+def test_a_scene_whose_geoms_collide_or_carry_mass_has_no_physics_only_model(
+    tmp_path: Path, geom: str, reason: str
+) -> None:
+    path = _scene_with_geom(tmp_path, geom)
+    assert load_scene(path=path).ngeom > 0  # the visual model is fine
+    with pytest.raises(ModelError, match=reason):
+        load_scene(path=path, visual=False)
