@@ -6,8 +6,10 @@ previous one. :class:`EpisodeStepper` sets a run up (:class:`control.loop_parts.
 gains, observer, torque-rate limiter, recorder, schedules, cached MjData views) and
 :meth:`EpisodeStepper.advance` runs up to ``batch`` steps and returns. The per-step body lives
 inline in one generator (:func:`step_bodies`) whose locals are bound once per batch, so a step
-is a handful of in-place numpy operations on cached views plus scalar float arithmetic;
-nothing is allocated per step except Python floats. Live callbacks, stop and e-stop are
+is a handful of in-place numpy operations on cached views plus scalar float arithmetic,
+with the per-step item writes and reads of Python floats going through float memoryviews
+(:func:`control.rowcopy.float_view`, half numpy's cost); nothing is allocated per step except
+Python floats. Live callbacks, stop and e-stop are
 handled between batches (a batch ends right after every callback step).
 
 Pacing is the caller's: :func:`run_loop` (one episode) sleeps by deadline every PACE_BATCH

@@ -28,7 +28,7 @@ from control.observer import JacobianCache, MomentumObserver
 from control.plan import ESTOP_GAINS, EpisodePlan, patient_gains
 from control.recorder import NoRecording, Recorder
 from control.rig import Rig
-from control.rowcopy import byte_view
+from control.rowcopy import byte_view, float_view
 from control.scene import set_impedance_gains
 from control.schedules import ForceTransmission, VariableStiffness
 from control.stepping import TorqueRateLimiter, count_rate_violations
@@ -65,30 +65,32 @@ class PlanRows(NamedTuple):
 
 
 class PatientSide(NamedTuple):
-    """Views of the patient arm in MjData/MjModel and its base position."""
+    """Views of the patient arm in MjData/MjModel and its base position (the memoryviews:
+    float items written or read per step, control.rowcopy.float_view)."""
 
-    mocap: FloatArray  # (3,) set-point x_d, world [m]
-    ctrl: FloatArray  # (6,) impedance ctrl [N, Nm]
-    handle: FloatArray  # (3,) handle position, world [m]
+    mocap: memoryview[float]  # (3,) set-point x_d, world [m]
+    ctrl: memoryview[float]  # (6,) impedance ctrl [N, Nm]
+    handle: memoryview[float]  # (3,) handle position, world [m]
     handle_quat: memoryview  # (4,) handle orientation, world, as bytes (control.rowcopy)
     velocity: FloatArray  # (6,) handle twist relative to the set-point [m/s, rad/s]
     error: FloatArray  # (6,) handle pose relative to the set-point [m, rad]
-    wrench: FloatArray  # (6,) xfrc_applied of the handle body [N, Nm]
+    wrench: memoryview[float]  # (6,) xfrc_applied of the handle body [N, Nm]
     b1_bias: FloatArray  # (2, 10) biasprm of the x, y impedance actuators
     base_x: float  # [m], world
     base_y: float
 
 
 class TherapistSide(NamedTuple):
-    """Views of the therapist arm, which follows the patient handle."""
+    """Views of the therapist arm, which follows the patient handle (memoryviews as in
+    :class:`PatientSide`)."""
 
-    mocap: FloatArray  # (3,) set-point = patient handle + base offset, world [m]
+    mocap: memoryview[float]  # (3,) set-point = patient handle + base offset, world [m]
     mocap_quat: memoryview  # (4,) = the patient handle's orientation, as bytes
     ctrl: FloatArray  # (6,) impedance ctrl = D_Th * patient twist [N, Nm]
     damping: FloatArray  # (6,) D_Th
     offset: tuple[float, float, float]  # therapist base - patient base [m]
-    handle: FloatArray  # (3,) handle position, world [m]
-    wrench: FloatArray  # (6,) xfrc_applied of the handle body [N, Nm]
+    handle: memoryview[float]  # (3,) handle position, world [m]
+    wrench: memoryview[float]  # (6,) xfrc_applied of the handle body [N, Nm]
     base_x: float  # [m], world
     base_y: float
 
@@ -209,7 +211,7 @@ class LoopParts:
         n = len(rows.target)
         held, still = [rows.target[k]] * n, [(0.0, 0.0)] * n
         self.rows = rows._replace(target=held, feedforward=still, busy=None)
-        self.patient.ctrl[2:] = 0.0  # no feed-forward (the loop writes only x, y)
+        np.asarray(self.patient.ctrl)[2:] = 0.0  # no feed-forward (the loop writes only x, y)
         released = ExternalInput()  # never set: reads zero force
         self.sources = Sources(
             None, None, released, self.sources.therapist_input, self.sources.mirror
@@ -331,8 +333,8 @@ def _write_constant_columns(plan: EpisodePlan, patient: PatientSide) -> None:
     height, rest = plan.target[:, 2], plan.feedforward[:, 2:]
     if np.any(height != height[0]) or np.any(rest != rest[0]):
         raise ConfigError("a plan's set-point height and z/rotation feed-forward must be constant")
-    patient.mocap[2] = height[0]
-    patient.ctrl[2:] = rest[0]
+    np.asarray(patient.mocap)[2] = height[0]
+    np.asarray(patient.ctrl)[2:] = rest[0]
 
 
 def _no_therapist(k: int, x: float, y: float) -> tuple[float, float]:
@@ -344,13 +346,13 @@ def _patient_side(rig: Rig) -> PatientSide:
     d, arm = rig.data, rig.patient
     b1_bias = rig.model.actuator_biasprm[arm.impedance.start : arm.impedance.start + 2]
     return PatientSide(
-        d.mocap_pos[arm.mocap],
-        d.ctrl[arm.impedance],
-        d.site_xpos[arm.handle_site],
+        float_view(d.mocap_pos[arm.mocap]),
+        float_view(d.ctrl[arm.impedance]),
+        float_view(d.site_xpos[arm.handle_site]),
         byte_view(d.xquat[arm.handle_body]),
         d.actuator_velocity[arm.impedance],
         d.actuator_length[arm.impedance],
-        d.xfrc_applied[arm.handle_body],
+        float_view(d.xfrc_applied[arm.handle_body]),
         b1_bias,
         float(arm.base[0]),
         float(arm.base[1]),
@@ -360,13 +362,13 @@ def _patient_side(rig: Rig) -> PatientSide:
 def _therapist_side(rig: Rig, cfg: EpisodeConfig) -> TherapistSide:
     d, arm, patient = rig.data, rig.therapist, rig.patient
     return TherapistSide(
-        d.mocap_pos[arm.mocap],
+        float_view(d.mocap_pos[arm.mocap]),
         byte_view(d.mocap_quat[arm.mocap]),
         d.ctrl[arm.impedance],
         np.asarray(cfg.therapist_gains.damping, dtype=np.float64),  # float: no cast per step
         tuple((arm.base - patient.base).tolist()),
-        d.site_xpos[arm.handle_site],
-        d.xfrc_applied[arm.handle_body],
+        float_view(d.site_xpos[arm.handle_site]),
+        float_view(d.xfrc_applied[arm.handle_body]),
         float(arm.base[0]),
         float(arm.base[1]),
     )

@@ -66,6 +66,7 @@ class MomentumObserver:
         self._qvel, self._inertia = data.qvel, data.M
         self._torques = data.qfrc_actuator, data.qfrc_passive, data.qfrc_bias
         self._qvel_prev = data.qvel.copy()
+        self._qvel_bytes = byte_view(self._qvel_prev), byte_view(self._qvel)  # (to, from)
         self._dq = np.zeros(nv)
         self._mdq = np.zeros(nv)
         self._w = np.zeros(nv)
@@ -129,7 +130,8 @@ class MomentumObserver:
         neg_h, gain, decay = self._factors
         np.subtract(qvel, self._qvel_prev, self._dq)
         mujoco.mj_mulM(self.model, self.data, self._mdq, self._dq)
-        self._qvel_prev[:] = qvel
+        previous, current = self._qvel_bytes
+        previous[:] = current  # a byte copy (control.rowcopy)
         np.add(act, passive, w)
         if self.scale != 1.0:
             w -= self.scale * bias

@@ -9,7 +9,7 @@ import pytest
 from control.config import EpisodeConfig
 from control.episode import Testbed
 from control.record import array_fields
-from control.rowcopy import LogBuffers, byte_view, row_bytes
+from control.rowcopy import LogBuffers, byte_view, float_view, row_bytes
 from control.tasks import DesiredMotion, named_task
 
 
@@ -26,6 +26,29 @@ def test_a_byte_row_copy_writes_the_same_bits_as_a_numpy_row_assignment() -> Non
 def test_a_byte_view_of_a_strided_array_is_refused_with_what_would_work() -> None:
     with pytest.raises(ValueError, match="C-contiguous"):
         byte_view(np.zeros((4, 6))[:, ::2])
+
+
+def test_a_float_view_writes_and_reads_the_same_bits_as_numpy_item_access() -> None:
+    values = [1.0 / 3.0, -0.0, float("nan"), float("inf"), 5e-324, -2.5]
+    by_numpy, by_view = np.zeros((2, 6)), np.zeros((2, 6))
+    view = float_view(by_view[1])
+    for i, v in enumerate(values):
+        by_numpy[1, i] = v
+        view[i] = v
+    assert by_view.tobytes() == by_numpy.tobytes()
+    assert np.array(view.tolist()).tobytes() == np.array(by_numpy[1].tolist()).tobytes()
+
+
+@pytest.mark.parametrize(
+    "array",
+    [np.zeros((2, 6)), np.zeros(6, dtype=np.float32), np.zeros(12)[::2]],
+    ids=["2-D", "float32", "strided"],
+)
+def test_a_float_view_of_anything_but_a_contiguous_float64_row_is_refused(
+    array: np.ndarray,
+) -> None:
+    with pytest.raises(ValueError, match="C-contiguous 1-D float64 array"):
+        float_view(array)
 
 
 def test_log_buffers_hand_out_a_kept_buffer_again_and_grow_when_a_run_is_longer() -> None:
