@@ -202,17 +202,18 @@ class InertiaProducts:
             self.terms.append(tuple(np.array(column) for column in zip(*rows, strict=True)))
 
     def __call__(self, inertia: FloatArray, vectors: FloatArray) -> FloatArray:
-        """``inertia`` (T, nM) rows of MjData.M, ``vectors`` (T, nv); returns (T, nv)."""
-        out = np.empty_like(vectors)
+        """``inertia`` (T, nM) rows of MjData.M, ``vectors`` (T, nv); returns (T, nv) (a
+        transposed view: the terms are gathered as whole rows of the transposed logs)."""
+        by_entry, by_dof = np.ascontiguousarray(inertia.T), np.ascontiguousarray(vectors.T)
         _, entries, dofs = self.terms[0]  # the diagonal: every element
-        np.multiply(inertia[:, entries], vectors[:, dofs], out=out)
+        out = by_entry[entries] * by_dof[dofs]
         for elements, entries, dofs in self.terms[1:]:
-            product = inertia[:, entries] * vectors[:, dofs]
+            product = by_entry[entries] * by_dof[dofs]
             if len(elements) == self.nv:
                 out += product
             else:
-                out[:, elements] += product
-        return out
+                out[elements] += product
+        return out.T
 
 
 class JacobianCache:

@@ -175,3 +175,35 @@ def test_the_engines_benchmark_says_what_ray_start_and_shutdown_cost() -> None:
     )
     assert "incl. starting Ray: 3.3 s, stopping it: 1.5 s" in text
     assert "throughput 0.877 (0.900 until the results, without Ray's shutdown; 0.950" in text
+
+
+class _Node:
+    """Ray's node object as far as the shutdown uses it."""
+
+    def __init__(self) -> None:
+        self.killed: list[bool] = []
+
+    def kill_monitor(self, check_alive: bool = True) -> None:
+        self.killed.append(check_alive)
+
+
+def _fake_ray(node: object) -> Any:
+    from types import SimpleNamespace
+
+    return SimpleNamespace(_private=SimpleNamespace(worker=SimpleNamespace(_global_node=node)))
+
+
+def test_the_autoscaler_monitor_of_a_started_node_is_killed_before_shutdown() -> None:
+    """Ray's shutdown would SIGTERM it after the GCS and wait out its grace period."""
+    from server.therapy.study.ray_engine import _kill_autoscaler_monitor
+
+    node = _Node()
+    assert _kill_autoscaler_monitor(_fake_ray(node))
+    assert node.killed == [False]  # killed without requiring it to be alive
+
+
+@pytest.mark.parametrize("ray", [_fake_ray(None), object()], ids=["joined", "no-node-api"])
+def test_without_a_node_of_its_own_the_shutdown_kills_nothing(ray: Any) -> None:
+    from server.therapy.study.ray_engine import _kill_autoscaler_monitor
+
+    assert not _kill_autoscaler_monitor(ray)  # a joined cluster, or no node object

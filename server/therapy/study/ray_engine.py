@@ -72,8 +72,26 @@ def run_on_ray(study: Study) -> list[RunOutput]:
     finally:
         if started:
             stopping = time.perf_counter()
+            _kill_autoscaler_monitor(ray)
             ray.shutdown()
             study.engine_profile["ray_stop"] = time.perf_counter() - stopping
+
+
+def _kill_autoscaler_monitor(ray: Any) -> bool:
+    """Kill the autoscaler monitor of the Ray node this process started, before shutdown.
+
+    ``ray.shutdown()`` stops the GCS before the monitor and then sends the monitor SIGTERM;
+    its handler tries to report to the stopped GCS until Ray's one-second grace period ends
+    and it is killed (1.1-1.3 s of every shutdown, measured; 0.3 s without). A local
+    instance of fixed size has nothing to autoscale. A driver that joined a cluster holds no
+    node processes, so nothing is killed there. Uses Ray's node object (``_global_node``,
+    not public API): without it the shutdown just takes its second. True if it was killed."""
+    worker = getattr(getattr(ray, "_private", None), "worker", None)
+    kill = getattr(getattr(worker, "_global_node", None), "kill_monitor", None)
+    if not callable(kill):
+        return False
+    kill(check_alive=False)
+    return True
 
 
 def _gather(ray: Any, refs: list[Any], study: Study) -> list[RunOutput]:
