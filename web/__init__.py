@@ -1,7 +1,8 @@
 """web/: the browser side of the service.
 
 * :class:`SessionViews`: the patient and therapist 3D views of one live session (viser),
-  fed with :class:`control.state.LiveFrame` and :class:`control.state.IterationOverlay`;
+  fed with :class:`control.state.LiveFrame` and :class:`control.state.IterationOverlay`
+  (:class:`ViewClosed` once they have closed);
 * :mod:`web.identity`: how a viser client is tied to the account the proxy authenticated;
 * ``web/static/``: the dashboard and patient page (plain HTML/CSS/JS), see :func:`static_dir`.
 
@@ -16,7 +17,7 @@ import viser
 
 from web.identity import TICKET_HEADER, Admissions, Viewer
 from web.panels import SessionInfo
-from web.views import SessionViews, ViewCallbacks
+from web.views import SessionViews, ViewCallbacks, ViewClosed
 
 SUBPROTOCOL = f"viser-v{viser.__version__}"  # the WebSocket subprotocol viser's client offers
 
@@ -43,6 +44,7 @@ __all__ = [
     "SessionInfo",
     "SessionViews",
     "ViewCallbacks",
+    "ViewClosed",
     "Viewer",
     "static_dir",
     "viser_client_index",

@@ -325,6 +325,10 @@ class RoleView:
             self.panel.acknowledge(action)
 
 
+class ViewClosed(LookupError):
+    """The session's views closed (its last episode ended) while a client was being let in."""
+
+
 class SessionViews:
     """The patient and therapist views of one session."""
 
@@ -380,6 +384,8 @@ class SessionViews:
         self.views = {}
 
     def _view(self, role: str) -> RoleView:
+        if not self.views:
+            raise ViewClosed(f"the views of session {self.info.session_id} have closed")
         if role not in self.views:
             raise KeyError(f"unknown view {role!r}; known: {', '.join(SIDES)}")
         return self.views[role]

@@ -178,10 +178,14 @@ def test_the_engines_benchmark_says_what_ray_start_and_shutdown_cost() -> None:
 
 
 class _Node:
-    """Ray's node object as far as the shutdown uses it."""
+    """Ray's node object as far as the shutdown uses it (``head``: this process started it)."""
 
-    def __init__(self) -> None:
+    def __init__(self, head: bool = True) -> None:
+        self.head = head
         self.killed: list[bool] = []
+
+    def is_head(self) -> bool:
+        return self.head
 
     def kill_monitor(self, check_alive: bool = True) -> None:
         self.killed.append(check_alive)
@@ -202,8 +206,12 @@ def test_the_autoscaler_monitor_of_a_started_node_is_killed_before_shutdown() ->
     assert node.killed == [False]  # killed without requiring it to be alive
 
 
-@pytest.mark.parametrize("ray", [_fake_ray(None), object()], ids=["joined", "no-node-api"])
-def test_without_a_node_of_its_own_the_shutdown_kills_nothing(ray: Any) -> None:
+@pytest.mark.parametrize(
+    "node", [_Node(head=False), None, object()], ids=["joined", "ray-client", "no-node-api"]
+)
+def test_without_a_head_node_of_its_own_the_shutdown_kills_nothing(node: Any) -> None:
     from server.therapy.study.ray_engine import _kill_autoscaler_monitor
 
-    assert not _kill_autoscaler_monitor(ray)  # a joined cluster, or no node object
+    assert not _kill_autoscaler_monitor(_fake_ray(node))
+    if isinstance(node, _Node):
+        assert node.killed == []

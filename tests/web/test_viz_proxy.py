@@ -254,3 +254,16 @@ def test_an_unreachable_view_answers_503_with_a_stable_reason_not_the_socket_err
     assert detail == "The live 3D view is not reachable right now; try again in a moment."
     assert "Errno" not in detail
     assert str(dead) not in detail
+
+
+def test_a_view_that_closes_while_a_client_is_let_in_is_refused_as_gone_not_as_a_500(
+    world: World, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Found by the soak: a view client reconnecting while its session's last episode ended
+    got HTTP 500 (the registry still listed the views; closing them had emptied them)."""
+    views = world.live.app.state.views.views(world.session_id)
+    monkeypatch.setattr(views, "views", {})  # what SessionViews.close() leaves behind
+    token = world.live.login("ther")
+    status, detail = refusal(world.ws_url("therapist", token=token))
+    assert status == 404
+    assert detail.startswith(f"session {world.session_id} has no live view now")

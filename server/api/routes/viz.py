@@ -53,7 +53,7 @@ from server.db.crud.sessions import get_visible_session
 from server.logs import get_logger
 from server.security import token_account
 from server.sessions import reasons
-from web import SUBPROTOCOL, TICKET_HEADER, Viewer, viser_client_index
+from web import SUBPROTOCOL, TICKET_HEADER, ViewClosed, Viewer, viser_client_index
 
 router = APIRouter(tags=["live views"])
 log = get_logger("viz")
@@ -189,14 +189,17 @@ async def view_socket(websocket: WebSocket, session_id: int, role: str) -> None:
         return
     registry = getattr(app.state, "views", None)
     views = None if registry is None else await run_in_threadpool(registry.views, session_id)
-    if views is None:
+    viewer, credential = found
+    try:
+        if views is None:
+            raise ViewClosed(f"session {session_id} has no views")
+        ticket, port = views.admit(role, viewer), views.port(role)
+    except ViewClosed:  # none, or they closed since the lookup (the session's last episode)
         status = await run_in_threadpool(session_status, app, session_id)
         await _deny(websocket, 404, f"session {session_id} has no live view now (it is {status})")
         return
-    viewer, credential = found
-    ticket = views.admit(role, viewer)
     with app.state.sockets.watch(viewer.user_id) as watch:
-        await _bridge(websocket, views.port(role), ticket, credential, watch)
+        await _bridge(websocket, port, ticket, credential, watch)
 
 
 async def _deny(

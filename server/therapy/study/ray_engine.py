@@ -83,14 +83,15 @@ def _kill_autoscaler_monitor(ray: Any) -> bool:
     ``ray.shutdown()`` stops the GCS before the monitor and then sends the monitor SIGTERM;
     its handler tries to report to the stopped GCS until Ray's one-second grace period ends
     and it is killed (1.1-1.3 s of every shutdown, measured; 0.3 s without). A local
-    instance of fixed size has nothing to autoscale. A driver that joined a cluster holds no
-    node processes, so nothing is killed there. Uses Ray's node object (``_global_node``,
-    not public API): without it the shutdown just takes its second. True if it was killed."""
+    instance of fixed size has nothing to autoscale. A driver that joined a cluster holds a
+    node object that is not the head, and nothing is killed there. Uses Ray's node object
+    (``_global_node``, not public API): without it the shutdown just takes its second. True if
+    the monitor was killed."""
     worker = getattr(getattr(ray, "_private", None), "worker", None)
-    kill = getattr(getattr(worker, "_global_node", None), "kill_monitor", None)
-    if not callable(kill):
+    node: Any = getattr(worker, "_global_node", None)
+    if not (callable(getattr(node, "kill_monitor", None)) and node.is_head()):
         return False
-    kill(check_alive=False)
+    node.kill_monitor(check_alive=False)
     return True
 
 
