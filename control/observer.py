@@ -224,7 +224,7 @@ class JacobianCache:
     """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, arms: list[ArmIndex]) -> None:
-        self.model, self.data, self.arms = model, data, arms
+        self.model, self.data = model, data
         n = len(arms)
         full = np.zeros((n, 6, model.nv))  # mj_jacSite's rows (translation, rotation) per arm
         # per arm: where mj_jacSite writes, the arm's own columns of that, and its site

@@ -47,7 +47,7 @@ def _physics_only(path: str) -> mujoco.MjModel:
     """The scene without its geoms. They are visual only here (no contacts, no mass): the
     model's dynamics must be the scene's, so any difference in the bodies' inertia or any geom
     that can collide is a ModelError (use the visual scene, which steps it all)."""
-    visual, spec = mujoco.MjModel.from_xml_path(path), mujoco.MjSpec.from_file(path)
+    visual, spec = _compiled_scene(path, True), mujoco.MjSpec.from_file(path)
     colliding = [g.name or "unnamed" for g in spec.geoms if g.contype or g.conaffinity]
     if colliding:
         raise ModelError(f"geoms {colliding} can collide: only a contact-free scene drops geoms")

@@ -57,10 +57,13 @@ class EpisodeOutcome:
     timing: dict[str, float] = field(default_factory=dict)
 
 
+#: one BLAS thread: what every study worker process runs with (small matrices, shared cores)
+BLAS_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
 def init_worker() -> None:
-    """Process initializer: one BLAS thread (small matrices, shared cores)."""
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[var] = "1"
+    """Process initializer (local pool, Ray task): one BLAS thread from here on."""
+    os.environ.update(BLAS_ENV)
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)

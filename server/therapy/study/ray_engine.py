@@ -26,11 +26,12 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from typing import Any, Protocol
+from unittest.mock import patch
 
 import policy
+from server.therapy.study.jobs import BLAS_ENV, init_worker
 from server.therapy.study.population import VirtualPatient
 from server.therapy.study.protocol import RunSpec, StudyConfig
 from server.therapy.study.runs import RunOutput, execute_run
@@ -48,9 +49,6 @@ class Study(Protocol):
     def patient_of(self, spec: RunSpec) -> VirtualPatient: ...
 
     def dependents(self, key: str) -> list[RunSpec]: ...
-
-
-BLAS_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 def run_on_ray(study: Study) -> list[RunOutput]:
@@ -118,13 +116,11 @@ def _run_task(
 ) -> RunOutput:
     """The body of one Ray task: a whole run on one BLAS thread."""
     import ray
-    from threadpoolctl import threadpool_limits
 
-    os.environ.update(BLAS_ENV)
+    init_worker()
     skill: policy.SkillModel | None = None if upstream is None else upstream.skill_model
     node = ray.get_runtime_context().get_node_id()
-    with threadpool_limits(1):
-        return execute_run(spec, config, patient, skill, fit_skill, node)
+    return execute_run(spec, config, patient, skill, fit_skill, node)
 
 
 def _ray() -> Any:
@@ -146,21 +142,6 @@ def _connect(ray: Any, config: StudyConfig) -> bool:
     if address:
         ray.init(address=address, runtime_env={"env_vars": dict(BLAS_ENV)}, **common)
     else:
-        with _environment(BLAS_ENV):  # inherited by the local raylet and its workers
+        with patch.dict(os.environ, BLAS_ENV):  # inherited by the local raylet and its workers
             ray.init(num_cpus=config.workers, include_dashboard=False, **common)
     return True
-
-
-@contextmanager
-def _environment(values: dict[str, str]) -> Iterator[None]:
-    """``values`` in ``os.environ`` for the duration (the previous values restored)."""
-    before = {key: os.environ.get(key) for key in values}
-    os.environ.update(values)
-    try:
-        yield
-    finally:
-        for key, value in before.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
