@@ -9,6 +9,7 @@ service from 165 to 348 descriptors; ~190 sessions, RSS 336 -> 770 MB).
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -95,6 +96,7 @@ def test_many_sessions_leave_descriptors_memory_and_registries_at_their_baseline
     with service.as_user("ther-leak") as client:
         patient = new_patient(client, f"LEAK-{count}")
     _run(service, patient, WARM_UP)
+    _fill_pool(service)
     fds, rss = _descriptors(), _rss()
     _run(service, patient, count)
     wait_views_closed(service)
@@ -106,6 +108,17 @@ def test_many_sessions_leave_descriptors_memory_and_registries_at_their_baseline
     )
     assert _descriptors() <= fds + 2  # was +3 per session
     assert _rss() <= rss + RSS_BAND
+
+
+def _fill_pool(live: LiveServer) -> None:
+    """Open the database pool to its full size before the baseline. A pool that grows by one
+    connection during the measured sessions (a SQLite connection holds the file, its -wal and
+    its -shm: 3 descriptors; CI once saw exactly +3) is capacity, not a leak; beyond its size,
+    connections are closed when returned."""
+    engine = live.app.state.engine
+    with contextlib.ExitStack() as held:
+        for _ in range(engine.pool.size()):
+            held.enter_context(engine.connect())
 
 
 def wait_views_closed(live: LiveServer, timeout: float = 30.0) -> None:
