@@ -120,8 +120,22 @@ CAMERA = "() => window.__viserMutable.camera.position.toArray()"
 def _advanced_shows_the_research_layers(view: Any) -> None:
     """x_r (and the model layers) are hidden until the panel's Advanced box is ticked."""
     assert view.evaluate(VISIBLE, "/task/reference") is False
-    view.get_by_text("Advanced (research layers)").click()
+    box = view.get_by_label("Advanced (research layers)")
+    for _ in range(3):  # a click a busy page dropped leaves the box unticked (CI, once): again
+        view.get_by_text("Advanced (research layers)").click()
+        if _ticked(box):
+            break
     view.wait_for_function(f"() => ({VISIBLE})('/task/reference')", timeout=20_000, polling=POLL)
+
+
+def _ticked(box: Any, seconds: float = 5.0) -> bool:
+    """Whether the checkbox ``box`` shows ticked within ``seconds``."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if box.is_checked():
+            return True
+        time.sleep(POLL / 1000)
+    return False
 
 
 def _camera_after_reset(page: Any, view: Any) -> np.ndarray:
